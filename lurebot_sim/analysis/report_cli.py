@@ -57,7 +57,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lurebot_sim.analysis.report import write_report
-    from lurebot_sim.trajectories import describe_report, options_taken, preprocess_episodes, read_paths
 
     labels = args.label or [Path(p).stem if Path(p).is_file() else Path(p).name for p in args.paths]
     if len(labels) != len(args.paths):
@@ -80,46 +79,28 @@ def run(args: argparse.Namespace) -> int:
     except OutputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    from lurebot_sim.trajectories.recordings import load_recordings
+
+    given = {k: v for k, v in (("fps", args.fps), ("scale", args.scale), ("dt", args.dt)) if v is not None}
+    settings = {k: v for k, v in (("body_length", args.body_length), ("max_gap", args.max_gap),
+                                  ("window", args.window)) if v is not None}
+    if args.keep_still:
+        settings["still_distance"] = None
     conditions = {}
     used_options: dict = {}
     for label, p in zip(labels, args.paths):
-        path = Path(p)
-        if not path.exists():
-            print(f"error: {path} does not exist", file=sys.stderr)
-            return 2
-        given = {k: v for k, v in (("fps", args.fps), ("scale", args.scale), ("dt", args.dt)) if v is not None}
-        options = options_taken([path], given)  # each option goes to the formats that take it
-        used_options.update(options)
         try:
-            conditions[label] = read_paths([path], **options)
-        except (ValueError, OSError, TypeError) as exc:
-            print(f"error: condition {label!r}: {exc}", file=sys.stderr)
-            return 2
-        kept, empty = _drop_empty(conditions[label], path)
-        for name in empty:
-            print(f"warning: condition {label!r}: {name} has no finite position (every sample NaN); left out",
-                  file=sys.stderr)
-        if not kept:
-            print(f"error: condition {label!r}: no episode with a finite position in {path} "
-                  f"({len(empty)} all-NaN: {', '.join(empty)})", file=sys.stderr)
-            return 2
-        conditions[label] = kept
-        settings = {k: v for k, v in (("body_length", args.body_length), ("max_gap", args.max_gap),
-                                      ("window", args.window)) if v is not None}
-        if args.keep_still:
-            settings["still_distance"] = None
-        try:
-            conditions[label], reports = preprocess_episodes(kept, mode=args.preprocess, **settings)
+            conditions[label], info = load_recordings(
+                [p], options=given, preprocess=args.preprocess, settings=settings, what=f"condition {label!r}",
+                log=lambda msg: print(msg, flush=True))
         except ValueError as exc:
-            print(f"error: condition {label!r}: {exc}", file=sys.stderr)
+            print(f"error: {exc}", file=sys.stderr)
             return 2
-        for ep, rep in zip(conditions[label], reports):
-            if rep is not None:
-                print(describe_report(rep, Path(ep.metadata["source"]["path"]).name), flush=True)
-        print(f"{label}: {len(kept)} episodes from {path}"
-              + (f" ({len(empty)} all-NaN left out)" if empty else ""), flush=True)
-    unused = sorted({k for k, v in (("fps", args.fps), ("scale", args.scale), ("dt", args.dt))
-                     if v is not None} - set(used_options))
+        used_options.update(info["options"])  # each option goes to the formats that take it
+        empty = info["left_out_empty"]
+        print(f"{label}: {info['episodes']} episodes from {p}" + (f" ({empty} all-NaN left out)" if empty else ""),
+              flush=True)
+    unused = sorted(set(given) - set(used_options))
     if unused:
         print(f"error: {', '.join('--' + k for k in unused)} applies to none of the files given", file=sys.stderr)
         return 2
@@ -134,28 +115,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {report.path} ({len(report.files)} files"
           + (f"; removed {len(removed)} files of the earlier report" if removed else "") + ")")
     return 0
-
-
-def _episode_name(ep, path: Path, i: int) -> str:
-    src = ep.metadata.get("source") if isinstance(ep.metadata, dict) else None
-    if isinstance(src, dict) and src.get("path"):
-        return str(src["path"])
-    if isinstance(src, str) and src:
-        return src
-    return f"episode {i} of {path}"
-
-
-def _drop_empty(episodes: list, path: Path) -> tuple[list, list[str]]:
-    """The episodes with at least one finite position, and the names of those without any."""
-    import numpy as np
-
-    kept, empty = [], []
-    for i, ep in enumerate(episodes):
-        if np.isfinite(ep.positions).any():
-            kept.append(ep)
-        else:
-            empty.append(_episode_name(ep, path, i))
-    return kept, empty
 
 
 def _manifest_files(out: Path) -> list[Path]:

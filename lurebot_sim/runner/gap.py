@@ -168,42 +168,14 @@ def read_reference(paths, *, fps: float | None = None, scale: float | None = Non
     Returns the episodes and a record of what was read (paths, episodes, seconds, options, each
     episode's preprocessing counts). Raises ``ValueError`` naming a missing path or an unreadable file.
     """
-    from lurebot_sim.trajectories import describe_report, options_taken, preprocess_episodes, read_paths
+    from lurebot_sim.trajectories.recordings import load_recordings
 
     paths = [Path(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)]
-    if not paths:
-        raise ValueError("reference: no path given")
-    for p in paths:
-        if not p.exists():
-            raise ValueError(f"reference: {p} does not exist")
     given = {k: v for k, v in (("fps", fps), ("scale", scale)) if v is not None}
-    options = options_taken(paths, given)
-    unused = sorted(set(given) - set(options))
-    if unused:
-        raise ValueError(f"reference: {', '.join('--' + k for k in unused)} applies to none of the files in "
-                         f"{', '.join(map(str, paths))}")
-    try:
-        eps = read_paths(paths, **options)
-    except (OSError, TypeError) as exc:
-        raise ValueError(f"reference {', '.join(map(str, paths))}: {exc}") from exc
-    kept = [ep for ep in eps if np.isfinite(ep.positions).any()]
-    empty = len(eps) - len(kept)
-    if empty:
-        log(f"reference: {empty} episode(s) with no finite position left out")
-    if not kept:
-        raise ValueError(f"reference {', '.join(map(str, paths))}: no episode with a finite position")
-    clean, reports = preprocess_episodes(kept, mode=preprocess, **settings)
-    prep = []
-    for ep, rep in zip(clean, reports):
-        src = ep.metadata.get("source") if isinstance(ep.metadata, dict) else None
-        name = Path(src["path"]).name if isinstance(src, dict) and src.get("path") else ""
-        if rep is not None:
-            log(describe_report(rep, name))
-            prep.append({"episode": name, "counts": rep["counts"], "usable_fraction": rep["output"]["usable_fraction"]})
-    seconds = float(sum(np.isfinite(ep.positions).all(axis=(1, 2)).sum() * ep.dt for ep in clean))
-    info = {"paths": [str(p) for p in paths], "episodes": len(clean), "left_out_empty": empty,
-            "usable_seconds": seconds, "options": options, "preprocess": preprocess, "preprocessing": prep}
-    log(f"reference: {len(clean)} real episodes, {seconds / 3600:.2f} h usable, from {', '.join(map(str, paths))}")
+    clean, info = load_recordings(paths, options=given, preprocess=preprocess, settings=settings,
+                                  what="reference", strict=True, log=log, warn=log)
+    log(f"reference: {len(clean)} real episodes, {info['usable_seconds'] / 3600:.2f} h usable, "
+        f"from {', '.join(map(str, paths))}")
     return clean, info
 
 
