@@ -20,56 +20,10 @@ import numpy as np
 
 from lurebot_sim.constants import ANALYSIS_DT, TANK_RADIUS
 from lurebot_sim.trajectories.core import ROLES, Trajectories, agent_names as _agent_names
+from lurebot_sim.trajectories.text_table import parse_numeric_table
 
 DLI_DT = ANALYSIS_DT  # s; the step of find's preprocessed files
 BOBI_MISSING = 9999999.9
-
-
-def _read_numeric_rows(path: Path, bad_rows: str, counts: dict) -> tuple[np.ndarray, list[int]]:
-    """Parse a whitespace table; returns (rows, line numbers). Comments (#) and one leading header are skipped."""
-    if bad_rows not in ("raise", "missing"):
-        raise ValueError(f"bad_rows must be 'raise' or 'missing'; got {bad_rows!r}")
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not a text file ({exc})") from exc
-    rows: list[list[float] | None] = []
-    lines: list[int] = []
-    width = None
-    seen_data = False
-    for lineno, line in enumerate(text.splitlines(), start=1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        fields = s.replace(",", " ").split()
-        try:
-            vals = [float(f) for f in fields]
-        except ValueError:
-            if not seen_data and not rows:
-                counts["header_lines_skipped"] = counts.get("header_lines_skipped", 0) + 1
-                continue
-            vals = None
-            why = f"non-numeric field in {fields!r}"
-        else:
-            seen_data = True
-            if width is None:
-                width = len(vals)
-            if len(vals) != width:
-                why = f"{len(vals)} columns where the file's first data row has {width}"
-                vals = None
-        if vals is None:
-            if bad_rows == "raise":
-                raise ValueError(f"{path}:{lineno}: malformed row ({why}); pass bad_rows='missing' to mark such rows missing")
-            counts["bad_rows_marked_missing"] = counts.get("bad_rows_marked_missing", 0) + 1
-        rows.append(vals)
-        lines.append(lineno)
-    if width is None:
-        raise ValueError(f"{path}: no numeric rows")
-    arr = np.full((len(rows), width), np.nan)
-    for i, r in enumerate(rows):
-        if r is not None:
-            arr[i] = r
-    return arr, lines
 
 
 def _roles(agents, roles, default="fish"):
@@ -133,7 +87,7 @@ def read_find_dat(path, *, dt: float = DLI_DT, radius: float = TANK_RADIUS, unit
     if unit not in (None, "normalised", "m"):
         raise ValueError(f"unit must be 'normalised', 'm' or None (detect); got {unit!r}")
     counts: dict[str, int] = {}
-    arr, _ = _read_numeric_rows(path, bad_rows, counts)
+    arr = parse_numeric_table(path, delimiter="any", bad_rows=bad_rows, counts=counts)
     if arr.shape[1] % 2:
         raise ValueError(f"{path}: {arr.shape[1]} columns; a find .dat file has two (x y) per agent")
     n = arr.shape[1] // 2
@@ -183,7 +137,7 @@ def read_bobi_log(path, *, dt: float | None = None, scale: float = 1.0, center: 
     """
     path = Path(path)
     counts: dict[str, int] = {}
-    arr, lines = _read_numeric_rows(path, bad_rows, counts)
+    arr = parse_numeric_table(path, delimiter="any", bad_rows=bad_rows, counts=counts)
     if not (np.isfinite(time_scale) and time_scale > 0):
         raise ValueError(f"time_scale must be a positive factor to seconds; got {time_scale!r}")
     if arr.shape[1] < 6 or (arr.shape[1] - 1) % 5:
@@ -260,7 +214,7 @@ def read_bobi_log(path, *, dt: float | None = None, scale: float = 1.0, center: 
 
 
 def _columns_of_first_row(path: Path) -> int | None:
-    from lurebot_sim.trajectories.lab_formats import open_text
+    from lurebot_sim.trajectories.text_table import open_text
 
     with open_text(path) as f:
         for line in f:

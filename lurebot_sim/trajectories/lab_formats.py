@@ -28,7 +28,6 @@ assumption is recorded in ``metadata["import"]``, summarised in
 from __future__ import annotations
 
 import gzip
-import io
 import json
 import re
 import sys
@@ -41,6 +40,7 @@ from lurebot_sim.constants import TANK_RADIUS
 from lurebot_sim.trajectories.arena import Arena, arena_from_points, describe, fit_arena, to_tank_frame
 from lurebot_sim.trajectories.core import ROLES, Trajectories, agent_names as _agent_names
 from lurebot_sim.trajectories.safe_npy import load_npy
+from lurebot_sim.trajectories.text_table import open_text, parse_numeric_table
 
 #: A position farther than this fraction beyond the tank radius is counted as outside the tank.
 OUTSIDE_MARGIN = 0.05
@@ -52,15 +52,6 @@ _TREX_RE = re.compile(r"^(?P<stem>.+)_(?P<prefix>[A-Za-z]+)(?P<n>\d+)\.(?P<ext>n
 
 
 # ----------------------------------------------------------------------------- helpers
-
-def open_text(path: Path) -> io.TextIOBase:
-    """A text stream of ``path``, transparently gunzipped when the file starts with gzip's magic bytes."""
-    with open(path, "rb") as f:
-        magic = f.read(2)
-    if magic == b"\x1f\x8b":
-        return io.TextIOWrapper(gzip.open(path, "rb"), errors="replace")
-    return open(path, "r", errors="replace")
-
 
 def first_line(path: Path) -> str:
     """The first non-empty, non-comment line of a (possibly gzipped) text file ('' if none)."""
@@ -106,49 +97,6 @@ def _roles(agents, roles):
         if r not in ROLES:
             raise ValueError(f"role of {a!r} must be one of {ROLES}; got {r!r}")
     return roles
-
-
-def _parse_table(path: Path, *, delimiter: str | None, skip_header: int, bad_rows: str, counts: dict) -> np.ndarray:
-    """Numeric table of a text file (gzip ok). Fast path by numpy; malformed rows raise with the line or become NaN."""
-    if bad_rows not in ("raise", "missing"):
-        raise ValueError(f"bad_rows must be 'raise' or 'missing'; got {bad_rows!r}")
-    with open_text(path) as f:
-        text = f.read()
-    lines = text.splitlines()
-    body = lines[skip_header:]
-    try:
-        arr = np.loadtxt(io.StringIO("\n".join(body)), delimiter=delimiter, ndmin=2, comments="#")
-        return arr
-    except ValueError:
-        pass
-    width = None
-    rows: list[list[float] | None] = []
-    for k, line in enumerate(body, start=skip_header + 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        fields = [x for x in (s.split(delimiter) if delimiter else s.split())]
-        try:
-            vals = [float(x) for x in fields]
-        except ValueError:
-            vals, why = None, f"non-numeric field in {fields!r}"
-        else:
-            if width is None:
-                width = len(vals)
-            if len(vals) != width:
-                vals, why = None, f"{len(vals)} columns where the first data row has {width}"
-        if vals is None:
-            if bad_rows == "raise":
-                raise ValueError(f"{path}:{k}: malformed row ({why}); pass bad_rows='missing' to mark such rows missing")
-            counts["bad_rows_marked_missing"] = counts.get("bad_rows_marked_missing", 0) + 1
-        rows.append(vals)
-    if width is None:
-        raise ValueError(f"{path}: no numeric rows")
-    out = np.full((len(rows), width), np.nan)
-    for i, r in enumerate(rows):
-        if r is not None:
-            out[i] = r
-    return out
 
 
 def _arena_check(px: np.ndarray, arena: Arena) -> dict[str, Any]:
@@ -239,7 +187,7 @@ def read_idtracker_txt(path, *, fps: float | None = None, arena=None, scale: flo
             raise ValueError(f"{path}: header has no X{i}/Y{i} pair: {' '.join(header)}")
     fps, fps_source = _resolve_fps(fps, None, path, "an idTracker text file")
     counts: dict[str, int] = {}
-    arr = _parse_table(path, delimiter=None, skip_header=1, bad_rows=bad_rows, counts=counts)
+    arr = parse_numeric_table(path, delimiter=None, skip_header=1, bad_rows=bad_rows, counts=counts)
     if arr.shape[1] != len(keys):
         raise ValueError(f"{path}: {arr.shape[1]} columns of data under a header of {len(keys)}: {' '.join(header)}")
     n = len(ids)
@@ -370,7 +318,7 @@ def read_idtrackerai_csv(path, *, fps: float | None = None, arena=None, scale: f
         raise ValueError(f"{path}: not an idtracker.ai trajectories.csv (expected a header 'time,x1,y1,...'); "
                          f"got {','.join(header[:6])!r}")
     counts: dict[str, int] = {}
-    arr = _parse_table(path, delimiter=",", skip_header=1, bad_rows="raise", counts=counts)
+    arr = parse_numeric_table(path, delimiter=",", skip_header=1, bad_rows="raise", counts=counts)
     t = arr[:, 0]
     px = arr[:, 1:].reshape(len(arr), -1, 2)
     attrs: dict = {}
@@ -394,7 +342,7 @@ def read_idtrackerai_csv(path, *, fps: float | None = None, arena=None, scale: f
     probs = None
     prob_file = path.with_name("id_probabilities.csv")
     if prob_file.is_file():
-        p = _parse_table(prob_file, delimiter=",", skip_header=1, bad_rows="raise", counts=counts)[:, 1:]
+        p = parse_numeric_table(prob_file, delimiter=",", skip_header=1, bad_rows="raise", counts=counts)[:, 1:]
         if p.shape != px.shape[:2]:
             raise ValueError(f"{prob_file}: shape {p.shape} does not match {path}'s {px.shape[:2]}")
         probs = p
@@ -463,7 +411,7 @@ def _read_trex(path, fmt: str, *, fps, arena, scale, center, flip_y, tank_radius
                 raise ValueError(f"{f}: not a plain TRex .npz ({exc})") from exc
         else:
             header = [h.strip() for h in first_line(f).split(",")]
-            arr = _parse_table(f, delimiter=",", skip_header=1, bad_rows="raise", counts={})
+            arr = parse_numeric_table(f, delimiter=",", skip_header=1, bad_rows="raise", counts={})
             if arr.shape[1] != len(header):
                 raise ValueError(f"{f}: {arr.shape[1]} columns under a header of {len(header)}")
             cols = {h: arr[:, i] for i, h in enumerate(header)}
@@ -595,14 +543,7 @@ def read_toulouse(path, *, info=None, fps: float | None = None, arena=None, scal
     if fps_source == "from the file":
         fps_source = f"from {Path(info_path).name}"
     counts: dict[str, int] = {}
-    head = first_line(path).split()
-    skip = 0
-    try:
-        [float(v) for v in head]
-    except ValueError:
-        skip = 1
-        counts["header_lines_skipped"] = 1
-    arr = _parse_table(path, delimiter=None, skip_header=skip, bad_rows=bad_rows, counts=counts)
+    arr = parse_numeric_table(path, delimiter=None, skip_header=None, bad_rows=bad_rows, counts=counts)
     if arr.shape[1] % 2:
         raise ValueError(f"{path}: {arr.shape[1]} columns; the Toulouse layout has two (x y) per individual")
     px = arr.reshape(len(arr), -1, 2)
