@@ -2,8 +2,10 @@
 
 The objective is the mean Hellinger distance over the six distribution
 observables of :mod:`lurebot_sim.analysis` (V, r_w, |θ_w|, d, |φ|, ψ) between
-simulated pairs and the recorded ones. Optuna's TPE sampler proposes
-parameters; every trial simulates the same amount of pairs from the same seed
+simulated pairs and the recorded ones, the simulated pairs observed as the
+recorded ones were (:func:`observe`: sampled at the camera's frame rate, then
+the recordings' centroid window, resampling, still-fish test and segment rules).
+Optuna's TPE or CMA-ES sampler proposes parameters; every trial simulates the same amount of pairs from the same seed
 (common random numbers, so two trials differ by their parameters, not by their
 noise). :func:`cross_validate` fits on some experiments and scores on the
 others, against the real-vs-real distance of the same split.
@@ -37,6 +39,8 @@ FIT_RANGES: dict[str, tuple[float, float, bool]] = {
     "v_scale": (10.0, 60.0, True),
     "v_shape": (1.0, 8.0, True),
     "p_neighbour_speed": (0.0, 0.6, False),
+    # At most 0.4 with p_neighbour_speed at most 0.6: every pair of values in the ranges is a valid model.
+    "p_own_speed": (0.0, 0.4, False),
     "kick_margin": (0.1, 2.0, True),
     "gamma_wall": (0.02, 1.0, True),
     "wall_range": (1.0, 12.0, True),
@@ -57,6 +61,8 @@ DEFAULT_FIT: tuple[str, ...] = ("tau0", "tau_mean", "v_scale", "v_shape", "kick_
 SIM_HOURS = 2.0
 EPISODE_MINUTES = 30.0
 BURN_IN = 30.0
+#: Samplers of :func:`fit`.
+SAMPLERS = ("tpe", "cmaes")
 
 
 # --------------------------------------------------------------------------- observables
@@ -79,12 +85,159 @@ def distances(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, f
     return h
 
 
+@dataclass(frozen=True)
+class Observation:
+    """How recorded pairs were observed, so that simulated pairs are observed the same way.
+
+    ``fps`` is the camera's frame rate and ``preprocess`` the settings of
+    :func:`lurebot_sim.trajectories.preprocess` the recordings went through
+    (centroid window, resampling to the analysis step, the still-fish test, the
+    segment rules). ``fps=None`` means the recordings are episodes sampled directly
+    at the analysis step (no preprocessing): simulated fish are then sampled the same.
+    """
+
+    fps: float | None = None
+    preprocess: dict[str, Any] | None = None
+
+    def __post_init__(self):
+        if (self.fps is None) != (self.preprocess is None):
+            raise ValueError(f"an observation needs both a frame rate and preprocessing settings, or neither; "
+                             f"got fps={self.fps!r}, preprocess={self.preprocess!r}")
+        if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
+            raise ValueError(f"observation fps must be a positive number; got {self.fps!r}")
+        if self.preprocess is not None:
+            from lurebot_sim.trajectories.preprocess import PreprocessParams
+
+            PreprocessParams.from_dict(self.preprocess)  # names and values checked here
+
+    @classmethod
+    def default(cls, fps: float = 30.0) -> "Observation":
+        """A camera at ``fps`` and the default preprocessing."""
+        from lurebot_sim.trajectories.preprocess import PreprocessParams
+
+        return cls(float(fps), dataclasses.asdict(PreprocessParams()))
+
+    @classmethod
+    def of_experiments(cls, experiments: Sequence["Experiment"]) -> "Observation":
+        """The observation the experiments went through; an error if they did not all go through the same."""
+        seen = {}
+        for x in experiments:
+            rec = x.source.get("preprocess")
+            if isinstance(rec, dict) and "params" in rec:
+                fps = rec.get("frame_rate", rec.get("input", {}).get("frame_rate"))
+                if fps is None:
+                    raise ValueError(f"experiment {x.name!r}: its preprocessing record has no frame rate")
+                seen[x.name] = cls(float(fps), dict(rec["params"]))
+            else:
+                seen[x.name] = cls()
+        kinds = set(seen.values())
+        if len(kinds) > 1:
+            detail = "; ".join(f"{n}: {o.describe()}" for n, o in seen.items())
+            raise ValueError(f"the experiments were not all observed the same way ({detail}); "
+                             f"simulated fish can be observed only one way per fit")
+        return kinds.pop()
+
+    def __hash__(self):
+        return hash((self.fps, tuple(sorted((self.preprocess or {}).items()))))
+
+    def describe(self) -> str:
+        if self.fps is None:
+            return f"sampled at {ANALYSIS_DT} s, no preprocessing"
+        p = self.preprocess
+        still = ("still fish kept" if p["still_distance"] is None else
+                 f"still fish (< {p['still_distance']:g} BL in {p['still_window']:g} s) removed")
+        return (f"{self.fps:g} frames/s, centroid window {p['window']:g} s, resampled to {p['dt']:g} s, {still}, "
+                f"segments >= {p['min_segment']:g} s")
+
+    def to_record(self) -> dict[str, Any]:
+        return {"fps": self.fps if self.fps is not None else "none (sampled at the analysis step)",
+                "preprocess": self.preprocess if self.preprocess is not None else "none",
+                "description": self.describe()}
+
+
+def observe(raw: Trajectories, settings: dict[str, Any] | None = None,
+            counts: dict[str, int] | None = None) -> Trajectories:
+    """A simulated episode sampled at the camera's rate, observed as :func:`~lurebot_sim.trajectories.preprocess` observes a recording.
+
+    For a clean track (every sample present and inside the tank, no step long enough
+    for the swap and jump test to look at it) the steps of the preprocessing that
+    change anything are the still-fish test, the segment rules, the centroid window,
+    the resampling and the wall projection; they are applied here with the same
+    functions and ``settings`` (default: the preprocessing's defaults) without the
+    per-frame pass, which would leave such a track unchanged (it costs about a second
+    per simulated hour). A track that is not clean goes through
+    :func:`~lurebot_sim.trajectories.preprocess` itself, counted in ``counts``
+    (``observe_full_preprocess``). ``counts["observe_still_removed"]`` and
+    ``counts["observe_samples"]`` add up the agent-samples removed as still and seen.
+    """
+    from lurebot_sim.trajectories import preprocess as _full
+    from lurebot_sim.trajectories import resample
+    from lurebot_sim.trajectories.preprocess import PreprocessParams, _moving_average, _runs, _still
+
+    params = PreprocessParams.from_dict(settings) if settings is not None else PreprocessParams()
+    counts = counts if counts is not None else {}
+    fps = 1.0 / raw.dt
+    bl = params.body_length
+    pos = np.array(raw.positions, dtype=float)
+    T, N = pos.shape[:2]
+    clean = bool(np.isfinite(pos).all())
+    if clean:
+        r = np.hypot(pos[..., 0], pos[..., 1])
+        step = np.hypot(*(pos[1:] - pos[:-1]).transpose(2, 0, 1))
+        clean = bool((r <= params.tank_radius + params.wall_tolerance * bl).all()
+                     and (step <= params.swap_length * bl).all())
+    if not clean:
+        counts["observe_full_preprocess"] = counts.get("observe_full_preprocess", 0) + 1
+        bare = Trajectories(positions=pos, dt=raw.dt, agents=raw.agents, roles=dict(raw.roles), t0=raw.t0)
+        out, rep = _full(bare, params)
+        counts["observe_still_removed"] = counts.get("observe_still_removed", 0) + rep["counts"]["still_removed"]
+        counts["observe_samples"] = counts.get("observe_samples", 0) + T * N
+        return out
+    n_still = 0
+    if params.still_distance is not None:
+        still = _still(pos, int(round(params.still_window * fps)), params.still_distance * bl)
+        pos[still] = np.nan
+        n_still = int(still.sum())
+    valid = np.isfinite(pos).all(axis=2)
+    usable = valid.all(axis=1) if params.require_all else valid.any(axis=1)
+    if params.require_all:
+        pos[valid & ~usable[:, None]] = np.nan
+    min_frames = int(np.ceil(params.min_segment * fps - 1e-9))
+    for a, b in _runs(usable):
+        if b - a < min_frames:
+            pos[a:b] = np.nan
+    w = max(1, int(round(params.window * fps)))
+    avg = _moving_average(pos, w)
+    mid = Trajectories(positions=avg, dt=raw.dt, agents=raw.agents, roles=dict(raw.roles),
+                       t0=raw.t0 + (w - 1) / 2 * raw.dt)
+    out = resample(mid, params.dt) if avg.shape[0] else mid
+    p = out.positions.copy()
+    rr = np.hypot(p[..., 0], p[..., 1])
+    beyond = np.isfinite(rr) & (rr > params.tank_radius)
+    p[beyond] *= (params.tank_radius / rr[beyond])[:, None]
+    counts["observe_still_removed"] = counts.get("observe_still_removed", 0) + n_still
+    counts["observe_samples"] = counts.get("observe_samples", 0) + T * N
+    return Trajectories(positions=p, dt=out.dt, agents=raw.agents, roles=dict(raw.roles), t0=out.t0,
+                        metadata={"observation": {"fps": fps, "preprocess": dataclasses.asdict(params),
+                                                  "still_removed": n_still}})
+
+
 def simulate(params: BurstCoastParams, hours: float = SIM_HOURS, seed: int = 0,
-             episode_minutes: float = EPISODE_MINUTES) -> list[Trajectories]:
-    """``hours`` of virtual fish pairs at the analysis step, in episodes of ``episode_minutes`` after a burn-in."""
+             episode_minutes: float = EPISODE_MINUTES, observation: Observation | None = None,
+             counts: dict[str, int] | None = None) -> list[Trajectories]:
+    """``hours`` of virtual fish pairs in episodes of ``episode_minutes`` after a burn-in, observed as ``observation`` says.
+
+    Without an observation (or with ``Observation()``) the fish are sampled at the
+    analysis step; with a camera's frame rate they are sampled at it and go through
+    :func:`observe` (the recordings' preprocessing), so that both sides are seen alike.
+    """
     n = max(1, round(hours * 60.0 / episode_minutes))
-    return simulate_fish_episodes(n, duration=episode_minutes * 60.0, dt=ANALYSIS_DT, seed=seed,
-                                  params=params, burn_in=BURN_IN)
+    if observation is None or observation.fps is None:
+        return simulate_fish_episodes(n, duration=episode_minutes * 60.0, dt=ANALYSIS_DT, seed=seed,
+                                      params=params, burn_in=BURN_IN)
+    raw = simulate_fish_episodes(n, duration=episode_minutes * 60.0, dt=1.0 / observation.fps, seed=seed,
+                                 params=params, burn_in=BURN_IN)
+    return [observe(e, observation.preprocess, counts) for e in raw]
 
 
 # --------------------------------------------------------------------------- data
@@ -158,6 +311,7 @@ def _prepare(traj: Trajectories, fmt: str) -> tuple[list[Trajectories], dict[str
         return [traj], {"format": fmt, "preprocess": traj.metadata.get("preprocess", "none (an episode file)")}
     out, report = preprocess(traj)
     summary = {"name": report["name"], "version": report["version"], "params": report["params"],
+               "frame_rate": report["input"]["frame_rate"],
                "counts": report["counts"], "usable_fraction": report["output"]["usable_fraction"]}
     return [out], {"format": fmt, "assumptions": traj.metadata.get("assumptions"), "preprocess": summary}
 
@@ -209,7 +363,8 @@ def _storage(path: Path | None):
 def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[str] = DEFAULT_FIT, *,
         n_trials: int = 300, sim_hours: float = SIM_HOURS, seed: int = 0, base: BurstCoastParams | None = None,
         storage: str | Path | None = None, study_name: str = "fit",
-        progress: Callable[[int, int, float], None] | None = None, sampler_seed: int | None = None) -> FitResult:
+        progress: Callable[[int, int, float], None] | None = None, sampler_seed: int | None = None,
+        observation: Observation | None = None, sampler: str = "tpe") -> FitResult:
     """Fit ``names`` so that simulated pairs match ``target`` (episodes or pooled histograms) in mean H.
 
     Every trial simulates ``sim_hours`` of pairs from ``seed`` with ``base``
@@ -217,7 +372,11 @@ def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[
     first trial is ``base`` itself, so the fit never ends worse than its start
     on the fitting data. With ``storage`` (a file) the study is kept there and a
     later call with the same ``study_name`` and settings continues it up to
-    ``n_trials`` completed trials. ``sampler_seed`` (default ``seed``) seeds TPE alone.
+    ``n_trials`` completed trials. ``sampler_seed`` (default ``seed``) seeds the sampler alone.
+    ``observation`` is how the target was observed (:class:`Observation`; default: sampled
+    at the analysis step); the simulated pairs are observed the same way. ``sampler``:
+    ``"tpe"`` (Optuna's multivariate TPE) or ``"cmaes"`` (Optuna's CMA-ES, started at
+    ``base`` with a step of a sixth of each range; needs the ``cmaes`` package).
     """
     import optuna
 
@@ -226,6 +385,8 @@ def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[
         raise ValueError(f"n_trials must be >= 1; got {n_trials}")
     if not sim_hours > 0:
         raise ValueError(f"sim_hours must be positive; got {sim_hours}")
+    if sampler not in SAMPLERS:
+        raise ValueError(f"sampler must be one of {list(SAMPLERS)}; got {sampler!r}")
     base = base if base is not None else BurstCoastParams.calovi2018()
     target_h = target if isinstance(target, dict) else histograms(target)
     sampler_seed = seed if sampler_seed is None else sampler_seed
@@ -235,11 +396,27 @@ def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[
                                           for k in sorted(target_h))).hexdigest()[:16]
     settings = {"names": list(names), "sim_hours": sim_hours, "seed": seed, "sampler_seed": sampler_seed,
                 "target": fingerprint,
-                "base": dataclasses.asdict(base), "ranges": {n: list(FIT_RANGES[n]) for n in names}}
+                "base": dataclasses.asdict(base), "ranges": {n: list(FIT_RANGES[n]) for n in names},
+                "observation": observation.to_record() if observation is not None else None}
+    if sampler != "tpe":
+        settings["sampler"] = sampler
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    sampler = optuna.samplers.TPESampler(seed=sampler_seed, multivariate=True, n_startup_trials=max(10, 2 * len(names)))
+    start = {n: min(max(getattr(base, n), FIT_RANGES[n][0]), FIT_RANGES[n][1]) for n in names}
+    if sampler == "tpe":
+        opt_sampler = optuna.samplers.TPESampler(seed=sampler_seed, multivariate=True,
+                                                 n_startup_trials=max(10, 2 * len(names)))
+    else:
+        import warnings
+
+        # CMA-ES searches every range mapped onto [0, 1] (through the log where the range is log), with a
+        # step of 1/6 (Optuna's default), from the base values (``x0``, deprecated by Optuna 4.9 but kept
+        # until 6.0: without it the search would start at the middle of every range).
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            opt_sampler = optuna.samplers.CmaEsSampler(x0=start, seed=sampler_seed, n_startup_trials=0,
+                                                       warn_independent_sampling=False)
     study = optuna.create_study(study_name=study_name, storage=_storage(Path(storage) if storage else None),
-                                sampler=sampler, direction="minimize", load_if_exists=True)
+                                sampler=opt_sampler, direction="minimize", load_if_exists=True)
     if study.user_attrs.get("settings") not in (None, settings):
         raise ValueError(f"study {study_name!r} in {storage} was started with other settings "
                          f"({study.user_attrs['settings']}); remove it or choose another work folder")
@@ -251,7 +428,7 @@ def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[
     def objective(trial) -> float:
         values = {n: trial.suggest_float(n, FIT_RANGES[n][0], FIT_RANGES[n][1], log=FIT_RANGES[n][2]) for n in names}
         t = time.perf_counter()
-        h = distances(histograms(simulate(trial_params(values), sim_hours, seed)), target_h)
+        h = distances(histograms(simulate(trial_params(values), sim_hours, seed, observation=observation)), target_h)
         trial.set_user_attr("objective_seconds", time.perf_counter() - t)
         for k, v in h.items():
             trial.set_user_attr(k, v)
@@ -260,7 +437,6 @@ def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[
     complete_state = optuna.trial.TrialState.COMPLETE
     done = [t.value for t in study.trials if t.state == complete_state]
     if not study.trials:
-        start = {n: min(max(getattr(base, n), FIT_RANGES[n][0]), FIT_RANGES[n][1]) for n in names}
         study.enqueue_trial(start)
     t0 = time.perf_counter()
     seconds_before = float(study.user_attrs.get("seconds", 0.0))
@@ -296,7 +472,8 @@ def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[
 
 def scaling(target: dict[str, np.ndarray] | Sequence[Trajectories], counts: Sequence[int] = (2, 4, 8, 11), *,
             n_trials: int = 60, sim_hours: float = 1.0, seed: int = 0,
-            names: Sequence[str] = DEFAULT_FIT) -> list[dict[str, Any]]:
+            names: Sequence[str] = DEFAULT_FIT, observation: Observation | None = None,
+            sampler: str = "tpe") -> list[dict[str, Any]]:
     """How a fit's cost and result grow with the number of fields: the first ``k`` of ``names``, same budget.
 
     One row per ``k``: wall seconds, seconds per trial, the share spent simulating and
@@ -306,7 +483,8 @@ def scaling(target: dict[str, np.ndarray] | Sequence[Trajectories], counts: Sequ
     target_h = target if isinstance(target, dict) else histograms(target)
     rows = []
     for k in counts:
-        r = fit(target_h, list(names)[:k], n_trials=n_trials, sim_hours=sim_hours, seed=seed)
+        r = fit(target_h, list(names)[:k], n_trials=n_trials, sim_hours=sim_hours, seed=seed,
+                observation=observation, sampler=sampler)
         rows.append({"k": k, "fields": list(names)[:k], "seconds": r.seconds, "seconds_per_trial": r.seconds / r.n_trials,
                      "objective_share": r.objective_seconds / r.seconds if r.seconds else float("nan"),
                      "best": r.score, "best_at_quarter": r.history[max(0, n_trials // 4 - 1)],
@@ -346,12 +524,12 @@ def make_folds(names: Sequence[str], folds: int | None = None) -> list[list[str]
 
 
 def score_fold(experiments: Sequence[Experiment], test: Sequence[str], result: FitResult, *,
-               eval_hours: float, eval_seed: int) -> Fold:
+               eval_hours: float, eval_seed: int, observation: Observation | None = None) -> Fold:
     """H of the fitted fish, the published fish and the training experiments against the test experiments."""
     train_eps = [e for x in experiments if x.name not in test for e in x.episodes]
     test_h = histograms([e for x in experiments if x.name in test for e in x.episodes])
-    cal = histograms(simulate(result.params, eval_hours, eval_seed))
-    calovi = histograms(simulate(BurstCoastParams.calovi2018(), eval_hours, eval_seed))
+    cal = histograms(simulate(result.params, eval_hours, eval_seed, observation=observation))
+    calovi = histograms(simulate(BurstCoastParams.calovi2018(), eval_hours, eval_seed, observation=observation))
     return Fold(train=[x.name for x in experiments if x.name not in test], test=list(test), fit=result,
                 h_calibrated=distances(cal, test_h), h_calovi=distances(calovi, test_h),
                 h_real=distances(histograms(train_eps), test_h))

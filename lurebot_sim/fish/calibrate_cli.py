@@ -41,6 +41,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="cross-validation folds over experiments (default: one per experiment, leave-one-out)")
     parser.add_argument("--no-cv", action="store_true", help="fit on all experiments only")
     parser.add_argument("--seed", type=int, default=0, help="seeds the sampler and the simulations")
+    parser.add_argument("--sampler", choices=cal.SAMPLERS, default="tpe",
+                        help="Optuna sampler: tpe (multivariate TPE) or cmaes (CMA-ES from the published values; "
+                             "needs the cmaes package)")
     parser.add_argument("--jobs", type=int, default=1, help="fits run in parallel processes")
     parser.add_argument("--work", default=None, help="folder of the studies (default: OUT with suffix .study)")
     parser.add_argument("--fresh", action="store_true", help="discard the studies of an earlier run in the work folder")
@@ -115,7 +118,8 @@ def _is_table_array(v) -> bool:
 
 
 def _fit_job(label: str, target: dict, names: list[str], trials: int, sim_hours: float, seed: int,
-             storage: str, sampler_seed: int) -> cal.FitResult:
+             storage: str, sampler_seed: int, observation: cal.Observation | None = None,
+             sampler: str = "tpe") -> cal.FitResult:
     every = max(1, trials // 10)
     t0 = time.perf_counter()
 
@@ -124,10 +128,11 @@ def _fit_job(label: str, target: dict, names: list[str], trials: int, sim_hours:
             print(f"  [{label}] trial {i}/{n}, best mean H {best:.4f} ({time.perf_counter() - t0:.0f} s)", flush=True)
 
     return cal.fit(target, names, n_trials=trials, sim_hours=sim_hours, seed=seed, storage=storage,
-                   study_name=label, progress=progress, sampler_seed=sampler_seed)
+                   study_name=label, progress=progress, sampler_seed=sampler_seed, observation=observation,
+                   sampler=sampler)
 
 
-def figure(experiments, params, hours: float, seed: int, path: Path) -> Path:
+def figure(experiments, params, hours: float, seed: int, path: Path, observation: cal.Observation | None = None) -> Path:
     """PDFs of the six observables: recorded pairs, the calibrated fish, the published fish."""
     import matplotlib
 
@@ -137,9 +142,10 @@ def figure(experiments, params, hours: float, seed: int, path: Path) -> Path:
 
     sets = {"recorded pairs": ObservableSet.from_trajectories([e for x in experiments for e in x.episodes],
                                                               "recorded pairs", keep_values=True),
-            "calibrated fish": ObservableSet.from_trajectories(cal.simulate(params, hours, seed), "calibrated fish"),
+            "calibrated fish": ObservableSet.from_trajectories(cal.simulate(params, hours, seed, observation=observation),
+                                                               "calibrated fish"),
             "Calovi et al. 2018": ObservableSet.from_trajectories(
-                cal.simulate(BurstCoastParams.calovi2018(), hours, seed), "Calovi et al. 2018")}
+                cal.simulate(BurstCoastParams.calovi2018(), hours, seed, observation=observation), "Calovi et al. 2018")}
     fig = plot_pdfs(sets)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -185,6 +191,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"cross-validation needs at least 2 experiments; got {len(experiments)} (use --no-cv)", file=sys.stderr)
         return 2
     by_name = {x.name: x for x in experiments}
+    try:
+        observation = cal.Observation.of_experiments(experiments)
+    except ValueError as exc:
+        print(f"calibrate-fish: {exc}", file=sys.stderr)
+        return 2
+    print(f"simulated pairs observed as the recordings: {observation.describe()}", flush=True)
     all_target = cal.histograms([e for x in experiments for e in x.episodes])
     if args.scaling:
         bad = [k for k in args.scaling if not 1 <= k <= len(names)]
@@ -194,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"scaling: {args.trials} trials per fit, {args.sim_hours:g} h simulated per trial")
         print(f"  {'K':>3} {'wall s':>8} {'s/trial':>8} {'sim share':>9} {'best H':>7} {'at 1/4':>7} {'at 1/2':>7}")
         for row in cal.scaling(all_target, args.scaling, n_trials=args.trials, sim_hours=args.sim_hours,
-                               seed=args.seed, names=names):
+                               seed=args.seed, names=names, observation=observation, sampler=args.sampler):
             print(f"  {row['k']:>3} {row['seconds']:8.1f} {row['seconds_per_trial']:8.2f} {row['objective_share']:9.2f} "
                   f"{row['best']:7.4f} {row['best_at_quarter']:7.4f} {row['best_at_half']:7.4f}", flush=True)
         return 0
@@ -219,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
         # Every fit simulates from the same seed (common random numbers); each has its own sampler seed, so
         # the spread across folds also shows how far the optimiser itself lands from one run to another.
         tasks = {label: (label, target, names, args.trials, args.sim_hours, args.seed, str(work / f"{label}.journal"),
-                         args.seed + i) for i, (label, (target, _)) in enumerate(jobs.items())}
+                         args.seed + i, observation, args.sampler) for i, (label, (target, _)) in enumerate(jobs.items())}
         if args.jobs == 1:
             results = {label: _fit_job(*task) for label, task in tasks.items()}
         else:
@@ -232,12 +244,17 @@ def run(args: argparse.Namespace) -> int:
         return 130
 
     eval_seed = args.seed + 1_000_003  # never a trial's seed
-    folds = [cal.score_fold(experiments, test, results[label], eval_hours=args.eval_hours, eval_seed=eval_seed)
+    folds = [cal.score_fold(experiments, test, results[label], eval_hours=args.eval_hours, eval_seed=eval_seed,
+                            observation=observation)
              for label, (_, test) in jobs.items() if label != "all"]
     final = results["all"]
-    sim_final = cal.histograms(cal.simulate(final.params, args.eval_hours, eval_seed))
-    sim_calovi = cal.histograms(cal.simulate(BurstCoastParams.calovi2018(), args.eval_hours, eval_seed))
-    size_floor = cal.distances(sim_final, cal.histograms(cal.simulate(final.params, args.eval_hours, eval_seed + 1)))
+    obs_counts: dict[str, int] = {}
+    sim_final = cal.histograms(cal.simulate(final.params, args.eval_hours, eval_seed, observation=observation,
+                                            counts=obs_counts))
+    sim_calovi = cal.histograms(cal.simulate(BurstCoastParams.calovi2018(), args.eval_hours, eval_seed,
+                                             observation=observation))
+    size_floor = cal.distances(sim_final, cal.histograms(cal.simulate(final.params, args.eval_hours, eval_seed + 1,
+                                                                      observation=observation)))
     wall = time.perf_counter() - t0
 
     command = "lurebot-sim calibrate-fish " + " ".join(shlex.quote(a) for a in sys.argv[2:]) \
@@ -257,7 +274,9 @@ def run(args: argparse.Namespace) -> int:
         "fitted": names,
         "base": "calovi2018",
         "ranges": {n: list(cal.FIT_RANGES[n]) for n in names},
-        "sampler": "optuna TPE (multivariate), first trial at the published values",
+        "sampler": ("optuna TPE (multivariate)" if args.sampler == "tpe" else "optuna CMA-ES")
+                   + ", first trial at the published values",
+        "observation": {**observation.to_record(), "counts_eval": obs_counts},
         "trials": args.trials,
         "sim_hours_per_trial": args.sim_hours,
         "eval_hours": args.eval_hours,
@@ -303,7 +322,7 @@ def run(args: argparse.Namespace) -> int:
             h = cv[key]
             print(f"  {label:<12} {h['mean']:6.3f} " + " ".join(f"{h[k]:7.3f}" for k in h if k != "mean"))
     if args.figure:
-        figure(experiments, final.params, args.eval_hours, eval_seed, Path(args.figure))
+        figure(experiments, final.params, args.eval_hours, eval_seed, Path(args.figure), observation)
         print(f"figure: {args.figure}")
     print(f"\nwrote {out} ({wall:.0f} s)")
     return 0
