@@ -19,6 +19,7 @@ experiment (``[condition] lockstep``), as it is for the single path.
 
 from __future__ import annotations
 
+import collections
 import gc
 import json
 import math
@@ -31,6 +32,7 @@ from lurebot_sim.agents import AgentState
 from lurebot_sim.batch.fish import BatchFish
 from lurebot_sim.batch.physics import BatchPhysics
 from lurebot_sim.controllers.batch import BatchBehaviour, BatchFirmware, BatchPID
+from lurebot_sim.controllers.link import BatchLink
 
 #: Per-sample extras this loop records (``run_closed_loop``'s EXTRA_SHAPES must hold exactly these).
 RECORDED = ("goal", "desired_speed", "lure_goal_error", "lure_robot_offset", "lure_robot_distance", "coupled",
@@ -126,6 +128,12 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
         raise ValueError(f"the episodes of a batch share the control period and physics rate; got periods "
                          f"{sorted(set(periods))} s and {sorted(set(substeps))} substeps")
     fw = BatchFirmware(firmware)
+    links = [single.link_of(e) for e in exps]  # [link]: command delay and pose latency, as the single path
+    delays = np.array([lk.command_delay for lk in links])
+    if delays.any():
+        fw = BatchLink(fw, delays)
+    latency = np.array([lk.pose_latency for lk in links])
+    seen = collections.deque(maxlen=int(latency.max()) + 1)
     fw.reset(physics.time.copy())
     pid = BatchPID([p.pid.config for p in policies])
     if any(c.period != period for c in pid.configs):
@@ -151,6 +159,8 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
                      "always_current_pos": exps[j]["dli"]["always_current_pos"],
                      "var_coef": exps[j]["dli"]["var_coef"], "physics_overrides": dict(exps[j]["physics"]),
                      "tracked": False, "capture_radius_m": capture[j]})
+        if not links[j].is_identity:
+            meta["link"] = links[j].to_table()
         metas.append(meta)
         if paths[j] is not None:
             writers[j] = EpisodeWriter(paths[j], single.AGENTS, dt, single.ROLES, meta, yaw=True, extra=shapes)
@@ -183,10 +193,12 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
             t_step = step * period
             lure, robot, fishp = physics.lure_pose(), physics.robot_pose(), physics.fish_pose()
             # -- the policy (DLIPolicy.__call__): behaviour, then the PID --------------------------
-            b = behaviour.update(step * period, lure[:, :2], fishp[:, :2], active)
+            s_lure, s_robot, s_fish = (lure, robot, fishp) if not latency.any() else \
+                _latent(seen, latency, lure, robot, fishp)  # [link] pose_latency: what the controller sees
+            b = behaviour.update(step * period, s_lure[:, :2], s_fish[:, :2], active)
             if behaviour.has_goal.any():
                 pid.set_goal(behaviour.has_goal & active, behaviour.goal, behaviour.speed)
-            out = pid.step(robot)
+            out = pid.step(s_robot)
             left, right = out["left"], out["right"]
             if step % NOTE_EVERY == 0:
                 for j in np.flatnonzero(active).tolist():
@@ -335,6 +347,14 @@ class _BatchRecorder:
             for j in np.flatnonzero(active).tolist():
                 sink(j, self.pos[:k, j], self.yaw[:k, j], {name: v[:k, j] for name, v in self.extra.items()})
             self._alloc()
+
+
+def _latent(seen, latency: np.ndarray, *poses):
+    """The poses each episode's controller acts on: ``latency[j]`` control steps old (the first before there are)."""
+    seen.append(tuple(p.copy() for p in poses))
+    rows = np.arange(latency.size)
+    at = np.maximum(len(seen) - 1 - latency, 0)
+    return tuple(np.stack([s[i] for s in seen])[at, rows] for i in range(len(poses)))
 
 
 def _lure_state(lure: np.ndarray, v: np.ndarray) -> AgentState:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from lurebot_sim.controllers.dli_behaviour import BehaviourConfig
+from lurebot_sim.controllers.link import Link, LinkConfig, PoseDelay
 from lurebot_sim.controllers.pid import PIDConfig
 from lurebot_sim.controllers.policy import DLIPolicy
 from lurebot_sim.fish import BurstCoastParams, VirtualFish
@@ -138,6 +139,12 @@ def _warning_names(physics) -> list[str]:
             if physics.data.warning[i].number > 0]
 
 
+def link_of(exp) -> LinkConfig:
+    """The ``[link]`` table of ``exp`` (command delay, pose latency); the identity when the file has none."""
+    tables = getattr(exp, "tables", exp)
+    return LinkConfig.from_table(tables.get("link") or {})
+
+
 def make_env(exp, seed: int, fish=None, tracked: bool = False):
     """The twin of ``exp`` (``[physics]`` overrides, a virtual fish of ``[fish]``), wrapped in perception if ``tracked``."""
     fish = fish if fish is not None else VirtualFish(params=BurstCoastParams.from_table(exp["fish"]))
@@ -169,12 +176,18 @@ def run_closed_loop(exp, index: int, seed: int, path: str | Path | None = None, 
     every = cond["record_every"]
     dt = every * period
     policy = make_policy(exp, seed, period, physics.wheel_base(), network=network, shared=shared)
+    link = link_of(exp)
+    if link.command_delay > 0:
+        task.firmware = Link(task.firmware, link.command_delay)  # the task and the physics talk to it
+    latency = PoseDelay(link.pose_latency) if link.pose_latency else None
     meta = dict(metadata or {})
     meta.update({"dt": dt, "control_rate_hz": 1.0 / period, "record_every": every,
                  "policy": policy.describe(),
                  "always_current_pos": exp["dli"]["always_current_pos"], "var_coef": exp["dli"]["var_coef"],
                  "physics_overrides": dict(exp["physics"]), "tracked": tracked,
                  "capture_radius_m": float(physics.capture_radius())})
+    if not link.is_identity:
+        meta["link"] = link.to_table()
     chunk = max(1, int(round(cond["chunk"] / dt)))
     shapes = {**EXTRA_SHAPES, **(TRACKED_SHAPES if tracked else {})}
 
@@ -197,7 +210,7 @@ def run_closed_loop(exp, index: int, seed: int, path: str | Path | None = None, 
         for step in range(n_steps):
             if STOP.is_set():
                 raise KeyboardInterrupt("episode stopped (the command was interrupted)")
-            action = policy(ts)
+            action = policy(ts if latency is None else _delayed(latency, ts))
             if progress_file is not None and step % NOTE_EVERY == 0:
                 _note(progress_file, step * period)
             if step % every == 0:
@@ -253,6 +266,13 @@ def run_closed_loop(exp, index: int, seed: int, path: str | Path | None = None, 
     yaw = np.concatenate([y for _, y, _ in pieces]) if pieces else np.zeros((0, 3))
     extra = {k: np.concatenate([e[k] for _, _, e in pieces]) for k in shapes} if pieces else {}
     return Trajectories(positions=pos, dt=dt, agents=AGENTS, yaw=yaw, roles=dict(ROLES), extra=extra, metadata=meta)
+
+
+def _delayed(latency: PoseDelay, ts):
+    """The time step with the observation of ``latency.k`` control steps ago (the first one before there are k)."""
+    if ts.first():
+        latency.reset()
+    return ts._replace(observation=latency.push(ts.observation))
 
 
 def _check_state(physics, limit, t):

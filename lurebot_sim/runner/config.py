@@ -29,6 +29,7 @@ from typing import Any, Callable
 
 from lurebot_sim.controllers.dli_behaviour import TABLE_BOUNDS as BEHAVIOUR_KEYS
 from lurebot_sim.controllers.dli_behaviour import BehaviourConfig
+from lurebot_sim.controllers.link import LinkConfig
 from lurebot_sim.controllers.pid import PIDConfig
 from lurebot_sim.fish import BurstCoastParams
 from lurebot_sim.runner.conditions import CONDITIONS
@@ -173,15 +174,22 @@ SCHEMA: dict[str, dict[str, Field] | None] = {
     "physics": None,
     "pid": None,
     "fish": None,
+    "link": None,
+    "twin": {"preset": Field(str, REQUIRED, None, "a named twin preset (lurebot_sim/physics/presets)")},
 }
 
 #: Which tables each kind may hold (others are an error, so a sweep table in an
 #: episodes file is not silently ignored).
 ALLOWED_TABLES = {
-    "episodes": {"experiment", "condition", "execution", "dli", "perception", "physics", "pid", "fish"},
-    "sweep": {"experiment", "condition", "execution", "dli", "perception", "physics", "pid", "fish", "sweep"},
-    "gap": {"experiment", "gap", "execution", "dli", "perception", "physics", "pid", "fish"},
+    "episodes": {"experiment", "condition", "execution", "dli", "perception", "physics", "pid", "fish", "link", "twin"},
+    "sweep": {"experiment", "condition", "execution", "dli", "perception", "physics", "pid", "fish", "sweep", "link",
+              "twin"},
+    "gap": {"experiment", "gap", "execution", "dli", "perception", "physics", "pid", "fish", "link", "twin"},
 }
+
+#: Tables that exist in a validated experiment only when its file has them (so that files without them keep
+#: their settings, manifests and fingerprints): ``[link]`` (the closed loop's delays) and ``[twin]`` (a preset).
+OPTIONAL_TABLES = ("link", "twin")
 
 
 # --------------------------------------------------------------------------- the typed result
@@ -287,8 +295,13 @@ def validate(raw: dict[str, Any], source: str = "<dict>", default_name: str = "e
                               f"it may hold {sorted(allowed)}")
     tables: dict[str, dict[str, Any]] = {"experiment": exp}
     params, quick = None, {}
+    raw_in = raw
+    if "twin" in raw:
+        raw = _with_preset(raw, where)
     for table in sorted(allowed - {"experiment"}):
         schema = SCHEMA[table]
+        if table in OPTIONAL_TABLES and not raw.get(table):
+            continue
         value = raw.get(table, {})
         if schema is None:
             tables[table] = _check_free_table(value, table, where)
@@ -308,7 +321,7 @@ def validate(raw: dict[str, Any], source: str = "<dict>", default_name: str = "e
         raise ConfigError(f"{source}: missing table [condition] (with name = one of {list(CONDITIONS)})")
     exp["name"] = exp["name"] or default_name
     result = Experiment(kind=kind, name=exp["name"], seed=exp["seed"], tables=tables,
-                        source=source, raw=raw)
+                        source=source, raw=raw_in)
     if kind == "sweep":
         if tables["condition"]["name"] not in CONDITIONS.twin():
             raise ConfigError(f"{where('condition', 'name')}: a sweep runs the twin, so the condition must be one of "
@@ -320,6 +333,26 @@ def validate(raw: dict[str, Any], source: str = "<dict>", default_name: str = "e
         result.gap_quick = _check_table(quick, _GAP_QUICK, "gap.quick", where, fill_defaults=False)
     check_room_tables(result)
     return result
+
+
+def _with_preset(raw, where):
+    """``raw`` with the ``[twin] preset``'s ``[physics]`` and ``[link]`` values under the file's own (the file wins)."""
+    twin = _check_table(raw["twin"], SCHEMA["twin"], "twin", where)
+    from lurebot_sim.physics.twin_presets import PresetError, load_preset
+
+    try:
+        preset = load_preset(twin["preset"])
+    except PresetError as exc:
+        raise ConfigError(f"{where('twin', 'preset')}: {exc}") from None
+    out = dict(raw)
+    for table in ("physics", "link"):
+        own = raw.get(table, {})
+        if not isinstance(own, dict):
+            raise ConfigError(f"{where(table)}: must be a table; got {type(own).__name__} {own!r}")
+        merged = {**preset[table], **own}
+        if merged:
+            out[table] = merged
+    return out
 
 
 def _check_dli(value, where):
@@ -457,6 +490,7 @@ ROOM_TABLES: dict[str, Callable[[dict], Any]] = {
     "pid": PIDConfig.from_table,
     "dli": lambda t: BehaviourConfig.from_table({k: v for k, v in t.items() if k in BEHAVIOUR_KEYS}),
     "fish": BurstCoastParams.from_table,
+    "link": lambda t: LinkConfig.from_table(t),
 }
 
 
