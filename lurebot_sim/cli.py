@@ -23,6 +23,9 @@ VERBS: dict[str, tuple[str, str]] = {
     "track": ("lurebot_sim.perception.track_cli", "track a video file, or render and track an episode and score it"),
     "loop": ("lurebot_sim.loop.loop_cli", "linearised PID+robot loop: step response and margins vs the twin"),
     "bench": ("lurebot_sim.bench", "benchmarks measured side by side on this machine"),
+    "calibrate-twin": ("lurebot_sim.physics.calibrate_twin",
+                       "fit the twin's unknowns (magnets, lure, robot, link delay, loop latency) so that its DLI-BP "
+                       "reproduces the real rig's published shifts (or recorded pose logs); writes a twin preset"),
 }
 
 

@@ -1,0 +1,117 @@
+"""Twin calibration: the objective's zero is the Paper, the unknowns' ranges are admissible, presets load by name."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lurebot_sim.physics import calibrate_twin as ct
+from lurebot_sim.physics.twin_presets import PresetError, load_preset, preset_names
+from lurebot_sim.runner.config import ConfigError, load_experiment, validate
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_the_papers_own_numbers_score_zero_and_each_tolerance_scores_one():
+    target = ct.paper_target()
+    assert target.ratios["d"] == pytest.approx(9.96 / 7.43) and target.ratios["V"] == pytest.approx(0.7776, abs=1e-4)
+    assert ct.objective(target.ratios, target.h, target) == 0.0
+    # A ratio exactly 10 % off, or an H exactly 0.05 off, is one unit: the edge of "within tolerance".
+    for key in ct.RATIO_KEYS:
+        r = dict(target.ratios, **{key: target.ratios[key] * 1.10})
+        assert ct.objective(r, target.h, target) == pytest.approx(1.0)
+    for key in ct.H_KEYS:
+        h = dict(target.h, **{key: target.h[key] - 0.05})
+        assert ct.objective(target.ratios, h, target) == pytest.approx(1.0)
+    assert ct.objective(dict(target.ratios, d=2.10), target.h, target) > 10  # the d ratio measured before
+
+
+def test_scoring_histograms_against_themselves():
+    """The twin's statistics scored against themselves: ratios 1 and H 0 (the logs target's zero)."""
+    rng = np.random.default_rng(0)
+    hist = {k: rng.integers(1, 50, 30).astype(float) for k in ct.H_KEYS}
+    means = {k: float(rng.uniform(0.1, 2)) for k in ct.H_KEYS}
+    st = ct.Stats(hist, means, 4, 1200.0)
+    target = ct.Target("logs", {k: 1.0 for k in ct.RATIO_KEYS}, {k: 0.0 for k in ct.H_KEYS}, hist=hist, means=means)
+    s = ct.score(st, st, target)
+    assert s["objective"] == pytest.approx(0.0, abs=1e-10) and all(s["within"].values())
+
+
+def test_the_calibrations_dli_tables_are_the_shipped_experiments():
+    bp = load_experiment(REPO / "experiments" / "dli_bp.toml")
+    sp = load_experiment(REPO / "experiments" / "dli_sp.toml")
+    mine = ct.base_experiment(60.0, 2, 1)
+    for key, value in ct.DLI_BP["dli"].items():
+        assert bp["dli"][key] == value == mine["dli"][key], key
+    assert bp["pid"] == mine["pid"] == ct.DLI_BP["pid"]
+    assert bp["physics"] == mine["physics"] == {}
+    for key, value in ct.DLI_SP.items():
+        assert sp["dli"][key] == value, key
+
+
+def test_every_unknown_range_is_admissible_and_holds_the_current_twin():
+    from lurebot_sim.controllers.firmware import TABLE_BOUNDS as FIRMWARE
+    from lurebot_sim.controllers.link import TABLE_BOUNDS as LINK
+    from lurebot_sim.physics import PARAMETERS
+
+    defaults = ct.unknown_defaults()
+    for u in ct.UNKNOWNS:
+        assert u.lo < u.hi and u.reason
+        assert u.lo <= defaults[u.name] <= u.hi, u.name
+        bounds = {"physics": {**PARAMETERS, **FIRMWARE}, "link": LINK}[u.table]
+        assert u.name in bounds, u.name
+    # Every corner value passes the experiment file's own checks.
+    for pick in (lambda u: u.lo, lambda u: u.hi):
+        vals = {u.name: (int(pick(u)) if u.integer else pick(u)) for u in ct.UNKNOWNS}
+        ct.base_experiment(10.0, 2, 1).with_overrides(ct.overrides(vals))
+
+
+def test_the_stiffest_magnet_of_the_ranges_is_accepted_by_the_physics():
+    import lurebot_sim
+
+    by = {u.name: u for u in ct.UNKNOWNS}
+    env = lurebot_sim.load(seed=0, magnet_moment_robot=by["magnet_moment_robot"].hi, magnet_gap=by["magnet_gap"].lo,
+                           time_limit=1.0)
+    env.reset()
+    for _ in range(5):
+        env.step([0.1, 0.1])
+    assert np.isfinite(env.physics.lure_pose()).all()
+
+
+def test_presets_load_by_name_and_bad_ones_are_named(tmp_path):
+    names = preset_names()
+    for name in names:
+        p = load_preset(name)
+        assert set(p["physics"]) | set(p["link"]), name
+        exp = validate({"experiment": {"kind": "episodes"}, "condition": {"name": "dli_bp"},
+                        "twin": {"preset": name}, "physics": {"robot_mass": 0.07}})
+        assert exp["physics"]["robot_mass"] == 0.07  # the file's own value wins
+        for k, v in p["physics"].items():
+            if k != "robot_mass":
+                assert exp["physics"][k] == v
+        assert exp.tables.get("link", {}) == p["link"]
+    with pytest.raises(ConfigError, match=r"\[twin\] preset: unknown twin preset 'nope'"):
+        validate({"experiment": {"kind": "episodes"}, "condition": {"name": "dli_bp"}, "twin": {"preset": "nope"}})
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[physics]\nmagnet_gap = -1.0\n")
+    with pytest.raises(PresetError, match=r"bad.toml: \[physics\] magnet_gap"):
+        load_preset(str(bad))
+    bad.write_text("[link]\npose_latency = 0.5\n")
+    with pytest.raises(PresetError, match=r"\[link\] pose_latency"):
+        load_preset(str(bad))
+    bad.write_text("[extra]\nx = 1\n")
+    with pytest.raises(PresetError, match="unknown table"):
+        load_preset(str(bad))
+
+
+def test_the_command_refuses_bad_arguments(capsys):
+    from lurebot_sim.cli import main
+
+    assert main(["calibrate-twin", "--episodes", "1"]) == 2
+    assert "--episodes must be >= 2" in capsys.readouterr().err
+    assert main(["calibrate-twin", "--holdout-seed", "101", "--fit-seed", "101"]) == 2
+    assert "--holdout-seed must differ" in capsys.readouterr().err
+    assert main(["calibrate-twin", "--duration", "-3"]) == 2
+    assert "--duration must be a positive" in capsys.readouterr().err
