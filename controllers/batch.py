@@ -337,6 +337,21 @@ class BatchBehaviour:
         self.rescue_distance = _col(configs, "rescue_distance")
         self.rescue_after = np.array([c.rescue_after for c in configs])
         self.measured = np.array([c.rescue_history == "measured" for c in configs])
+        models = {id(p.model): p.model for p in self.predictors}
+        units = {(float(p.dt), float(p.radius)) for p in self.predictors}
+        if len(models) != 1 or len(units) != 1:
+            raise ValueError(f"the robots of a batch share one DLI network (and its dt and radius); got "
+                             f"{len(models)} networks, (dt, radius) {sorted(units)}")
+        self._net = GroupedNet(next(iter(models.values())))
+        self.dt_pred, self.radius = units.pop()
+        self.var = np.array([float(v) for v in self.var_coef])
+        if not ((self.var >= 0.0) & (self.var <= 1.0)).all():
+            raise ValueError(f"var_coef must be in [0, 1]; got {self.var_coef}")
+        self.max_tries = np.array([int(p.max_tries) for p in self.predictors])
+        self.max_step = np.array([float(p.max_step) for p in self.predictors])
+        if (self.max_tries < 1).any() or not (self.max_step > 0).all():
+            raise ValueError(f"max_tries must be >= 1 and max_step > 0; got {self.max_tries.tolist()}, "
+                             f"{self.max_step.tolist()}")
         self.count_keys = _COUNT_KEYS
         self.counts = {k: np.zeros(n, np.int64) for k in _COUNT_KEYS}
         #: Network calls made and their batch sizes (one entry per call).
@@ -432,50 +447,233 @@ class BatchBehaviour:
         rows: dict[int, list[int]] = {}
         for i in np.flatnonzero(ready).tolist():
             rows.setdefault(self.groups[i], []).append(i)
-        for members in rows.values():
-            xs = []
-            for i in members:
-                p = self.predictors[i]
-                xs.append(window_features(self.fed[i][None], self.neighbour[i][None], p.dt, p.radius))
-            network = self.predictors[members[0]].model
-            mu, sigma = network.predict(np.concatenate(xs))
-            self.calls.append(len(members))
-            for j, i in enumerate(members):
-                goal, speed, rejected, fallback = _finish(self.predictors[i], self.fed[i][None],
-                                                          mu[j:j + 1], sigma[j:j + 1], self.var_coef[i],
-                                                          self.rngs[i])
-                c["dli_calls"][i] += 1
-                c["dli_rejected_draws"][i] += rejected
-                c["dli_fallback_mean"][i] += fallback == 1
-                c["dli_fallback_clip"][i] += fallback == 2
-                out["rejected"][i], out["fallback"][i] = rejected, fallback
-                if not (np.all(np.isfinite(goal)) and math.hypot(*goal) < self.goal_limit[i]):
-                    c["dli_goal_outside_tank"][i] += 1
-                    continue
-                c["dli_goals_sent"][i] += 1
-                self.goal[i], self.speed[i], self.has_goal[i] = goal, speed, True
-                out["sent"][i] = True
+        if not rows:
+            return
+        members = [np.array(m) for m in rows.values()]
+        order = np.concatenate(members)
+        p0 = self.predictors[int(order[0])]
+        x = window_features(self.fed[order], self.neighbour[order], p0.dt, p0.radius)
+        sizes = [m.size for m in members]
+        mu, sigma = self._net.predict_groups(x, sizes)
+        self.calls.extend(sizes)
+        goal, speed, rejected, fallback = self._draw(order, mu, sigma)
+        c["dli_calls"][order] += 1
+        c["dli_rejected_draws"][order] += rejected
+        c["dli_fallback_mean"][order] += fallback == 1
+        c["dli_fallback_clip"][order] += fallback == 2
+        out["rejected"][order], out["fallback"][order] = rejected, fallback
+        inside = np.isfinite(goal).all(1)
+        inside[inside] = _hypot(goal[inside, 0], goal[inside, 1]) < self.goal_limit[order[inside]]
+        c["dli_goal_outside_tank"][order[~inside]] += 1
+        sent = order[inside]
+        c["dli_goals_sent"][sent] += 1
+        self.goal[sent], self.speed[sent], self.has_goal[sent] = goal[inside], speed[inside], True
+        out["sent"][sent] = True
 
+    def _draw(self, rows: np.ndarray, mu: np.ndarray, sigma: np.ndarray):
+        """``DLIPredictor.predict`` after its network call for the robots ``rows`` (each its own generator).
+
+        ``sample_step`` of :mod:`lurebot_sim.dli.rollout` for one robot at a time,
+        done for all at once: every try round draws, for each robot still
+        trying, its two normals from its own generator (the single path's draws in
+        its order), and the rest is element-wise. Returns goal (k, 2), speed,
+        rejected, fallback (k,), and adds each robot's counts to its predictor's.
+        """
+        from lurebot_sim.dli.rollout import FALLBACK_CLIP, FALLBACK_MEAN, FALLBACK_NONE, _valid
+
+        focal = self.fed[rows]
+        radius, dt = self.radius, self.dt_pred
+        p = focal[:, -1] / radius
+        v = (focal[:, -1] - focal[:, -2]) / (radius * dt)
+        r = np.hypot(p[:, 0], p[:, 1])
+        p = np.where((r > 1.0)[:, None], p / np.maximum(r, 1e-300)[:, None], p)
+        k = rows.size
+        var = self.var[rows]
+        max_step = self.max_step[rows]
+        tries = np.where(var > 0.0, self.max_tries[rows], 0)
+        v_new = np.empty_like(v)
+        rejected = np.zeros(k, dtype=np.int64)
+        fallback = np.zeros(k, dtype=np.int8)
+        accepted = np.zeros(k, bool)
+        todo = np.flatnonzero(tries > 0)
+        rngs = self.rngs
+        for t in range(int(tries.max(initial=0))):
+            todo = todo[tries[todo] > t]
+            if todo.size == 0:
+                break
+            z = np.concatenate([rngs[i].standard_normal((1, 2)) for i in rows[todo].tolist()])
+            g = mu[todo] + var[todo, None] * sigma[todo] * z
+            cand = v[todo] + g
+            ok = _valid(p[todo] + cand * dt, cand * dt, max_step[todo])
+            v_new[todo[ok]] = cand[ok]
+            accepted[todo[ok]] = True
+            rejected[todo[~ok]] += 1
+            todo = todo[~ok]
+        todo = np.flatnonzero(~accepted)  # no draw accepted (or none made): the mean, else the clipped mean
+        if todo.size:
+            cand = v[todo] + mu[todo]
+            ok = _valid(p[todo] + cand * dt, cand * dt, max_step[todo])
+            v_new[todo[ok]] = cand[ok]
+            fallback[todo[ok]] = np.where(var[todo[ok]] > 0.0, FALLBACK_MEAN, FALLBACK_NONE)
+            bad = todo[~ok]
+            if bad.size:
+                step = (v[bad] + mu[bad]) * dt
+                n = np.hypot(step[:, 0], step[:, 1])
+                step *= np.minimum(1.0, max_step[bad] / np.maximum(n, 1e-300))[:, None]
+                q = p[bad] + step
+                r = np.hypot(q[:, 0], q[:, 1])
+                q *= np.minimum(1.0, 1.0 / np.maximum(r, 1e-300))[:, None]
+                v_new[bad] = (q - p[bad]) / dt
+                fallback[bad] = FALLBACK_CLIP
+                rejected[bad] += var[bad] == 0.0
+        p_new = p + v_new * dt
+        r = np.hypot(p_new[:, 0], p_new[:, 1])
+        over = r > 1.0
+        if over.any():
+            p_new[over] /= r[over, None]
+            v_new[over] = (p_new[over] - p[over]) / dt
+        for j, i in enumerate(rows.tolist()):
+            pc = self.predictors[i].counts
+            rj = int(rejected[j])
+            pc["dli_agent_steps"] += 1
+            pc["dli_rejected_draws"] += rj
+            pc["dli_steps_with_rejection"] += rj > 0
+            pc["dli_fallback_mean"] += int(fallback[j] == FALLBACK_MEAN)
+            pc["dli_fallback_clip"] += int(fallback[j] == FALLBACK_CLIP)
+        goal = p_new * radius
+        vel = (goal - focal[:, -1]) / dt
+        return goal, np.hypot(vel[:, 0], vel[:, 1]), rejected, fallback
 
 def _push(window: np.ndarray, value: np.ndarray) -> None:
     window[:, :-1] = window[:, 1:]
     window[:, -1] = value
 
 
-def _finish(predictor, focal, mu, sigma, var_coef, rng):
-    """``DLIPredictor.predict`` after its network call, for one robot: (goal (2,), speed, rejected, fallback)."""
-    from lurebot_sim.dli.rollout import _counts, sample_step
 
-    radius, dt = predictor.radius, predictor.dt
-    p = focal[:, -1] / radius
-    v = (focal[:, -1] - focal[:, -2]) / (radius * dt)
-    r = np.hypot(p[:, 0], p[:, 1])
-    p = np.where((r > 1.0)[:, None], p / np.maximum(r, 1e-300)[:, None], p)
-    st = sample_step(p, v, mu, sigma, dt, var_coef, rng, predictor.max_tries, predictor.max_step)
-    for k, m in _counts(st.rejected, st.fallback).items():
-        predictor.counts[k] += m
-    goal = st.position * radius
-    vel = (goal - focal[:, -1]) / dt
-    speed = np.hypot(vel[:, 0], vel[:, 1])
-    return (np.asarray(goal, dtype=float).reshape(-1, 2)[0].copy(), float(np.asarray(speed).reshape(-1)[0]),
-            int(np.asarray(st.rejected).reshape(-1)[0]), int(np.asarray(st.fallback).reshape(-1)[0]))
+def _hypot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``math.hypot`` per element (numpy's differs from the C library's in the last bit)."""
+    return np.fromiter(map(math.hypot, x.tolist(), y.tolist()), float, x.size)
+
+
+class GroupedNet:
+    """One DLI network called for several groups of rows at once, each group's outputs the bits of its own call.
+
+    A forward pass over K rows can differ in the last bits from one over another
+    number of rows (the matrix products pick their kernels by size), so each
+    group's rows go through every matrix product on their own, as in
+    ``DLIModel.predict`` of that group alone, in memory of the same alignment.
+    The LSTMs' element-wise gate arithmetic, where nearly all the calls are, is
+    done once for all groups: it is element-wise, and with ``units`` a multiple
+    of 32 every element of it takes the same vectorised path in either layout.
+    Networks of another shape are called group by group (:attr:`fused` False).
+    """
+
+    def __init__(self, model):
+        from lurebot_sim.dli.network import ActLSTM, Dense, DLINet
+
+        self.model = model
+        net = getattr(model, "net", None)
+        self.fused = (type(net) is DLINet and type(net.head) is Dense
+                      and all(type(layer) in (ActLSTM, Dense) for layer in net.layers)
+                      and all(layer.units % 32 == 0 for layer in net.layers if type(layer) is ActLSTM))
+        self._lstm_type = ActLSTM
+
+    def predict_groups(self, x: np.ndarray, sizes: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """mu and sigma (B, 2) for windows x (B, 5, 11) whose consecutive groups have ``sizes`` rows."""
+        bounds = np.cumsum([0, *sizes]).tolist()
+        spans = list(zip(bounds[:-1], bounds[1:]))
+        if not self.fused:
+            outs = [self.model.predict(x[a:b]) for a, b in spans]
+            return np.concatenate([m for m, _ in outs]), np.concatenate([s for _, s in outs])
+        import torch
+        from torch.nn import functional as F
+
+        from lurebot_sim.dli.network import soft_clamp
+
+        net = self.model.net
+        if x.ndim != 3 or x.shape[1:] != (net.arch.window, net.arch.n_features):
+            raise ValueError(f"DLI input must have shape (B, {net.arch.window}, {net.arch.n_features}); "
+                             f"got {tuple(x.shape)}")
+        with torch.inference_mode():
+            # Each group's input a fresh array, as the single path concatenates it.
+            parts = [torch.from_numpy(np.array(x[a:b], dtype=np.float32)) for a, b in spans]
+            for layer in net.layers:
+                if type(layer) is self._lstm_type:
+                    parts = self._lstm(layer, parts, spans)
+                else:
+                    parts = [layer._act(F.linear(p, layer.linear.weight, layer.linear.bias)) for p in parts]
+            mus, sigmas = [], []
+            for p in parts:
+                out = F.linear(p, net.head.linear.weight, net.head.linear.bias)
+                mus.append(out[:, :2].numpy().astype(float))
+                sigmas.append(np.exp(soft_clamp(out[:, 2:]).numpy().astype(float)))
+        return np.concatenate(mus), np.concatenate(sigmas)
+
+    @staticmethod
+    def _lstm(layer, parts, spans):
+        """``ActLSTM.forward`` of every group: products per group, gates for all, into buffers bound once per call."""
+        import torch
+
+        u = layer.units
+        xi = torch.cat([torch.matmul(p, layer.w_ih) for p in parts]) + layer.bias
+        b, t, _ = xi.shape
+        act = _OUT_ACT.get(layer.activation)
+        w_hh = layer.w_hh
+        if act is None:  # an activation without an out= form: the same arithmetic, fresh tensors
+            act = layer._act
+            h = xi.new_zeros(b, u)
+            c = xi.new_zeros(b, u)
+            outs = []
+            for k in range(t):
+                hw = torch.cat([_aligned(h[a:e]) @ w_hh for a, e in spans])
+                z = xi[:, k] + hw
+                sg = torch.sigmoid(z)
+                c = sg[:, u:2 * u] * c + sg[:, :u] * act(z[:, 2 * u:3 * u])
+                h = sg[:, 3 * u:] * act(c)
+                outs.append(h)
+            whole = torch.stack(outs, dim=1) if layer.return_sequences else h
+            return [_aligned(whole[a:e]) for a, e in spans]
+        h, c, g, fc = (xi.new_zeros(b, u) for _ in range(4))
+        hw, z, sg = (xi.new_empty(b, 4 * u) for _ in range(3))
+        hs = [(h[a:e], hw[a:e]) for a, e in spans]
+        si, sf, so, zg = sg[:, :u], sg[:, u:2 * u], sg[:, 3 * u:], z[:, 2 * u:3 * u]
+        seq = xi.new_empty(b, t, u) if layer.return_sequences else None
+        mul = torch.mul
+        for k in range(t):
+            for hg, hwg in hs:
+                torch.matmul(hg, w_hh, out=hwg)
+            torch.add(xi[:, k], hw, out=z)
+            torch.sigmoid(z, out=sg)
+            act(zg, out=g)
+            mul(sf, c, out=fc)   # c = f * c + i * g
+            mul(si, g, out=g)
+            torch.add(fc, g, out=c)
+            act(c, out=g)        # h = o * act(c)
+            mul(so, g, out=h)
+            if seq is not None:
+                seq[:, k] = h
+        whole = seq if seq is not None else h
+        return [_aligned(whole[a:e]) for a, e in spans]
+
+
+def _out_activations():
+    import torch
+
+    # torch.relu is clamp_min(x, 0) in ATen; the others are the ops of the network's table.
+    return {"relu": lambda x, out: torch.clamp_min(x, 0, out=out), "tanh": torch.tanh, "sigmoid": torch.sigmoid}
+
+
+class _LazyActivations(dict):
+    def get(self, key, default=None):
+        if not self:
+            self.update(_out_activations())
+        return super().get(key, default)
+
+
+#: The LSTM activations with an ``out=`` form (filled on first use: torch loads with the network).
+_OUT_ACT = _LazyActivations()
+
+
+def _aligned(t):
+    """``t`` (a row block of a contiguous tensor) where a fresh tensor would be: 64-byte aligned, else a copy."""
+    return t if t.data_ptr() % 64 == 0 else t.clone()

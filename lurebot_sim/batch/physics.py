@@ -152,6 +152,7 @@ class BatchPhysics:
         self._any_on, self._all_on = bool(self.magnet_on.any()), bool(self.magnet_on.all())
         self._any_turns = bool(self.robot_turns.any())
         self._cos, self._sin = _trig()
+        self._ufunc_trig = isinstance(self._cos, np.ufunc)
         self.wheel_radius = col("wheel_radius")
         self.inv_r = 1.0 / self.wheel_radius
         self.capture_radius = col("capture_radius")
@@ -161,7 +162,9 @@ class BatchPhysics:
         self.ctrl, self.time = b.bind("ctrl"), b.bind("time")
         self.xfrc = b.bind("xfrc_applied").reshape(n, -1)
         self.mocap_pos, self.mocap_quat = b.bind("mocap_pos"), b.bind("mocap_quat")
-        self.force = np.zeros((n, 3))
+        self._views = None
+        #: Substeps whose fixed-layout magnet force met coincident dipoles and took the general path.
+        self._views_fallbacks = 0
         self.active = np.ones(n, bool)
         #: Per simulation: the error that stopped it (MuJoCo raised), or None.
         self.errors: list[str | None] = [None] * n
@@ -207,6 +210,9 @@ class BatchPhysics:
         """The dipole force of Physics.step for every simulation, same operations in the same order."""
         if not self._any_on:
             return
+        if self._all_on and not self._any_turns:
+            self._magnet_fixed()
+            return
         q = self.qpos
         rq, lq = self.rq, self.lq
         cos, sin = self._cos, self._sin
@@ -224,38 +230,99 @@ class BatchPhysics:
         dz = self.loz + q[:, lq + 2] + self.lsz - (self.roz + q[:, rq + 2] + self.rsz)
         r2 = dx * dx + dy * dy + dz * dz
         near = r2 > 1e-12
-        if near.all():
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             inv = 1.0 / r2
             cc = self.k * inv * inv / np.sqrt(r2)
             qq = 5.0 * dz * dz * inv
             lat = cc * (1.0 - qq)
-            fx, fy, fz = lat * dx, lat * dy, cc * dz * (3.0 - qq)
-        else:  # coincident dipoles (a corrupted state): no force, as the single path
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                inv = 1.0 / r2
-                cc = self.k * inv * inv / np.sqrt(r2)
-                qq = 5.0 * dz * dz * inv
-                lat = cc * (1.0 - qq)
-                fx = np.where(near, lat * dx, 0.0)
-                fy = np.where(near, lat * dy, 0.0)
-                fz = np.where(near, cc * dz * (3.0 - qq), 0.0)
+            fx = np.where(near, lat * dx, 0.0)
+            fy = np.where(near, lat * dy, 0.0)
+            fz = np.where(near, cc * dz * (3.0 - qq), 0.0)
         tz = (c * self.lax - s * self.lay) * fy - (s * self.lax + c * self.lay) * fx
         xf, a, b = self.xfrc, self._a, self._b
-        if self._all_on:
-            f = self.force
-            f[:, 0], f[:, 1], f[:, 2] = fx, fy, fz
-            xf[:, a], xf[:, a + 1], xf[:, a + 2], xf[:, a + 5] = fx, fy, fz, tz
-            xf[:, b], xf[:, b + 1], xf[:, b + 2] = -fx, -fy, -fz
-            if self._any_turns:
-                xf[turns, b + 5] = (by * fx - bx * fy)[turns]
-            return
         on = self.magnet_on
-        self.force[on, 0], self.force[on, 1], self.force[on, 2] = fx[on], fy[on], fz[on]
         xf[on, a], xf[on, a + 1], xf[on, a + 2], xf[on, a + 5] = fx[on], fy[on], fz[on], tz[on]
         xf[on, b], xf[on, b + 1], xf[on, b + 2] = -fx[on], -fy[on], -fz[on]
         if self._any_turns:
             t = turns & on
             xf[t, b + 5] = (by * fx - bx * fy)[t]
+
+    def _magnet_fixed(self) -> None:
+        """:meth:`_magnet` when every magnet is on and no robot's magnet sits off its turning axis.
+
+        The same operations in the same order, on column views of the state and
+        force rows bound once, into preallocated buffers: a substep's fixed
+        cost is a few dozen numpy calls, whatever N.
+        """
+        v = self._views
+        if v is None:
+            v = self._views = self._bind_views()
+        qrx, qry, qrz, qlx, qly, qlz, qlt, fa, fb, w = v
+        add, sub, mul, div = np.add, np.subtract, np.multiply, np.divide
+        c, s, dx, dy, dz, r2, t1, t2, cc, qq = w
+        if self._ufunc_trig:
+            self._cos(qlt, out=c)
+            self._sin(qlt, out=s)
+        else:
+            c[:], s[:] = self._cos(qlt), self._sin(qlt)
+        # dx = lox + q[lq] + c * lsx - s * lsy - (rox + q[rq])
+        add(self.lox, qlx, out=dx)
+        add(dx, mul(c, self.lsx, out=t1), out=dx)
+        sub(dx, mul(s, self.lsy, out=t1), out=dx)
+        sub(dx, add(self.rox, qrx, out=t1), out=dx)
+        # dy = loy + q[lq + 1] + s * lsx + c * lsy - (roy + q[rq + 1])
+        add(self.loy, qly, out=dy)
+        add(dy, mul(s, self.lsx, out=t1), out=dy)
+        add(dy, mul(c, self.lsy, out=t1), out=dy)
+        sub(dy, add(self.roy, qry, out=t1), out=dy)
+        # dz = loz + q[lq + 2] + lsz - (roz + q[rq + 2] + rsz)
+        add(self.loz, qlz, out=dz)
+        add(dz, self.lsz, out=dz)
+        add(self.roz, qrz, out=t1)
+        sub(dz, add(t1, self.rsz, out=t1), out=dz)
+        # r2 = dx * dx + dy * dy + dz * dz
+        mul(dx, dx, out=r2)
+        add(r2, mul(dy, dy, out=t1), out=r2)
+        add(r2, mul(dz, dz, out=t1), out=r2)
+        if not r2.min() > 1e-12:  # coincident dipoles (a corrupted state): the general path's zero force
+            self._views_fallbacks += 1
+            self._all_on_saved, self._all_on = self._all_on, False
+            try:
+                self._magnet()
+            finally:
+                self._all_on = self._all_on_saved
+            return
+        inv = div(1.0, r2, out=t2)
+        # cc = k * inv * inv / sqrt(r2); qq = 5 * dz * dz * inv
+        div(mul(mul(self.k, inv, out=cc), inv, out=cc), np.sqrt(r2, out=t1), out=cc)
+        mul(mul(mul(5.0, dz, out=qq), dz, out=qq), inv, out=qq)
+        # lat = cc * (1 - qq); force on the lure, its opposite on the robot
+        lat = mul(cc, sub(1.0, qq, out=t1), out=t1)
+        mul(lat, dx, out=fa[0])
+        mul(lat, dy, out=fa[1])
+        mul(mul(cc, dz, out=t2), sub(3.0, qq, out=r2), out=fa[2])
+        # tz = (c * lax - s * lay) * fy - (s * lax + c * lay) * fx
+        sub(mul(c, self.lax, out=t1), mul(s, self.lay, out=t2), out=t1)
+        mul(t1, fa[1], out=t1)
+        add(mul(s, self.lax, out=t2), mul(c, self.lay, out=dz), out=t2)
+        sub(t1, mul(t2, fa[0], out=t2), out=fa[3])
+        np.negative(fa[0], out=fb[0])
+        np.negative(fa[1], out=fb[1])
+        np.negative(fa[2], out=fb[2])
+
+    def _bind_views(self):
+        q, xf, a, b, rq, lq, n = self.qpos, self.xfrc, self._a, self._b, self.rq, self.lq, self.n
+        fa = [xf[:, a], xf[:, a + 1], xf[:, a + 2], xf[:, a + 5]]
+        fb = [xf[:, b], xf[:, b + 1], xf[:, b + 2]]
+        work = [np.empty(n) for _ in range(10)]
+        return (q[:, rq], q[:, rq + 1], q[:, rq + 2], q[:, lq], q[:, lq + 1], q[:, lq + 2], q[:, lq + 3], fa, fb,
+                work)
+
+    @property
+    def force(self) -> np.ndarray:
+        """(n, 3) the last magnetic force on each lure (N, world frame; as ``Physics.magnet_force``)."""
+        a = self._a
+        return np.where(self.magnet_on[:, None], self.xfrc[:, a:a + 3], 0.0)
 
     # -- the state, as the single path's accessors give it --------------------------------------
 
