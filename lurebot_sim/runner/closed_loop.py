@@ -72,7 +72,9 @@ def load_network(weights: str):
 
 
 def make_policy(exp, seed: int, period: float, wheel_base: float, network=None, shared=None) -> DLIPolicy:
-    """The DLI + PID policy for ``exp`` (``[dli]``, ``[pid]``), seeded for its DLI draws.
+    """The DLI + PID policy for ``exp`` (``[dli]``, ``[pid]``), seeded for its DLI draws; with a ``[controller]``
+    kind other than "pid", the DLI + that controller (:class:`~lurebot_sim.controllers.tracking.TrackingPolicy`,
+    the same DLI draws for the same seed).
 
     ``period`` and ``wheel_base`` are the robot's (the twin's control timestep
     and wheel base). ``network``: the DLI (default: the ``[dli] weights``);
@@ -89,6 +91,12 @@ def make_policy(exp, seed: int, period: float, wheel_base: float, network=None, 
     if shared is not None:
         predictor.model = shared  # the predictor's network calls go through the shared batch
     behaviour = BehaviourConfig.from_table(behaviour_table(dli), dt=network.dt, frame_period=period)
+    controller = exp.tables.get("controller") or {}
+    if controller.get("kind", "pid") != "pid":
+        from lurebot_sim.controllers.tracking import TrackerConfig, TrackingPolicy
+
+        config = TrackerConfig.from_table(controller, period=period, wheel_base=wheel_base, dt=network.dt)
+        return TrackingPolicy(predictor, config, behaviour=behaviour, seed=int(rng.integers(2**31)))
     pid = PIDConfig.from_table(exp["pid"], period=period, wheel_base=wheel_base)
     return DLIPolicy(predictor, pid=pid, behaviour=behaviour, seed=int(rng.integers(2**31)))
 

@@ -40,7 +40,7 @@ BEHAVIOUR_DEFAULTS = {f.name: (f.default if f.default is not None else 0)
                       for f in dataclasses.fields(BehaviourConfig) if f.name in BEHAVIOUR_KEYS}
 
 KINDS = ("episodes", "sweep", "gap", "tracking_validation")
-SWEEP_METHODS = ("grid", "random", "optuna")
+SWEEP_METHODS = ("grid", "random", "optuna", "nsga2")
 #: Scores a sweep point produces (see :mod:`lurebot_sim.runner.scores`); the objective is one of them.
 SWEEP_SCORES = ("lure_error_cm", "slip_rate_per_min", "physics_gap_h", "lure_jerk_rms")
 
@@ -142,12 +142,35 @@ _PERCEPTION = {
 }
 
 _SWEEP = {
-    "method": Field(str, "grid", _one_of(SWEEP_METHODS), "grid, random samples, or Optuna's adaptive search"),
+    "method": Field(str, "grid", _one_of(SWEEP_METHODS), "grid, random samples, Optuna's adaptive search, or "
+                    "Optuna's NSGA-II over several objectives ([pareto])"),
     "n_points": Field(int, 0, _nonneg_int, "points to evaluate (random/optuna; grid: 0 = the whole grid)"),
     "objective": Field(str, "lure_error_cm", _one_of(SWEEP_SCORES), "score an adaptive search minimises and plots show"),
     "direction": Field(str, "minimize", _one_of(("minimize", "maximize")), "optimisation direction"),
     "reference_episodes": Field(int, 0, _nonneg_int, "DLI-ideal episodes for the physics-gap score (0 = same as [condition].episodes)"),
     "diverge_radius": Field((int, float), 0.40, _positive, "metres: a lure or robot farther than this from the centre marks the point unstable"),
+}
+
+def _objectives(v):
+    if not v or not all(isinstance(x, str) for x in v):
+        return f"must be a non-empty list of score names, from {list(SWEEP_SCORES)}"
+    bad = [x for x in v if x not in SWEEP_SCORES]
+    if bad:
+        return f"unknown score(s) {bad}; the scores: {list(SWEEP_SCORES)}"
+    if len(set(v)) != len(v) or len(v) < 2:
+        return "must name at least two different scores"
+    return None
+
+
+def _population(v):
+    return None if v >= 2 else "must be an integer >= 2"
+
+
+#: ``[pareto]``: the objectives and the generation size of an NSGA-II sweep (``[sweep] method = "nsga2"``).
+_PARETO = {
+    "objectives": Field(list, ["physics_gap_h", "slip_rate_per_min", "lure_error_cm"], _objectives,
+                        "scores minimised together (a Pareto front over them)"),
+    "population": Field(int, 8, _population, "trials per NSGA-II generation"),
 }
 
 _GAP = {
@@ -175,21 +198,27 @@ SCHEMA: dict[str, dict[str, Field] | None] = {
     "pid": None,
     "fish": None,
     "link": None,
+    "controller": None,
+    "pareto": _PARETO,
     "twin": {"preset": Field(str, REQUIRED, None, "a named twin preset (lurebot_sim/physics/presets)")},
 }
 
 #: Which tables each kind may hold (others are an error, so a sweep table in an
 #: episodes file is not silently ignored).
 ALLOWED_TABLES = {
-    "episodes": {"experiment", "condition", "execution", "dli", "perception", "physics", "pid", "fish", "link", "twin"},
+    "episodes": {"experiment", "condition", "execution", "dli", "perception", "physics", "pid", "fish", "link", "twin",
+                 "controller"},
     "sweep": {"experiment", "condition", "execution", "dli", "perception", "physics", "pid", "fish", "sweep", "link",
-              "twin"},
-    "gap": {"experiment", "gap", "execution", "dli", "perception", "physics", "pid", "fish", "link", "twin"},
+              "twin", "controller", "pareto"},
+    "gap": {"experiment", "gap", "execution", "dli", "perception", "physics", "pid", "fish", "link", "twin",
+            "controller"},
 }
 
 #: Tables that exist in a validated experiment only when its file has them (so that files without them keep
-#: their settings, manifests and fingerprints): ``[link]`` (the closed loop's delays) and ``[twin]`` (a preset).
-OPTIONAL_TABLES = ("link", "twin")
+#: their settings, manifests and fingerprints): ``[link]`` (the closed loop's delays), ``[twin]`` (a preset) and
+#: ``[controller]`` (the lure controller; absent: BOBI's PID of ``[pid]``), ``[pareto]`` (an NSGA-II sweep's
+#: objectives; absent: its defaults).
+OPTIONAL_TABLES = ("link", "twin", "controller", "pareto")
 
 
 # --------------------------------------------------------------------------- the typed result
@@ -327,12 +356,27 @@ def validate(raw: dict[str, Any], source: str = "<dict>", default_name: str = "e
             raise ConfigError(f"{where('condition', 'name')}: a sweep runs the twin, so the condition must be one of "
                               f"{list(CONDITIONS.twin())}; got {tables['condition']['name']!r}")
         result.sweep_parameters = _check_sweep_parameters(params, tables["sweep"]["method"], allowed, where)
+        if "pareto" in tables and tables["sweep"]["method"] != "nsga2":
+            raise ConfigError(f"{where('pareto')}: belongs to an NSGA-II sweep ([sweep] method = \"nsga2\"); "
+                              f"the method is {tables['sweep']['method']!r}")
         if tables["sweep"]["method"] != "grid" and tables["sweep"]["n_points"] < 1:
             raise ConfigError(f"{where('sweep', 'n_points')}: a {tables['sweep']['method']} sweep needs n_points >= 1")
     if kind == "gap":
         result.gap_quick = _check_table(quick, _GAP_QUICK, "gap.quick", where, fill_defaults=False)
     check_room_tables(result)
+    _check_controller_backend(result, where)
     return result
+
+
+def _check_controller_backend(exp: Experiment, where) -> None:
+    """The batch backend vectorises BOBI's PID only: another ``[controller]`` kind needs backend "single"."""
+    from lurebot_sim.controllers.tracking import controller_kind
+
+    kind = controller_kind(exp.tables.get("controller"))
+    swept = [d for d in exp.sweep_parameters if d.startswith("controller.")]
+    if (kind != "pid" or swept) and exp.tables.get("execution", {}).get("backend") == "batch":
+        raise ConfigError(f"{where('execution', 'backend')}: the batch backend runs BOBI's PID only; "
+                          f"[controller] kind = {kind!r}{' (swept)' if swept else ''} runs with backend = \"single\"")
 
 
 def _with_preset(raw, where):
@@ -484,9 +528,16 @@ def _physics_table(table):
     return read_physics_table(table)
 
 
+def _controller_table(table):
+    from lurebot_sim.controllers.tracking import check_table  # the lure controllers' own bounds
+
+    return check_table(table)
+
+
 #: table -> the room's parser, which raises :class:`~lurebot_sim.tables.TableError` naming the bad key.
 ROOM_TABLES: dict[str, Callable[[dict], Any]] = {
     "physics": _physics_table,
+    "controller": _controller_table,
     "pid": PIDConfig.from_table,
     "dli": lambda t: BehaviourConfig.from_table({k: v for k, v in t.items() if k in BEHAVIOUR_KEYS}),
     "fish": BurstCoastParams.from_table,
@@ -500,9 +551,9 @@ def check_room_tables(exp: Experiment) -> None:
     Raises :class:`ConfigError` naming the file, the table, the key and the value.
     """
     for table, parse in ROOM_TABLES.items():
-        if table not in exp.tables:
+        if table not in exp.tables and not any(d.startswith(table + ".") for d in exp.sweep_parameters):
             continue
-        base = exp.tables[table]
+        base = exp.tables.get(table, {})
         _parse(parse, base, f"{exp.source}: [{table}]")
         for dotted, spec in exp.sweep_parameters.items():
             t, _, key = dotted.partition(".")

@@ -55,7 +55,9 @@ def param_column(name: str) -> str:
 
 
 def table_columns(exp: Experiment) -> list[str]:
-    return ["point_id"] + [param_column(n) for n in exp.sweep_parameters] + SCORE_COLUMNS + STATUS_COLUMNS
+    # NSGA-II's rows carry their generation, so that a resumed search knows where it was (runner/pareto.py).
+    extra = ["generation"] if exp["sweep"]["method"] == "nsga2" else []
+    return ["point_id"] + [param_column(n) for n in exp.sweep_parameters] + SCORE_COLUMNS + extra + STATUS_COLUMNS
 
 
 # --------------------------------------------------------------------------- points
@@ -175,8 +177,8 @@ def run_sweep(exp: Experiment, out_dir: str | Path, executor: Executor | None = 
         check_weights(exp["dli"]["weights"])
     table = ResultsTable(table_path, table_columns(exp), exp.fingerprint()).open()
     settings = sweep_settings(exp)
-    points = [] if sweep["method"] == "optuna" else (grid_points(exp) if sweep["method"] == "grid"
-                                                     else random_points(exp))
+    points = [] if sweep["method"] in ("optuna", "nsga2") else (grid_points(exp) if sweep["method"] == "grid"
+                                                                else random_points(exp))
     manifest.write(out_dir, "sweep", settings, exp.seed, previous, fingerprint=exp.fingerprint(),
                    points={p.point_id: point_digest(settings, p) for p in points})
     if table.dropped_partial_lines:
@@ -201,6 +203,11 @@ def run_sweep(exp: Experiment, out_dir: str | Path, executor: Executor | None = 
         if sweep["method"] == "optuna":
             n_run = _run_optuna(exp, exp_dict, table, executor, evaluate, context, progress, log, retry)
             n_total = sweep["n_points"]
+        elif sweep["method"] == "nsga2":
+            from lurebot_sim.runner.pareto import run_nsga2
+
+            n_run = run_nsga2(exp, exp_dict, table, executor, evaluate, context, progress, log, retry)
+            n_total = sweep["n_points"]
         else:
             n_total = len(points)
             todo = [p for p in points if p.point_id not in table.done_ids]
@@ -224,6 +231,11 @@ def run_sweep(exp: Experiment, out_dir: str | Path, executor: Executor | None = 
         figure = plot_sweep(table.rows, exp, out_dir / "sweep.png")
     except Exception as exc:  # a plot must never lose a finished table
         log(f"sweep plot not written: {exc!r}")
+    if sweep["method"] == "nsga2":
+        from lurebot_sim.runner.pareto import write_front
+
+        front, front_figure = write_front(table.rows, exp, out_dir, log=log)
+        log(f"Pareto front: {front}" + (f", {front_figure}" if front_figure else ""))
     return SweepResult(table, out_dir, n_total, n_resumed, n_run, figure, parquet,
                        objective=sweep["objective"], direction=sweep["direction"])
 
@@ -299,19 +311,22 @@ def lost_row(point: Point, err: BaseException) -> dict[str, Any]:
     return row
 
 
+def optuna_distributions(exp: Experiment) -> dict[str, Any]:
+    """Optuna's distribution of each swept parameter: a list is categorical, a range ``{low, high, log}`` a float."""
+    from optuna.distributions import CategoricalDistribution, FloatDistribution
+
+    return {name: CategoricalDistribution(spec) if isinstance(spec, list)
+            else FloatDistribution(spec["low"], spec["high"], log=spec["log"])
+            for name, spec in exp.sweep_parameters.items()}
+
+
 def _run_optuna(exp, exp_dict, table, executor, evaluate, context, progress, log, retry=()):
     import optuna
-    from optuna.distributions import CategoricalDistribution, FloatDistribution
     from optuna.trial import TrialState, create_trial
 
     sweep = exp["sweep"]
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    dists = {}
-    for name, spec in exp.sweep_parameters.items():
-        if isinstance(spec, list):
-            dists[name] = CategoricalDistribution(spec)
-        else:
-            dists[name] = FloatDistribution(spec["low"], spec["high"], log=spec["log"])
+    dists = optuna_distributions(exp)
     sampler = optuna.samplers.TPESampler(seed=exp.seed, n_startup_trials=min(8, max(2, sweep["n_points"] // 3)))
     study = optuna.create_study(direction=sweep["direction"], sampler=sampler)
     # The CSV is the study's memory: finished rows are told to a fresh study, so a
