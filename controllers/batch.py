@@ -26,6 +26,16 @@ from lurebot_sim.controllers.pid import PIDConfig
 FIRMWARE_COUNT_KEYS = ("commands", "capped_commands", "ticks", "deadband_commands", "deadband_ticks",
                        "watchdog_stops")
 
+def _columns(arrays, axis: int = 1) -> np.ndarray:
+    """``np.stack(arrays, 1)`` of (n,) arrays, without its generality (a few microseconds a call here)."""
+    if axis != 1:
+        raise ValueError(f"_columns stacks along axis 1; got axis={axis}")
+    out = np.empty((arrays[0].shape[0], len(arrays)), dtype=np.result_type(*arrays))
+    for i, a in enumerate(arrays):
+        out[:, i] = a
+    return out
+
+
 def _col(configs, name):
     return np.array([float(getattr(c, name)) for c in configs])
 
@@ -55,6 +65,8 @@ class BatchFirmware:
         self.cap = _col(configs, "speed_cap")
         self.db = _col(configs, "deadband")
         self.timeout = _col(configs, "watchdog_timeout") + 1e-9
+        self._ndb = -self.db
+        self._ncap = -self.cap
         self.reset(np.zeros(self.n))
 
     def reset(self, time) -> None:
@@ -73,7 +85,10 @@ class BatchFirmware:
 
     def command(self, left: np.ndarray, right: np.ndarray, time, mask: np.ndarray | None = None) -> None:
         """Host commands arrive (m/s) for the robots in ``mask`` (default all): capped, deadbanded, counted."""
-        m = np.ones(self.n, bool) if mask is None else mask
+        if mask is None or mask.all():
+            self._command_all(np.asarray(left, float), np.asarray(right, float), time)
+            return
+        m = mask
         left = np.asarray(left, float).copy()
         right = np.asarray(right, float).copy()
         if not (np.isfinite(left[m]).all() and np.isfinite(right[m]).all()):
@@ -99,8 +114,40 @@ class BatchFirmware:
         self.last_command = np.where(m, np.asarray(time, float), self.last_command)
         self.tripped &= ~m
 
+    def _command_all(self, left: np.ndarray, right: np.ndarray, time) -> None:
+        """:meth:`command` for every robot (the mask all true)."""
+        if not (np.isfinite(left).all() and np.isfinite(right).all()):
+            bad = np.flatnonzero(~(np.isfinite(left) & np.isfinite(right)))
+            raise ValueError(f"wheel-speed command must be finite; robot(s) {bad.tolist()} got "
+                             f"left={left[bad].tolist()}, right={right[bad].tolist()}")
+        cap, db, ndb = self.cap, self.db, self._ndb
+        cl = (left > cap) | (left < self._ncap)
+        cr = (right > cap) | (right < self._ncap)
+        c = self.counts
+        c["commands"] += 1
+        capped = cl | cr
+        if capped.any():
+            left = np.where(cl, np.copysign(cap, left), left)
+            right = np.where(cr, np.copysign(cap, right), right)
+            c["capped_commands"] += capped
+        inl = (ndb < left) & (left < db)
+        inr = (ndb < right) & (right < db)
+        band = ((left != 0.0) & inl) | ((right != 0.0) & inr)
+        if band.any():
+            c["deadband_commands"] += band
+            left = np.where(band & inl, 0.0, left)
+            right = np.where(band & inr, 0.0, right)
+        self.target_left = left.copy()
+        self.target_right = right.copy()
+        self.last_command = np.array(np.broadcast_to(np.asarray(time, float), (self.n,)))
+        self.tripped = np.zeros(self.n, bool)
+
     def tick(self, time, due: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One ramp update for the robots in ``due``; returns (left, right) wheel speeds (rows in ``due``)."""
+        if due.all():
+            stop = np.asarray(time, float) - self.last_command > self.timeout
+            if not stop.any():
+                return self._tick_running()
         c = self.counts
         c["ticks"] += due
         self.next_tick = np.where(due, self.next_tick + self.tick_s, self.next_tick)
@@ -121,6 +168,25 @@ class BatchFirmware:
         c["deadband_ticks"] += (run & zl).astype(np.int64) + (run & zr)
         self.left = np.where(run, np.where(zl, 0.0, rl), np.where(stop, 0.0, self.left))
         self.right = np.where(run, np.where(zr, 0.0, rr), np.where(stop, 0.0, self.right))
+        return self.left, self.right
+
+    def _tick_running(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`tick` when every robot is due and none has lost its host (every mask all true)."""
+        c = self.counts
+        c["ticks"] += 1
+        self.next_tick = self.next_tick + self.tick_s
+        step = self.step_size
+        rl = self.ramp_left = _ramp(self.ramp_left, self.target_left, step)
+        rr = self.ramp_right = _ramp(self.ramp_right, self.target_right, step)
+        db, ndb = self.db, self._ndb
+        zl = (rl != 0.0) & (ndb < rl) & (rl < db)
+        zr = (rr != 0.0) & (ndb < rr) & (rr < db)
+        if zl.any() or zr.any():
+            c["deadband_ticks"] += zl.astype(np.int64) + zr
+            self.left = np.where(zl, 0.0, rl)
+            self.right = np.where(zr, 0.0, rr)
+        else:
+            self.left, self.right = rl, rr
         return self.left, self.right
 
 
@@ -196,7 +262,7 @@ class BatchPID:
         upd = fresh & self.has_fresh
         span = (self.fresh_age + 1).astype(float) * self.period
         f = self.fresh
-        vel = np.stack([(p[:, 0] - f[:, 0]) / span, (p[:, 1] - f[:, 1]) / span,
+        vel = _columns([(p[:, 0] - f[:, 0]) / span, (p[:, 1] - f[:, 1]) / span,
                         wrap_angle(p[:, 2] - f[:, 2]) / span], 1)
         self.velocity = np.where(upd[:, None], vel, self.velocity)
         c["pid_pose_missing"] += missing
@@ -209,7 +275,7 @@ class BatchPID:
         extra = st & ~still & ~held
         c["pid_pose_stale_held"] += held
         c["pid_pose_extrapolated"] += extra
-        ext = np.stack([f[:, 0] + v[:, 0] * age, f[:, 1] + v[:, 1] * age,
+        ext = _columns([f[:, 0] + v[:, 0] * age, f[:, 1] + v[:, 1] * age,
                         wrap_angle(f[:, 2] + v[:, 2] * age)], 1)
         est = np.where(fresh[:, None], p, np.where(extra[:, None], ext, self.fresh))
         self.fresh = np.where(fresh[:, None], p, self.fresh)
@@ -258,7 +324,7 @@ class BatchPID:
         self.rotating = (self.rotating | enter) & ~leave
         self.integral[enter | leave] = 0.0
         first = run & ~self.has_prev
-        init = np.where(self.kick[:, None], 0.0, np.stack([e_d, e_a], 1))
+        init = np.where(self.kick[:, None], 0.0, _columns([e_d, e_a], 1))
         self.prev = np.where(first[:, None], init, self.prev)
         self.has_prev |= first
         T = self.period
@@ -279,8 +345,8 @@ class BatchPID:
         i_d = np.where(hold_d, self.integral[:, 0], i_d)
         i_a = np.where(hold_a, self.integral[:, 1], i_a)
         c["pid_integrator_held"] += run & (hold_d | hold_a)
-        self.integral = np.where(run[:, None], np.stack([i_d, i_a], 1), self.integral)
-        self.prev = np.where(run[:, None], np.stack([e_d, e_a], 1), self.prev)
+        self.integral = np.where(run[:, None], _columns([i_d, i_a], 1), self.integral)
+        self.prev = np.where(run[:, None], _columns([e_d, e_a], 1), self.prev)
         rot = run & self.rotating
         c["pid_rotate_in_place"] += rot
         v = np.where(rot, 0.0, v)

@@ -183,15 +183,19 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
     limit = diverge_radius if diverge_radius is not None else math.inf
     check_every_step = diverge_radius is not None or every > 1
     active = physics.active
-    task_coupled = physics.coupled()
+    offset_now = physics.lure_robot_offset()  # the state's offset, read once per step (records and coupling)
+    task_coupled = physics.coupled(offset_now)
     counts = {k: np.zeros(n, np.int64) for k in ("slips", "recaptures", "lure_lifted_steps")}
     from lurebot_sim.task.biohybrid import CONTROL_TIMESTEP, LIFT_THRESHOLD
 
     warn0 = physics.warnings()
+    after = None
     try:
         for step in range(n_steps):
             t_step = step * period
-            lure, robot, fishp = physics.lure_pose(), physics.robot_pose(), physics.fish_pose()
+            # The poses after the last step's check are this state's (nothing moved since).
+            lure, robot = after if after is not None else (physics.lure_pose(), physics.robot_pose())
+            fishp = physics.fish_pose()
             # -- the policy (DLIPolicy.__call__): behaviour, then the PID --------------------------
             s_lure, s_robot, s_fish = (lure, robot, fishp) if not latency.any() else \
                 _latent(seen, latency, lure, robot, fishp)  # [link] pose_latency: what the controller sees
@@ -206,7 +210,7 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
                         single._note(progress_files[j], t_step)
             if step % every == 0:
                 k = rec.next_row(sink, active)
-                offset = physics.lure_robot_offset()
+                offset = offset_now
                 goal = np.where(behaviour.has_goal[:, None], behaviour.goal, math.nan)
                 rec.pos[k, :, 0], rec.pos[k, :, 1], rec.pos[k, :, 2] = lure[:, :2], robot[:, :2], fishp[:, :2]
                 rec.yaw[k] = np.stack([lure[:, 2], robot[:, 2], fishp[:, 2]], 1)
@@ -232,7 +236,7 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
                         fail(j, single.Unstable(msg))
             # -- the environment's step: task.before_step, Physics.step, task.after_step ----------
             bad = active & ~(np.isfinite(left) & np.isfinite(right))
-            for j in np.flatnonzero(bad).tolist():
+            for j in np.flatnonzero(bad).tolist() if bad.any() else ():
                 fail(j, ValueError(f"action must be finite; got {[float(left[j]), float(right[j])]}"))
             t_now = physics.time.copy()
             fw.command(left, right, t_now, mask=active.copy())
@@ -242,23 +246,25 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
                                               lambda j: _lure_state(lure[j], vel[j]), fail)
             ok = active & np.isfinite(fx) & np.isfinite(fy) & np.isfinite(fvx) & np.isfinite(fvy) \
                 & np.isfinite(school.phi)
-            for j in np.flatnonzero(active & ~ok).tolist():
+            for j in np.flatnonzero(active & ~ok).tolist() if not ok.all() else ():
                 state = fishes[j].state(float(t_fish[j]))
                 fail(j, ValueError(f"fish state must have finite (2,) position and velocity and a finite heading; "
                                    f"got position={state.position!r}, velocity={state.velocity!r}, "
                                    f"heading={state.heading!r}"))
             physics.set_fishes(ok, fx, fy, school.qw, school.qz)
             physics.step(n_sub, fw)
-            for j in np.flatnonzero(~active & np.array([r is None for r in results])).tolist():
+            for j in np.flatnonzero(~active & np.array([r is None for r in results])).tolist() \
+                    if not active.all() else ():
                 fail(j, single.Unstable(f"MuJoCo: {physics.errors[j]} at t = {t_step:.2f} s"))
             warn = physics.warnings()
             new = active & (warn > warn0).any(1)
-            for j in np.flatnonzero(new).tolist():
+            for j in np.flatnonzero(new).tolist() if new.any() else ():
                 names = _warning_names(warn[j] > warn0[j])
                 fail(j, single.Unstable(f"MuJoCo: Physics state is invalid. Warning(s) raised: {', '.join(names)} "
                                         f"at t = {t_step:.2f} s"))
             warn0 = warn
-            coupled = physics.coupled()
+            offset_now = physics.lure_robot_offset()
+            coupled = physics.coupled(offset_now)
             slipped = task_coupled & ~coupled
             recaptured = coupled & ~task_coupled
             counts["slips"] += slipped
@@ -267,8 +273,9 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
             counts["lure_lifted_steps"] += physics.lure_height() > LIFT_THRESHOLD
             rec.mark(slipped & active, "slipped")
             rec.mark(recaptured & active & ~slipped, "recaptured")
+            after = None
             if check_every_step or step == n_steps - 1:
-                lure2, robot2 = physics.lure_pose(), physics.robot_pose()
+                lure2, robot2 = after = physics.lure_pose(), physics.robot_pose()
                 for j, msg in _check_xy(lure2, robot2, limit, (step + 1) * period, active):
                     fail(j, single.Unstable(msg))
             if not active.any():
@@ -367,6 +374,9 @@ def _lure_state(lure: np.ndarray, v: np.ndarray) -> AgentState:
 
 def _check_xy(lure, robot, limit, t, active):
     """``run_closed_loop``'s position check for every active episode: (episode, message) of those that fail."""
+    if np.isfinite(lure[:, :2]).all() and np.isfinite(robot[:, :2]).all() and (
+            limit == math.inf or max(np.abs(lure[:, :2]).max(), np.abs(robot[:, :2]).max()) * 1.5 < limit):
+        return []  # all finite, and inside the limit by far: |x|, |y| < limit / 1.5 (hypot <= sqrt 2 max |.|)
     out = []
     for j in np.flatnonzero(active).tolist():
         lx, ly, rx, ry = float(lure[j, 0]), float(lure[j, 1]), float(robot[j, 0]), float(robot[j, 1])

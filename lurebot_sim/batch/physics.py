@@ -18,11 +18,14 @@ trajectory is the single path's, bit for bit (``tests/batch``).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
+
+from lurebot_sim.controllers.batch import _columns
 
 #: The firmware is due when the time reaches its next tick less this slack (as in Physics.step).
 _TICK_SLACK = 1e-9
@@ -38,6 +41,7 @@ def _map2(fn, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.fromiter(map(fn, x.tolist(), y.tolist()), float, x.size)
 
 
+@functools.lru_cache(maxsize=None)
 def _trig():
     """Element-wise cos and sin equal to the C library's: numpy's where they agree on a check, else ``math`` per element.
 
@@ -55,7 +59,8 @@ def _trig():
 
 def wrap(a: np.ndarray) -> np.ndarray:
     """``atan2(sin a, cos a)`` per element with the C library (the single path's ``_wrap``)."""
-    return np.fromiter((_atan2(_sin(v), _cos(v)) for v in a.tolist()), float, a.size)
+    cos, sin = _trig()
+    return np.fromiter(map(_atan2, sin(a).tolist(), cos(a).tolist()), float, a.size)
 
 
 def substep_constants(physics) -> dict:
@@ -160,11 +165,10 @@ class BatchPhysics:
 
         self.qpos, self.qvel = b.bind("qpos"), b.bind("qvel")
         self.ctrl, self.time = b.bind("ctrl"), b.bind("time")
+        self._ctrl_l, self._ctrl_r = self.ctrl[:, 0], self.ctrl[:, 1]
         self.xfrc = b.bind("xfrc_applied").reshape(n, -1)
         self.mocap_pos, self.mocap_quat = b.bind("mocap_pos"), b.bind("mocap_quat")
         self._views = None
-        #: Substeps whose fixed-layout magnet force met coincident dipoles and took the general path.
-        self._views_fallbacks = 0
         self.active = np.ones(n, bool)
         #: Per simulation: the error that stopped it (MuJoCo raised), or None.
         self.errors: list[str | None] = [None] * n
@@ -182,27 +186,34 @@ class BatchPhysics:
         says why) and drops out of :attr:`active`.
         """
         act = self.active
-        ids = None if act.all() else np.flatnonzero(act)
+        ids = None if act.all() else np.flatnonzero(act).astype(np.int32)
         if ids is not None and ids.size == 0:
             return
+        magnet = self._magnet_fixed if self._all_on and not self._any_turns else self._magnet
+        ctrl_l, ctrl_r, inv_r = self._ctrl_l, self._ctrl_r, self.inv_r
+        t, step = self.time, self.batch.step
         for _ in range(nstep):
             if firmware is not None:
-                t = self.time
                 due = t >= firmware.next_tick - _TICK_SLACK
                 if ids is not None:
                     due &= act
-                if due.any():
+                if due.all():
                     left, right = firmware.tick(t, due)
-                    self.ctrl[due, 0] = left[due] * self.inv_r[due]
-                    self.ctrl[due, 1] = right[due] * self.inv_r[due]
-            self._magnet()
+                    np.multiply(left, inv_r, out=ctrl_l)
+                    np.multiply(right, inv_r, out=ctrl_r)
+                elif due.any():
+                    left, right = firmware.tick(t, due)
+                    self.ctrl[due, 0] = left[due] * inv_r[due]
+                    self.ctrl[due, 1] = right[due] * inv_r[due]
+            if self._any_on:
+                magnet()
             try:
-                self.batch.step(ids)
+                step(ids)
             except mjbatch.SimulationError as exc:
                 for i in exc.ids.tolist():
                     self.errors[i] = self.batch.error(int(i)) or str(exc)
                     act[i] = False
-                ids = np.flatnonzero(act)
+                ids = np.flatnonzero(act).astype(np.int32)
                 if ids.size == 0:
                     return
 
@@ -250,73 +261,81 @@ class BatchPhysics:
     def _magnet_fixed(self) -> None:
         """:meth:`_magnet` when every magnet is on and no robot's magnet sits off its turning axis.
 
-        The same operations in the same order, on column views of the state and
-        force rows bound once, into preallocated buffers: a substep's fixed
-        cost is a few dozen numpy calls, whatever N.
+        The same operations in the same order (``a - b`` as ``a + (-b)``, which
+        IEEE-754 makes the same number), with x, y and z as the rows of (3, n)
+        views of the state and force rows bound once and preallocated buffers:
+        a substep's fixed cost is about 35 numpy calls, whatever N.
         """
         v = self._views
         if v is None:
             v = self._views = self._bind_views()
-        qrx, qry, qrz, qlx, qly, qlz, qlt, fa, fb, w = v
-        add, sub, mul, div = np.add, np.subtract, np.multiply, np.divide
-        c, s, dx, dy, dz, r2, t1, t2, cc, qq = w
+        (ql3, qr3, qlt, fa3, fa_t, fb3, cs, sc, lsx2, lsy2, lax2, lay2, lo3, ro3,
+         d3, t3, u2, r3, w2, x2, r2, inv, cc, qq, e1, e2) = v
+        add, sub, mul = np.add, np.subtract, np.multiply
         if self._ufunc_trig:
-            self._cos(qlt, out=c)
-            self._sin(qlt, out=s)
+            self._cos(qlt, out=cs[0])
+            self._sin(qlt, out=cs[1])
         else:
-            c[:], s[:] = self._cos(qlt), self._sin(qlt)
-        # dx = lox + q[lq] + c * lsx - s * lsy - (rox + q[rq])
-        add(self.lox, qlx, out=dx)
-        add(dx, mul(c, self.lsx, out=t1), out=dx)
-        sub(dx, mul(s, self.lsy, out=t1), out=dx)
-        sub(dx, add(self.rox, qrx, out=t1), out=dx)
-        # dy = loy + q[lq + 1] + s * lsx + c * lsy - (roy + q[rq + 1])
-        add(self.loy, qly, out=dy)
-        add(dy, mul(s, self.lsx, out=t1), out=dy)
-        add(dy, mul(c, self.lsy, out=t1), out=dy)
-        sub(dy, add(self.roy, qry, out=t1), out=dy)
-        # dz = loz + q[lq + 2] + lsz - (roz + q[rq + 2] + rsz)
-        add(self.loz, qlz, out=dz)
-        add(dz, self.lsz, out=dz)
-        add(self.roz, qrz, out=t1)
-        sub(dz, add(t1, self.rsz, out=t1), out=dz)
-        # r2 = dx * dx + dy * dy + dz * dz
-        mul(dx, dx, out=r2)
-        add(r2, mul(dy, dy, out=t1), out=r2)
-        add(r2, mul(dz, dz, out=t1), out=r2)
+            cs[0], cs[1] = self._cos(qlt), self._sin(qlt)
+        np.negative(cs[1], out=sc[0])
+        np.copyto(sc[1], cs[0])
+        # dx = lox + q[lq] + c lsx - s lsy - (rox + q[rq]); dy = loy + q[lq+1] + s lsx + c lsy - (roy + q[rq+1]);
+        # dz = loz + q[lq+2] + lsz - (roz + q[rq+2] + rsz)
+        add(lo3, ql3, out=d3)
+        mul(cs, lsx2, out=t3[:2])        # t3[2] holds lsz
+        add(d3, t3, out=d3)
+        mul(sc, lsy2, out=u2)
+        add(d3[:2], u2, out=d3[:2])
+        add(ro3, qr3, out=r3)
+        add(r3[2], self.rsz, out=r3[2])
+        sub(d3, r3, out=d3)
+        dx, dy, dz = d3
+        # r2 = dx dx + dy dy + dz dz
+        mul(d3, d3, out=r3)
+        add(r3[0], r3[1], out=r2)
+        add(r2, r3[2], out=r2)
         if not r2.min() > 1e-12:  # coincident dipoles (a corrupted state): the general path's zero force
-            self._views_fallbacks += 1
-            self._all_on_saved, self._all_on = self._all_on, False
+            self._all_on = False
             try:
                 self._magnet()
             finally:
-                self._all_on = self._all_on_saved
+                self._all_on = True
             return
-        inv = div(1.0, r2, out=t2)
-        # cc = k * inv * inv / sqrt(r2); qq = 5 * dz * dz * inv
-        div(mul(mul(self.k, inv, out=cc), inv, out=cc), np.sqrt(r2, out=t1), out=cc)
-        mul(mul(mul(5.0, dz, out=qq), dz, out=qq), inv, out=qq)
-        # lat = cc * (1 - qq); force on the lure, its opposite on the robot
-        lat = mul(cc, sub(1.0, qq, out=t1), out=t1)
-        mul(lat, dx, out=fa[0])
-        mul(lat, dy, out=fa[1])
-        mul(mul(cc, dz, out=t2), sub(3.0, qq, out=r2), out=fa[2])
-        # tz = (c * lax - s * lay) * fy - (s * lax + c * lay) * fx
-        sub(mul(c, self.lax, out=t1), mul(s, self.lay, out=t2), out=t1)
-        mul(t1, fa[1], out=t1)
-        add(mul(s, self.lax, out=t2), mul(c, self.lay, out=dz), out=t2)
-        sub(t1, mul(t2, fa[0], out=t2), out=fa[3])
-        np.negative(fa[0], out=fb[0])
-        np.negative(fa[1], out=fb[1])
-        np.negative(fa[2], out=fb[2])
+        np.divide(1.0, r2, out=inv)
+        # cc = k inv inv / sqrt(r2); qq = 5 dz dz inv; lat = cc (1 - qq)
+        mul(self.k, inv, out=cc)
+        mul(cc, inv, out=cc)
+        np.divide(cc, np.sqrt(r2, out=e1), out=cc)
+        mul(5.0, dz, out=qq)
+        mul(qq, dz, out=qq)
+        mul(qq, inv, out=qq)
+        lat = mul(cc, sub(1.0, qq, out=e1), out=e1)
+        mul(lat, d3[:2], out=fa3[:2])      # fx, fy
+        mul(cc, dz, out=e2)
+        mul(e2, sub(3.0, qq, out=e1), out=fa3[2])   # fz = cc dz (3 - qq)
+        # tz = (c lax - s lay) fy - (s lax + c lay) fx
+        mul(cs, lax2, out=w2)             # c lax, s lax
+        mul(cs, lay2, out=x2)             # c lay, s lay
+        sub(w2[0], x2[1], out=e1)
+        add(w2[1], x2[0], out=e2)
+        mul(e1, fa3[1], out=e1)
+        mul(e2, fa3[0], out=e2)
+        sub(e1, e2, out=fa_t)
+        np.negative(fa3, out=fb3)
 
     def _bind_views(self):
         q, xf, a, b, rq, lq, n = self.qpos, self.xfrc, self._a, self._b, self.rq, self.lq, self.n
-        fa = [xf[:, a], xf[:, a + 1], xf[:, a + 2], xf[:, a + 5]]
-        fb = [xf[:, b], xf[:, b + 1], xf[:, b + 2]]
-        work = [np.empty(n) for _ in range(10)]
-        return (q[:, rq], q[:, rq + 1], q[:, rq + 2], q[:, lq], q[:, lq + 1], q[:, lq + 2], q[:, lq + 3], fa, fb,
-                work)
+
+        def rows(*cols):
+            return np.array(cols, dtype=float).reshape(len(cols), n)
+
+        t3 = np.empty((3, n))
+        t3[2] = self.lsz
+        return (q[:, lq:lq + 3].T, q[:, rq:rq + 3].T, q[:, lq + 3], xf[:, a:a + 3].T, xf[:, a + 5], xf[:, b:b + 3].T,
+                np.empty((2, n)), np.empty((2, n)), rows(self.lsx, self.lsx), rows(self.lsy, self.lsy),
+                rows(self.lax, self.lax), rows(self.lay, self.lay), rows(self.lox, self.loy, self.loz),
+                rows(self.rox, self.roy, self.roz), np.empty((3, n)), t3, np.empty((2, n)), np.empty((3, n)),
+                np.empty((2, n)), np.empty((2, n)), *(np.empty(n) for _ in range(6)))
 
     @property
     def force(self) -> np.ndarray:
@@ -329,11 +348,11 @@ class BatchPhysics:
     def robot_pose(self) -> np.ndarray:
         """(n, 3): x, y of the axle midpoint, yaw wrapped (as ``Physics.robot_pose``)."""
         q, i = self.qpos, self.rq
-        return np.stack([self.rox + q[:, i], self.roy + q[:, i + 1], wrap(q[:, i + 3])], 1)
+        return _columns([self.rox + q[:, i], self.roy + q[:, i + 1], wrap(q[:, i + 3])], 1)
 
     def lure_pose(self) -> np.ndarray:
         q, i = self.qpos, self.lq
-        return np.stack([self.lox + q[:, i], self.loy + q[:, i + 1], wrap(q[:, i + 3])], 1)
+        return _columns([self.lox + q[:, i], self.loy + q[:, i + 1], wrap(q[:, i + 3])], 1)
 
     def lure_velocity(self) -> np.ndarray:
         return self.qvel[:, self.lv:self.lv + 2].copy()
@@ -351,16 +370,17 @@ class BatchPhysics:
         yaw = np.fromiter((_atan2(_sin(v), _cos(v)) for v in
                            (2.0 * _atan2(z, w) for z, w in zip(qt[:, 3].tolist(), qt[:, 0].tolist()))),
                           float, self.n)
-        return np.stack([p[:, 0].copy(), p[:, 1].copy(), yaw], 1)
+        return _columns([p[:, 0].copy(), p[:, 1].copy(), yaw], 1)
 
     def lure_robot_offset(self) -> np.ndarray:
         """(n, 2) horizontal offset of the lure's magnet from the robot's (as ``Physics._offset``)."""
         q, rq, lq = self.qpos, self.rq, self.lq
-        c, s = _map(_cos, q[:, rq + 3]), _map(_sin, q[:, rq + 3])
+        cos, sin = self._cos, self._sin
+        c, s = cos(q[:, rq + 3]), sin(q[:, rq + 3])
         rx = self.rox + q[:, rq] + c * self.rsx - s * self.rsy
         ry = self.roy + q[:, rq + 1] + s * self.rsx + c * self.rsy
-        c, s = _map(_cos, q[:, lq + 3]), _map(_sin, q[:, lq + 3])
-        return np.stack([self.lox + q[:, lq] + c * self.lsx - s * self.lsy - rx,
+        c, s = cos(q[:, lq + 3]), sin(q[:, lq + 3])
+        return _columns([self.lox + q[:, lq] + c * self.lsx - s * self.lsy - rx,
                          self.loy + q[:, lq + 1] + s * self.lsx + c * self.lsy - ry], 1)
 
     def coupled(self, offset: np.ndarray | None = None) -> np.ndarray:
