@@ -401,7 +401,8 @@ def fit(args) -> int:
         print(f"error: {journal} holds a study made with other settings ({', '.join(diff)}); rerun with --fresh "
               f"to start over, or give another --out", file=sys.stderr)
         return 2
-    finished = [t for t in study.trials if t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)]
+    ended = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL, optuna.trial.TrialState.PRUNED)
+    finished = [t for t in study.trials if t.state in ended]  # an interrupted trial (RUNNING) is run again
     todo = max(0, args.trials - len(finished))
     if finished:
         print(f"resuming: {len(finished)} trial(s) in {journal}, {todo} to go", flush=True)

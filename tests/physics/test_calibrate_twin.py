@@ -115,3 +115,23 @@ def test_the_command_refuses_bad_arguments(capsys):
     assert "--holdout-seed must differ" in capsys.readouterr().err
     assert main(["calibrate-twin", "--duration", "-3"]) == 2
     assert "--duration must be a positive" in capsys.readouterr().err
+
+
+def test_recorded_logs_become_a_target_of_their_own_statistics(tmp_path):
+    """``--target PATH``: the recordings' pooled histograms and means are the target; scored against themselves, 0."""
+    from lurebot_sim.fish import simulate_fish
+    from lurebot_sim.trajectories.episode_file import write_trajectories
+
+    eps = [simulate_fish(n_fish=2, duration=60.0, dt=0.12, seed=s) for s in (1, 2)]
+    for i, ep in enumerate(eps):
+        write_trajectories(tmp_path / f"rec_{i}.parquet", ep)
+    target, st = ct.logs_target([str(tmp_path)])
+    assert target.kind == "logs" and st.episodes == 2 and "2 recorded" in target.source
+    direct, _ = ct.stats_of(eps)
+    for k in ct.H_KEYS:
+        np.testing.assert_array_equal(st.hist[k], direct.hist[k])
+        assert st.means[k] == pytest.approx(direct.means[k])
+    s = ct.score(st, st, target)
+    assert s["objective"] == pytest.approx(0.0, abs=1e-10)
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        ct.logs_target([str(tmp_path / "missing")])
