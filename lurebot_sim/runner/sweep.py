@@ -357,6 +357,13 @@ def _run_optuna(exp, exp_dict, table, executor, evaluate, context, progress, log
         log(f"resuming {table.path}: {n_done} of {sweep['n_points']} trials already done")
     remaining = sweep["n_points"] - n_done
     bar = _progress_bar(sweep["n_points"], n_done, progress, "optuna")
+    per = points_per_batch(exp_dict) if evaluate is evaluate_point else 1
+    if per > 1:
+        try:
+            _optuna_batches(study, dists, objective, exp_dict, table, executor, context, bar, per, remaining, n_done)
+        finally:
+            bar.close()
+        return sweep["n_points"] - n_done
     pending = {}
     next_index = n_done
     try:
@@ -396,6 +403,59 @@ def _run_optuna(exp, exp_dict, table, executor, evaluate, context, progress, log
     finally:
         bar.close()
     return sweep["n_points"] - n_done
+
+
+def _tell(study, trial, row, objective) -> None:
+    from optuna.trial import TrialState
+
+    value = row.get(objective)
+    if row["status"] == "ok" and _finite(value):
+        study.tell(trial, float(value))
+    else:
+        study.tell(trial, state=TrialState.FAIL)
+
+
+def _optuna_batches(study, dists, objective, exp_dict, table, executor, context, bar, per, remaining, next_index):
+    """Optuna with the batched backend: each task asks ``per`` trials (``study.ask`` that many times), runs
+    their points' episodes in one MuJoCo batch (:func:`evaluate_points`), and tells every result.
+
+    Trial ids follow the order of asking, as one trial at a time; rows reach the
+    table (the study's memory on a resume) as their batch finishes. A batch
+    whose worker died runs again, twice at most.
+    """
+    from optuna.trial import TrialState
+
+    pending = {}
+    while remaining > 0 or pending:
+        while remaining > 0 and len(pending) < executor.workers:
+            k = min(per, remaining)
+            trials = [study.ask(dists) for _ in range(k)]
+            points = [Point(f"t{next_index + j:05d}", dict(t.params)) for j, t in enumerate(trials)]
+            next_index += k
+            remaining -= k
+            pending[executor.submit(evaluate_points, exp_dict, points, context)] = (trials, points, 0)
+        fut = next(iter(executor.as_completed(list(pending))))
+        trials, points, lost = pending.pop(fut)
+        try:
+            rows = fut.result()
+        except BrokenProcessPool:
+            inflight = [(trials, points, lost)] + list(pending.values())
+            pending.clear()
+            executor.restart()
+            for ts, pts, k in inflight:
+                if k + 1 > 2:
+                    for t, pt in zip(ts, pts):
+                        table.append(lost_row(pt, WorkerLost(f"the worker process running {pt.point_id} died "
+                                                             f"{k + 1} times (killed or out of memory)")))
+                        study.tell(t, state=TrialState.FAIL)
+                        bar.update(1)
+                else:
+                    pending[executor.submit(evaluate_points, exp_dict, pts, context)] = (ts, pts, k + 1)
+            continue
+        for trial, row in zip(trials, rows):
+            table.append(row)
+            _tell(study, trial, row, objective)
+            bar.update(1)
 
 
 # --------------------------------------------------------------------------- the per-point work

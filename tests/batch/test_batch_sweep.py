@@ -69,3 +69,50 @@ def test_a_batched_sweep_gives_the_single_paths_table_with_an_unstable_point(tmp
     assert statuses == ["ok", "ok", "unstable", "unstable"], [r["reason"] for r in b]
     for x, y in zip(a, b):
         _equal(x, y)
+
+
+def test_a_batched_optuna_sweep_asks_a_batch_of_trials_and_resumes(tmp_path, monkeypatch):
+    """Optuna with the batched backend: two trials asked per task and run in one batch, every row the one its
+    point gets alone on the single path; the startup trials (TPE's independent draws) are those of the unbatched
+    search; a search killed after one batch resumes and asks only the missing trials."""
+    pytest.importorskip("optuna")
+    import lurebot_sim.batch.closed_loop as cl
+    from lurebot_sim.runner.sweep import Point, evaluate_point, param_column, prepare_context
+
+    batches = []
+    real = cl.run_points
+    monkeypatch.setattr(cl, "run_points", lambda exps, **kw: batches.append(len(exps)) or real(exps, **kw))
+    params = {"pid.kp_v": {"low": 0.3, "high": 4.0, "log": True}, "physics.max_acceleration": {"low": 0.5,
+                                                                                                "high": 1.75}}
+
+    def raw(backend):
+        r = _raw(backend, params, episodes=1, batch_episodes=2)
+        r["sweep"] = {"method": "optuna", "n_points": 4, "reference_episodes": 1, "parameters": params}
+        return r
+
+    kw = dict(executor=SerialExecutor(), log=lambda *a: None)
+    batch = run_sweep(validate(raw("batch")), tmp_path / "batch", **kw)
+    assert batches == [2, 2]
+    single = run_sweep(validate(raw("single")), tmp_path / "single", **kw)
+    assert batches == [2, 2]
+    b, s = _rows(batch), _rows(single)
+    assert [r["point_id"] for r in b] == ["t00000", "t00001", "t00002", "t00003"]
+    assert all(r["status"] == "ok" for r in b), [r["reason"] for r in b]
+    for x, y in zip(b[:2], s[:2]):  # n_startup_trials = 2: drawn independently of any result
+        _equal(x, y)
+    # Every trial's row is its point run alone on the single path, whatever the sampler asked.
+    exp = validate(raw("single"))
+    context = prepare_context(exp, tmp_path / "batch", SerialExecutor(), log=lambda *a: None)
+    for row in b:
+        point = Point(row["point_id"], {n: row[param_column(n)] for n in params})
+        alone = {k: (None if v == "" else v) for k, v in evaluate_point(exp.raw, point, context).items()
+                 if k not in WHERE}  # as the table reads an empty reason back
+        _equal(row, alone)
+    # Killed after the first batch: the rerun tells the two rows to the study and runs one more batch.
+    csv = tmp_path / "batch" / "sweep.csv"
+    lines = csv.read_text().splitlines(keepends=True)
+    csv.write_text("".join(lines[:3]))
+    again = run_sweep(validate(raw("batch")), tmp_path / "batch", **kw)
+    assert batches == [2, 2, 2] and again.n_run == 2
+    assert csv.read_text().startswith("".join(lines[:3]))
+    assert [r["point_id"] for r in again.table.rows] == ["t00000", "t00001", "t00002", "t00003"]
