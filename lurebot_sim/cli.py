@@ -22,6 +22,8 @@ VERBS: dict[str, tuple[str, str]] = {
     "fidelity": ("lurebot_sim.dli.fidelity_cli", "DLI simulated pairs vs virtual fish pairs: Hellinger distances and plots"),
     "track": ("lurebot_sim.perception.track_cli", "track a video file, or render and track an episode and score it"),
     "loop": ("lurebot_sim.loop.loop_cli", "linearised PID+robot loop: step response and margins vs the twin"),
+    "compare-controllers": ("lurebot_sim.runner.pareto", "lure controllers side by side on DLI-BP: physics gap with "
+                            "its floor, lure error, slips, CPU per cycle"),
     "bench": ("lurebot_sim.bench", "benchmarks measured side by side on this machine"),
     "calibrate-twin": ("lurebot_sim.physics.calibrate_twin",
                        "fit the twin's unknowns (magnets, lure, robot, link delay, loop latency) so that its DLI-BP "

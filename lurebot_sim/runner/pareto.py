@@ -326,6 +326,7 @@ def compare_designs(designs: Sequence[tuple[str, str, dict[str, Any]]], out: str
             if cond == "dli_bp":
                 row.update({f"cycle_{k}": v for k, v in cycle_cost(e, seed=0, seconds=cost_seconds).items()})
             rows.append(row)
+            _write_rows(rows, out)   # as each design finishes: an interrupted comparison keeps its rows
             log(f"{name:>16} {cond:<15} H {c.mean:.3f} ± {c.mean_se:.3f} (floor p95 {c.floor_p95():.3f}, "
                 f"p {c.p_value():.3f})  error {sc['lure_error_cm']:.2f} cm  slips {sc['slip_rate_per_min']:.2f}/min")
     _write_rows(rows, out)
