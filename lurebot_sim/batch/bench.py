@@ -194,52 +194,86 @@ print(json.dumps({{"base": base, "steady": steady, "peak": peak, "state_bytes": 
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _closed_loop(episodes: int, duration: float, group: int, repeats: int):
-    """DLI-BP: (single-path CPU s, batch CPU s with the runner's groups, batch CPU s with one group), medians."""
-    from lurebot_sim.runner.bench import _exp, _weights
+def _campaign(durations: tuple[float, float]) -> dict:
+    """A slice of ``experiments/campaign_11h.toml``: its first batch (one worker's episodes) at two durations.
+
+    The slope of the batch's CPU time against simulated time is the campaign's
+    marginal cost, the intercept the batch's set-up; with one fresh process's
+    start-up (imports, weights) per worker and for the driver, they project the
+    whole campaign's CPU time. The first lockstep group also runs on the single
+    path at the first duration, its episodes compared bit for bit.
+    """
+    from pathlib import Path
+
     from lurebot_sim.batch.closed_loop import run_batch
+    from lurebot_sim.runner.conditions import _dli_bp_block_size
+    from lurebot_sim.runner.config import load_experiment
     from lurebot_sim.runner.lockstep import run_lockstep
     from lurebot_sim.runner.seeds import episode_seeds
 
-    weights, label = _weights()
-    exp = _exp(weights, duration, episodes=episodes, lockstep=group)
-    seeds = episode_seeds(exp.seed, episodes)
-    idx = list(range(episodes))
+    path = Path(__file__).resolve().parents[2] / "experiments" / "campaign_11h.toml"
+    if not path.is_file():
+        raise FileNotFoundError(f"the campaign's configuration is not here: {path}")
+    exp = load_experiment(path)
+    cond = exp["condition"]
+    n_all, lockstep = int(cond["episodes"]), int(cond["lockstep"])
+    per = min(_dli_bp_block_size(exp), n_all)  # the runner's block: one worker's batch
+    seeds = episode_seeds(exp.seed, n_all)[:per]
+    idx = list(range(per))
+    out = {"episodes": n_all, "duration": float(cond["duration"]), "per_batch": per, "lockstep": lockstep,
+           "batches": -(-n_all // per), "same": True}
+    import torch
 
-    def single():
-        out = []
-        for g in range(0, episodes, group):
-            out += run_lockstep(exp, idx[g:g + group], seeds[g:g + group], [None] * len(idx[g:g + group]))
-        return out
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as a campaign worker (runner.executors.single_thread): the clock sees every cycle
+    try:
+        return _campaign_slices(exp, out, idx, seeds, per, lockstep, durations)
+    finally:
+        torch.set_num_threads(threads)
 
-    def batched():
-        return run_batch(exp, idx, seeds)
 
-    def one_group():
-        return run_batch(exp, idx, seeds, groups=[0] * episodes)
+def _campaign_slices(exp, out, idx, seeds, per, lockstep, durations) -> dict:
+    from lurebot_sim.batch.closed_loop import run_batch
+    from lurebot_sim.runner.lockstep import run_lockstep
 
-    # Process CPU time: the single path's lockstep runs its episodes in threads of this process.
-    def cpu(fn):
-        t = time.process_time()
-        res = fn()
-        return time.process_time() - t, res
+    run_batch(exp.with_overrides({"condition.duration": 1.0}), idx, seeds)  # first calls outside the clock
+    cpu_b = []
+    for d in durations:
+        e = exp.with_overrides({"condition.duration": d})
+        t = time.thread_time()
+        batch = run_batch(e, idx, seeds)
+        cpu_b.append(time.thread_time() - t)
+        if d == durations[0]:
+            single = run_lockstep(e, idx[:lockstep], seeds[:lockstep], [None] * lockstep)
+            out["same"] = all(not isinstance(a, BaseException) and np.array_equal(a.positions, b.positions)
+                              and np.array_equal(a.yaw, b.yaw) and np.array_equal(a.extra["goal"], b.extra["goal"], equal_nan=True)
+                              for a, b in zip(single, batch[:lockstep]))
+    (d1, d2), span = durations, durations[1] - durations[0]
+    out["marginal_batch"] = (cpu_b[1] - cpu_b[0]) / (per * span)        # CPU s per simulated s per episode
+    out["setup_batch"] = cpu_b[0] - per * d1 * out["marginal_batch"]
+    out["start"] = _process_start()
+    out["cpu"] = out["batches"] * (out["setup_batch"] + per * out["duration"] * out["marginal_batch"]) \
+        + (out["batches"] + 1) * out["start"]
+    return out
 
-    single(), batched()
-    ts, tb, t1, same = [], [], [], True
-    for _ in range(repeats):
-        a, ra = cpu(single)
-        b, rb = cpu(batched)
-        c, _ = cpu(one_group)
-        ts.append(a)
-        tb.append(b)
-        t1.append(c)
-        same &= all(np.array_equal(x.positions, y.positions) for x, y in zip(ra, rb))
-    return statistics.median(ts), statistics.median(tb), statistics.median(t1), same, label
+
+def _process_start() -> float:
+    """CPU seconds of a fresh process that imports what a campaign worker imports and loads the weights."""
+    import resource
+
+    code = ("import torch; torch.set_num_threads(1)\n"
+            "import lurebot_sim.batch.closed_loop, lurebot_sim.runner.episodes\n"
+            "from lurebot_sim.runner.closed_loop import load_network; load_network('default')\n")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=300)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def run(quick: bool = False) -> list[Row]:
+    """Every row of the batched twin's figures in one run (about a minute and a half of CPU on an idle core)."""
     seconds = 1.0 if quick else 6.0
-    repeats = 3 if quick else 5
+    repeats = 3 if quick else 7
     steps = int(round(seconds / constants.CONTROL_TIMESTEP))
     base = _Baselines(steps)
     rows: list[Row] = []
@@ -268,30 +302,34 @@ def run(quick: bool = False) -> list[Row]:
             "body posed every step (DLI-BP's task hooks)"),
     ]
 
-    # -- the batch: aggregate rate vs N ------------------------------------------------------------
+    # -- the batch: aggregate rate vs N, against bare mj_step and the single twin, paired ---------
     sizes = SIZES if not quick else (1, 8, 64)
-    rates = {}
     for n in sizes:
-        tb, rb, rr, same = [], [], [], True
-        for _ in range(repeats if n <= 64 else max(2, repeats - 2)):
-            bp, run_n = _batch(n, steps)
+        n_steps = steps if n < 256 else steps // 2
+        tb, rb, rr, rs, same = [], [], [], [], True
+        for _ in range(max(2, repeats // 2) if n < 64 else 2):
+            bp, run_n = _batch(n, n_steps)
             b = _cpu(run_n)
-            same &= all(np.array_equal(bp.qpos[i], base.final) for i in range(n))
-            a = _cpu(base.bare)
-            r = _cpu(base.replay)
+            same &= n_steps != steps or all(np.array_equal(bp.qpos[i], base.final) for i in range(n))
+            a, r, s1 = _cpu(base.bare), _cpu(base.replay), _cpu(base.single)
+            k = n * n_steps / steps  # simulated seconds of the batch over those of one baseline run
             tb.append(b)
-            rb.append(n * a / b)
-            rr.append(n * r / b)
-        rtf = n * seconds / statistics.median(tb)
-        rates[n] = rtf
+            rb.append(k * a / b)
+            rr.append(k * r / b)
+            rs.append(k * s1 / b)
+            del bp, run_n
+            gc.collect()
+        rtf = n * n_steps * constants.CONTROL_TIMESTEP / statistics.median(tb)
+        check = f"every twin = the single twin bit for bit: {same}" if n_steps == steps else \
+            f"{n_steps * constants.CONTROL_TIMESTEP:g} s each"
         rows.append(Row(f"batch N={n}: aggregate real-time factor", rtf, "x/core",
-                        f"{n} physics-only twins, one thread; every twin = the single twin bit for bit: {same}"))
+                        f"{n} physics-only twins, one thread; {check}"))
         rows.append(Row(f"batch N={n}: throughput / bare mj_step", statistics.median(rb), "ratio",
-                        "target >= 0.8 at N >= 64"))
+                        "paired, median (target >= 0.8 at N >= 64)"))
         rows.append(Row(f"batch N={n}: throughput / replayed mj_step", statistics.median(rr), "ratio",
                         "against the same contact work"))
-    rows.append(Row("batch N=64 vs single twin", rates[64] / rtf_single, "x",
-                    "aggregate rate per core over env.step's"))
+        rows.append(Row(f"batch N={n}: throughput / single twin", statistics.median(rs), "ratio",
+                        "aggregate rate per core over env.step's"))
 
     # -- memory --------------------------------------------------------------------------------------
     n_mem = 64 if quick else 256
@@ -303,16 +341,18 @@ def run(quick: bool = False) -> list[Row]:
     rows.append(Row(f"resident memory per simulation at N={n_mem}", (mem["steady"] - mem["base"]) / n_mem / 1024,
                     "KiB", f"after set-up, stepping; the batch's state row is {mem['state_bytes']} B"))
 
-    # -- DLI-BP closed loop --------------------------------------------------------------------------
-    episodes, duration, group = (4, 3.0, 2) if quick else (32, 10.0, 4)
-    ts, tb, t1, same, label = _closed_loop(episodes, duration, group, 2 if quick else 3)
+    # -- the 11-hour campaign, projected from a slice of its own configuration ----------------------
+    c = _campaign((2.0, 4.0) if quick else (8.0, 24.0))
+    hours = c["episodes"] * c["duration"] / 3600
     rows += [
-        Row("DLI-BP single path (lockstep groups)", episodes / ts, "episodes/s",
-            f"{episodes} x {duration:g} s, lockstep {group}, {label}, process CPU"),
-        Row("DLI-BP batch (same groups)", episodes / tb, "episodes/s", f"same episodes bit for bit: {same}"),
-        Row("DLI-BP batch (one network call for all)", episodes / t1, "episodes/s",
-            f"one group of {episodes} (= lockstep {episodes})"),
-        Row("DLI-BP batch / single speed-up", ts / tb, "x", "same groups, paired medians"),
-        Row("DLI-BP batch real-time factor", episodes * duration / tb, "x/core", "aggregate"),
+        Row("campaign: batch real-time factor (marginal)", 1.0 / c["marginal_batch"], "x/core",
+            f"experiments/campaign_11h.toml, one batch of {c['per_batch']} episodes (lockstep {c['lockstep']}), "
+            f"thread CPU slope between two durations; its first group = the single path bit for bit: {c['same']}"),
+        Row("campaign: batch set-up per batch", c["setup_batch"], "CPU s", "twins compiled and reset, controllers"),
+        Row("campaign: process start-up", c["start"], "CPU s", "a fresh worker: imports and weights"),
+        Row("campaign: projected CPU", c["cpu"], "CPU s", f"{c['episodes']} x {c['duration']:g} s ({hours:g} h): "
+            f"{c['batches']} batches + {c['batches'] + 1} process start-ups"),
+        Row("campaign: projected wall on 2 idle cores", c["cpu"] / 2 / 60, "min",
+            f"{c['batches']} batches on 2 workers, one a core (target <= 2.5)"),
     ]
     return rows

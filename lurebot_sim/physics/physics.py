@@ -297,6 +297,12 @@ class Physics(engine.Physics):
         """(vx, vy) of the lure, m/s."""
         return self._qvel[self._lv:self._lv + 2].copy()
 
+    def lure_planar_state(self) -> tuple[float, float, float, float, float]:
+        """x, y, yaw (as :meth:`lure_pose`) and vx, vy (as :meth:`lure_velocity`) of the lure, as floats."""
+        q, i, o, lv = self._qpos.tolist(), self._lq, self._lure_origin, self._lv
+        v = self._qvel
+        return o[0] + q[i], o[1] + q[i + 1], _wrap(q[i + 3]), float(v[lv]), float(v[lv + 1])
+
     def lure_height(self) -> float:
         """Height of the lure's centre above its resting height in the model (m; > 0 = lifted)."""
         return float(self._qpos[self._lq + 2])
@@ -389,7 +395,8 @@ class Physics(engine.Physics):
         """
         p = np.asarray(state.position, dtype=float)
         v = np.asarray(state.velocity, dtype=float)
-        if p.shape != (2,) or v.shape != (2,) or not (all(map(math.isfinite, p.tolist() + v.tolist()))
+        pl, vl = p.tolist(), v.tolist()
+        if p.shape != (2,) or v.shape != (2,) or not (all(map(math.isfinite, pl + vl))
                                                     and math.isfinite(state.heading)):
             raise ValueError(f"fish state must have finite (2,) position and velocity and a finite heading; "
                              f"got position={state.position!r}, velocity={state.velocity!r}, heading={state.heading!r}")
@@ -397,9 +404,10 @@ class Physics(engine.Physics):
         if restart:
             body.restart()
         kick_speed = state.peak_speed if state.peak_speed is not None else float(np.hypot(v[0], v[1]))
-        bend = body.angles(kick_age, float(state.heading), kick_speed)
-        body.pose(self._mocap_pos, self._mocap_quat, p[0], p[1], float(state.heading), bend)
-        self._fish_velocity = (float(v[0]), float(v[1]))
+        heading = float(state.heading)
+        bend = body.angles(kick_age, heading, kick_speed)
+        body.pose(self._mocap_pos, self._mocap_quat, pl[0], pl[1], heading, bend)
+        self._fish_velocity = (vl[0], vl[1])
 
     # -- model facts ---------------------------------------------------------------------------
 

@@ -233,10 +233,9 @@ class BiohybridPair(base.Task):
     @staticmethod
     def lure_state(physics: Physics) -> AgentState:
         """The lure as a fish sees it: position, velocity, heading of motion (body yaw when still)."""
-        x, y, yaw = physics.lure_pose()
-        v = physics.lure_velocity()
-        heading = math.atan2(v[1], v[0]) if math.hypot(v[0], v[1]) > 1e-3 else yaw
-        return AgentState(np.array([x, y]), v, heading)
+        x, y, yaw, vx, vy = physics.lure_planar_state()
+        heading = math.atan2(vy, vx) if math.hypot(vx, vy) > 1e-3 else yaw
+        return AgentState(np.array([x, y]), np.array([vx, vy]), heading)
 
     def record(self, physics: Physics) -> dict:
         """The physics side of one sample of the episode record (:data:`RECORD_SHAPES`; SI units).
