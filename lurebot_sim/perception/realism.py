@@ -124,6 +124,33 @@ def feret_length(points: np.ndarray) -> float:
     return float(np.sqrt((d ** 2).sum(-1)).max()) + 1.0  # + 1: pixel centres to pixel edges
 
 
+def spatial_autocorrelation(residual: np.ndarray, lag: int) -> float:
+    """Autocorrelation of a zero-mean residual image at ``lag`` px, the mean of x and y; NaN pixels
+    (animals, outside the arena) are left out of every product."""
+    r = np.asarray(residual, np.float64)
+    ok = np.isfinite(r)
+    z = np.where(ok, r, 0.0)
+    var = np.sum(z * z) / max(ok.sum(), 1)
+    if var <= 0:
+        return 0.0
+    out = []
+    for a, b, ma, mb in ((z[:, lag:], z[:, :-lag], ok[:, lag:], ok[:, :-lag]), (z[lag:], z[:-lag], ok[lag:], ok[:-lag])):
+        n = np.sum(ma & mb)
+        out.append(np.sum(a * b) / max(n, 1) / var)
+    return float(np.mean(out))
+
+
+def fit_noise_correlation(r1: float, r4: float) -> tuple[float, float]:
+    """(fraction, σ px) of the noise model ``ρ(ℓ) = fraction · exp(−ℓ² / 4σ²)`` (ℓ ≥ 1; white noise
+    elsewhere) through the autocorrelations at 1 and 4 px; (0, 0) when they show no correlation
+    (ρ(1) under 0.02, or not decreasing)."""
+    if not (np.isfinite(r1) and np.isfinite(r4)) or r1 < 0.02 or r4 <= 0 or r4 >= r1:
+        return 0.0, 0.0
+    sigma = math.sqrt(15.0 / (4.0 * math.log(r1 / r4)))
+    fraction = r1 * math.exp(1.0 / (4.0 * sigma * sigma))
+    return float(min(fraction, 0.99)), float(sigma)
+
+
 @dataclass
 class FootageStats:
     """What :func:`measure_frames` finds in a recording (grey levels in 8-bit DN, lengths in px)."""
@@ -147,6 +174,13 @@ class FootageStats:
     fish_rel_contrast: float  # fish_contrast / background_grey
     fish_length_px: float  # largest Feret diameter, median over single animals
     fish_length_p90_px: float
+    #: the temporal noise's spatial autocorrelation at lags of 1 and 4 px (mean of x and y), and the
+    #: two-part model fitted to them (:class:`~lurebot_sim.perception.render.Look`): the fraction of
+    #: the variance that is correlated and its Gaussian SD (px); 0 and 0 for white noise
+    noise_corr_lag1: float = 0.0
+    noise_corr_lag4: float = 0.0
+    noise_corr_fraction: float = 0.0
+    noise_corr_px: float = 0.0
     notes: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -223,6 +257,8 @@ def measure_frames(frames: np.ndarray, source: str = "frames") -> FootageStats:
         per_pixel = np.nanstd(resid_t, axis=0)
     enough = np.sum(np.isfinite(resid_t), axis=0) >= max(5, len(sub) // 2)
     noise_sd = float(np.median(per_pixel[enough & arena]))
+    r1, r4 = (float(np.mean([spatial_autocorrelation(r, lag) for r in resid_t])) for lag in (1, 4))
+    corr_fraction, corr_px = fit_noise_correlation(r1, r4)
     flicker = float(np.std(levels) / grey)
     # The median background still holds noise of SD 1.2533 σ / √n: taken out of the texture in quadrature.
     n_bg = min(BACKGROUND_FRAMES, T)
@@ -271,12 +307,221 @@ def measure_frames(frames: np.ndarray, source: str = "frames") -> FootageStats:
                         single_area_px=single, n_single_blobs=len(contrasts), fish_contrast=fish_c,
                         fish_contrast_core=float(np.median(cores)), fish_rel_contrast=fish_c / grey,
                         fish_length_px=float(np.median(lengths)),
-                        fish_length_p90_px=float(np.percentile(lengths, 90)), notes=notes)
+                        fish_length_p90_px=float(np.percentile(lengths, 90)), noise_corr_lag1=r1,
+                        noise_corr_lag4=r4, noise_corr_fraction=corr_fraction, noise_corr_px=corr_px,
+                        notes=notes)
 
 
 def measure(path, max_frames: int | None = None) -> FootageStats:
     """:func:`measure_frames` of a video file."""
     return measure_frames(read_gray_frames(path, max_frames), source=str(path))
+
+
+# ------------------------------------------------------------------------------ animals frame to frame
+#: speed classes (body lengths per second) of the per-frame centroid noise: the second differences
+#: of a swimming animal hold its accelerations and its body's flexion, so clips are compared class
+#: by class, not over their different mixes of speeds
+SPEED_CLASSES = ((0.0, 0.3), (0.3, 1.0), (1.0, 3.0), (3.0, math.inf))
+#: signed distances (px) from the blob boundary at which the edge profile is read
+EDGE_DISTANCES = (-3, -2, -1, 1, 2)
+
+
+def _sigma_mad(v: np.ndarray) -> float:
+    """Per-axis noise σ from second differences: MAD / (0.6745 √6) (see errorstats)."""
+    return float(np.median(np.abs(v - np.median(v))) / (0.6745 * math.sqrt(6.0)))
+
+
+def white_noise_sd(pairs: np.ndarray) -> float:
+    """Per-axis white measurement noise σ from pairs (d2[k], d2[k+1]) of consecutive second differences.
+
+    White noise of σ per frame gives second differences of variance 6σ² whose lag-1 covariance is
+    −4σ²; an acceleration that is uncorrelated from frame to frame adds variance but no lag-1
+    covariance (a smooth one adds a positive covariance: the estimate is then a lower bound). So
+    σ² = −cov / 4, the covariance estimated robustly as (s(a + b)² − s(a − b)²) / 4 with s the
+    MAD-based SD (Gnanadesikan & Kettenring 1972). 0 where the covariance is not negative."""
+    pairs = np.asarray(pairs, float).reshape(-1, 2)
+    cov = (robust_sd(pairs[:, 0] + pairs[:, 1]) ** 2 - robust_sd(pairs[:, 0] - pairs[:, 1]) ** 2) / 4.0
+    return float(math.sqrt(max(-cov / 4.0, 0.0)))
+
+
+def block_bootstrap_se(blocks: list[np.ndarray], statistic, n_boot: int = 300, seed: int = 0) -> float:
+    """Standard error of ``statistic(concatenated samples)`` by resampling whole blocks (samples of one
+    animal in one second: neighbouring samples are correlated, blocks nearly are not). NaN for < 3 blocks."""
+    blocks = [np.asarray(b, float).ravel() for b in blocks if np.size(b)]
+    if len(blocks) < 3:
+        return float("nan")
+    rng = np.random.default_rng(seed)
+    vals = []
+    for _ in range(n_boot):
+        pick = rng.integers(0, len(blocks), len(blocks))
+        vals.append(statistic(np.concatenate([blocks[i] for i in pick])))
+    return float(np.std(vals, ddof=1))
+
+
+def shape_statistics(frames: np.ndarray, px: np.ndarray, background: np.ndarray, margin: float,
+                     mask: np.ndarray | None, single_area_px: float, body_length_px: float, fps: float,
+                     heading: np.ndarray | None = None, edge_every: int = 5) -> dict:
+    """How the tracked animals' silhouettes change from frame to frame (the same on footage and renders).
+
+    ``px`` (T, N, 2) tracked centroids (NaN unmeasured), ``background`` the tracker's, ``margin``
+    its background-difference threshold (DN). Per identity and frame, the blob of the thresholded
+    difference that holds the centroid is taken when it is the only one there and of one animal's
+    area (0.6–1.5 × ``single_area_px``). Returns:
+
+    - ``sigma_by_speed``: per speed class (:data:`SPEED_CLASSES`, the mean speed of the two steps
+      around the sample; the last row: every speed) the per-axis centroid noise σ from second
+      differences (px and body lengths; motion adds its accelerations), the white measurement
+      noise within it (:func:`white_noise_sd`: accelerations left out), their sample count and
+      block-bootstrap SEs (blocks: one animal, one second);
+    - ``along_across_motion``: for moving samples (≥ 0.3 body lengths per second) the noise σ
+      (robust SD / √6) of the second differences along and across the direction of motion;
+    - ``area_change``: the relative change of a blob's area between consecutive frames (robust SD,
+      blocks SE): boundary flicker and shape change;
+    - ``edge_profile``: the mean background difference at signed distances from the blob boundary
+      (:data:`EDGE_DISTANCES`, px, negative outside), relative to the blob's core (90th percentile):
+      a sharp edge is 0 outside and 1 inside, a soft one (optics, motion, translucent fins) between;
+    - ``noise_corr_lag1``: the spatial autocorrelation at 1 px of frame − background away from
+      the animals (:func:`spatial_autocorrelation`, mean over up to 20 frames);
+    - ``axial_profile``: with ``heading``, the median contrast in five slices along the body
+      axis from tail to head, relative to the core.
+    """
+    frames = np.asarray(frames)
+    px = np.asarray(px, float)
+    T, N = px.shape[:2]
+    bg = np.asarray(background, np.float32)
+    fps = float(fps)
+    # per-axis second differences, with the speed of the two steps around each sample
+    d2 = px[2:] - 2 * px[1:-1] + px[:-2]
+    step = np.linalg.norm(np.diff(px, axis=0), axis=2)
+    speed = 0.5 * (step[1:] + step[:-1]) * fps / body_length_px
+    block_len = max(1, int(round(fps)))
+    by_speed = []
+    for lo, hi in SPEED_CLASSES + ((0.0, math.inf),):
+        blocks, pair_blocks = [], []
+        for i in range(N):
+            sel = (speed[:, i] >= lo) & (speed[:, i] < hi) & np.all(np.isfinite(d2[:, i]), axis=1)
+            k = np.nonzero(sel)[0]
+            both = k[:-1][np.diff(k) == 1]  # samples whose successor is in the class too
+            for b in np.unique(k // block_len):
+                blocks.append(d2[k[k // block_len == b], i].ravel())
+                kb = both[both // block_len == b]
+                if kb.size:
+                    # per axis: (d2[k], d2[k+1]) pairs
+                    pair_blocks.append(np.stack([d2[kb, i], d2[kb + 1, i]], axis=-1).reshape(-1, 2).ravel())
+        v = np.concatenate(blocks) if blocks else np.empty(0)
+        row = {"speed_bl_per_s": [lo, hi if np.isfinite(hi) else None], "samples": int(v.size // 2)}
+        if v.size >= 20:
+            sig = _sigma_mad(v)
+            se = block_bootstrap_se(blocks, _sigma_mad)
+            row.update(sigma_px=sig, sigma_bl=sig / body_length_px, se_px=se, se_bl=se / body_length_px)
+        pv = np.concatenate(pair_blocks) if pair_blocks else np.empty(0)
+        if pv.size >= 40:
+            wn = white_noise_sd(pv)
+            wse = block_bootstrap_se(pair_blocks, white_noise_sd)
+            row.update(white_px=wn, white_bl=wn / body_length_px, white_se_px=wse, white_se_bl=wse / body_length_px)
+        by_speed.append(row)
+    # the moving samples' second differences along and across the direction of motion (a centroid
+    # that slides along the body — an end of the fish flickering, a surge — is noise along it)
+    chord = px[2:] - px[:-2]
+    norm = np.linalg.norm(chord, axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = chord / norm[..., None]
+    moving = (speed >= 0.3) & np.isfinite(norm) & (norm > 0) & np.all(np.isfinite(d2), axis=2)
+    along = np.sum(d2 * u, axis=2)[moving]
+    across = (d2[..., 0] * u[..., 1] - d2[..., 1] * u[..., 0])[moving]
+    direction = {"samples": int(along.size)}
+    if along.size >= 20:
+        direction.update(along_px=robust_sd(along) / math.sqrt(6.0), across_px=robust_sd(across) / math.sqrt(6.0))
+        direction.update(along_bl=direction["along_px"] / body_length_px, across_bl=direction["across_px"] / body_length_px)
+    # blobs
+    areas = np.full((T, N), np.nan)
+    prof_d, prof_c, axial = [], [], []
+    for t in range(T):
+        diff = bg - frames[t].astype(np.float32)
+        raw = diff > margin
+        if mask is not None:
+            raw &= np.asarray(mask) > 0
+        n_lab, lab, st, _ = cv2.connectedComponentsWithStats(raw.astype(np.uint8), connectivity=8)
+        for i in range(N):
+            if not np.isfinite(px[t, i, 0]):
+                continue
+            u, v = int(round(px[t, i, 0])), int(round(px[t, i, 1]))
+            win = lab[max(v - 3, 0):v + 4, max(u - 3, 0):u + 4]
+            ids = [j for j in np.unique(win) if j > 0]
+            if len(ids) != 1:
+                continue
+            j = ids[0]
+            a = float(st[j, cv2.CC_STAT_AREA])
+            if not 0.6 * single_area_px <= a <= 1.5 * single_area_px:
+                continue
+            # another tracked identity on the same blob: a merge, not one animal
+            others = [k for k in range(N) if k != i and np.isfinite(px[t, k, 0])
+                      and 0 <= int(round(px[t, k, 1])) < lab.shape[0] and 0 <= int(round(px[t, k, 0])) < lab.shape[1]
+                      and lab[int(round(px[t, k, 1])), int(round(px[t, k, 0]))] == j]
+            if others:
+                continue
+            areas[t, i] = a
+            if t % edge_every:
+                continue
+            x, y, w, h = st[j, 0], st[j, 1], st[j, 2], st[j, 3]
+            pad = 5
+            x0, y0 = max(x - pad, 0), max(y - pad, 0)
+            x1, y1 = min(x + w + pad, lab.shape[1]), min(y + h + pad, lab.shape[0])
+            m = (lab[y0:y1, x0:x1] == j).astype(np.uint8)
+            # pixels of other blobs are neither this blob's inside nor its outside
+            other = (lab[y0:y1, x0:x1] > 0) & (m == 0)
+            din = cv2.distanceTransform(m, cv2.DIST_L2, 3)
+            dout = cv2.distanceTransform(1 - m, cv2.DIST_L2, 3)
+            sd = np.where(m > 0, np.rint(din), -np.rint(dout))
+            dd = diff[y0:y1, x0:x1]
+            core = float(np.percentile(dd[m > 0], 90))
+            if core <= 0:
+                continue
+            keep = ~other
+            prof_d.append(sd[keep].ravel())
+            prof_c.append((dd[keep] / core).ravel())
+            if heading is not None and np.isfinite(heading[t, i]):
+                ys, xs = np.nonzero(m)
+                h_dir = np.array([math.cos(heading[t, i]), -math.sin(heading[t, i])])  # world y up → image v down
+                s_ax = (np.stack([xs + x0, ys + y0], 1) - px[t, i]) @ h_dir
+                lo_s, hi_s = s_ax.min(), s_ax.max()
+                if hi_s - lo_s >= 3:
+                    k5 = np.clip(((s_ax - lo_s) / (hi_s - lo_s) * 5).astype(int), 0, 4)
+                    vals = dd[ys, xs] / core
+                    axial.append([float(np.median(vals[k5 == q])) if np.any(k5 == q) else np.nan for q in range(5)])
+    rel = (areas[1:] - areas[:-1]) / (0.5 * (areas[1:] + areas[:-1]))
+    blocks = []
+    for i in range(N):
+        k = np.nonzero(np.isfinite(rel[:, i]))[0]
+        for b in np.unique(k // block_len):
+            blocks.append(rel[k[k // block_len == b], i])
+    r = np.concatenate(blocks) if blocks else np.empty(0)
+    area_change = {"samples": int(r.size)}
+    if r.size >= 20:
+        area_change.update(rel_sd=robust_sd(r), se=block_bootstrap_se(blocks, robust_sd))
+    edge = {}
+    if prof_d:
+        dist, c = np.concatenate(prof_d), np.concatenate(prof_c)
+        for dpx in EDGE_DISTANCES:
+            sel = dist == dpx
+            if sel.any():
+                edge[str(dpx)] = float(np.mean(c[sel]))
+    # the temporal noise's spatial autocorrelation at 1 px, away from the animals (up to 20 frames)
+    lag1 = []
+    for t in np.unique(np.linspace(0, T - 1, min(20, T)).round().astype(int)):
+        d = frames[t].astype(np.float32) - bg
+        away = cv2.dilate((-d > margin).astype(np.uint8), np.ones((9, 9), np.uint8)) == 0
+        if mask is not None:
+            away &= np.asarray(mask) > 0
+        if away.sum() > 100:
+            r = np.where(away, d - np.median(d[away]), np.nan)
+            lag1.append(spatial_autocorrelation(r, 1))
+    out = {"sigma_by_speed": by_speed, "along_across_motion": direction, "area_change": area_change, "edge_profile": edge,
+           "noise_corr_lag1": float(np.mean(lag1)) if lag1 else float("nan"),
+           "blobs": int(np.isfinite(areas).sum()), "edge_blobs": len(prof_d)}
+    if axial:
+        out["axial_profile"] = [float(v) for v in np.nanmedian(np.asarray(axial), axis=0)]
+    return out
 
 
 # ------------------------------------------------------------------------------ the twin's look
@@ -291,40 +536,74 @@ FISH_SCALE = 1.8
 MEASURED = {
     "fasttrack_14": dict(background_grey=181.0, vignetting=0.1012, texture_rel_sd=0.0082, texture_length_px=0.82,
                          noise_sd=4.21, flicker_rel_sd=0.0111, fish_rel_contrast=0.664, fish_length_px=26.7,
-                         size=512, fish_rgb_scale=1.0,
+                         size=512, fish_rgb_scale=1.0, noise_corr_fraction=0.167, noise_corr_px=1.80,
                          source="fasttrack_14/frames.mkv (FastTrackOrg/FastTrack test data set)"),
     "zebrafish_8": dict(background_grey=182.0, vignetting=-0.0287, texture_rel_sd=0.0075, texture_length_px=17.1,
                         noise_sd=1.17, flicker_rel_sd=0.0176, fish_rel_contrast=0.401, fish_length_px=52.2,
-                        size=1024, fish_rgb_scale=FISH_SCALE,
+                        size=1024, fish_rgb_scale=FISH_SCALE, noise_corr_fraction=0.927, noise_corr_px=3.35,
                         source="zebrafish_8/video.avi (idtracker.ai example video)"),
 }
 
 
+#: What makes the tracker's errors on a recording's look like those on the recording itself
+#: (:class:`~lurebot_sim.perception.render.Look`'s last fields), besides the noise's spatial
+#: correlation that ``measure`` finds (``noise_corr_*`` of :data:`MEASURED`): the optics' blur and the
+#: fish's shape jitter found by rendering the twin with candidate values and measuring it with
+#: :func:`shape_statistics` as the recording was (edge profile, per-frame area change, white
+#: centroid noise by speed class; docs/perception.md, "The tracker's error statistics"); the
+#: fish's colour again, as the blur lowers its measured contrast (``measure`` on the render).
+SHAPE = {
+    "fasttrack_14": dict(fish_rgb_scale=0.5, blur_px=1.2, bend_jitter_rad=0.03,
+                         bend_jitter_per_speed=0.25, bend_jitter_corr=0.0, fin_scale_jitter=0.4,
+                         tail_rgb_scale=1.0),
+    "zebrafish_8": dict(fish_rgb_scale=1.8, blur_px=1.2, bend_jitter_rad=0.05,
+                        bend_jitter_per_speed=0.3, bend_jitter_corr=0.0, fin_scale_jitter=0.4,
+                        tail_rgb_scale=0.8),
+}
+#: A look name is a recording of :data:`MEASURED`, alone (the whole realism profile: its look and
+#: :data:`SHAPE`) or with ``STATIC_SUFFIX`` (its look only: floor, vignetting, flicker, white noise,
+#: contrast, a fish as the physics poses it — the renders before :data:`SHAPE` existed).
+STATIC_SUFFIX = "_static"
+
+
+def look_names(size: int | None = None) -> list[str]:
+    """Every look name (see :data:`STATIC_SUFFIX`), those rendered at ``size`` px when given."""
+    base = sorted(k for k, v in MEASURED.items() if size is None or v["size"] == size)
+    return base + [k + STATIC_SUFFIX for k in base]
+
+
 def look_of(name: str, seed: int = 0):
-    """The :class:`~lurebot_sim.perception.render.Look` measured on a recording of :data:`MEASURED`."""
+    """The :class:`~lurebot_sim.perception.render.Look` of a look name (:func:`look_names`)."""
     from lurebot_sim.perception.render import Look
 
-    if name not in MEASURED:
-        raise ValueError(f"no measured look {name!r}; known: {sorted(MEASURED)}")
-    m = MEASURED[name]
+    static = name.endswith(STATIC_SUFFIX)
+    base = name[: -len(STATIC_SUFFIX)] if static else name
+    if base not in MEASURED:
+        raise ValueError(f"no measured look {name!r}; known: {look_names()}")
+    m = MEASURED[base]
+    extra = {} if static else dict(SHAPE[base], noise_corr_fraction=m["noise_corr_fraction"],
+                                   noise_corr_px=m["noise_corr_px"])
+    extra.setdefault("fish_rgb_scale", m["fish_rgb_scale"])
     return Look(texture_rel_sd=m["texture_rel_sd"], texture_length_px=m["texture_length_px"],
                 vignetting=m["vignetting"], flicker_rel_sd=m["flicker_rel_sd"], noise_sd=m["noise_sd"],
-                fish_rgb_scale=m["fish_rgb_scale"], seed=seed, source=m["source"])
+                seed=seed, source=m["source"], **extra)
 
 
-def look_settings(name: str, base=None, seed: int = 0):
+def look_settings(name: str, base=None, seed: int = 0, changes: dict | None = None):
     """Render settings for the top camera with a measured look: its floor grey level (through the
-    lights' exposure scale, MuJoCo's shading being linear below saturation), its size, its look."""
+    lights' exposure scale, MuJoCo's shading being linear below saturation), its size, its look
+    (``changes``: :class:`~lurebot_sim.perception.render.Look` fields to set otherwise)."""
     from dataclasses import replace
 
     from lurebot_sim.perception.render import TOP_TRACKING
 
     base = base or TOP_TRACKING
-    m = MEASURED[name] if name in MEASURED else None
-    if m is None:
-        raise ValueError(f"no measured look {name!r}; known: {sorted(MEASURED)}")
+    look = look_of(name, seed)  # checks the name
+    m = MEASURED[name[: -len(STATIC_SUFFIX)] if name.endswith(STATIC_SUFFIX) else name]
     scale = base.light_scale * m["background_grey"] / _twin_floor_grey(base)
-    return replace(base, height=m["size"], width=m["size"], light_scale=scale, look=look_of(name, seed))
+    if changes:
+        look = replace(look, **changes)
+    return replace(base, height=m["size"], width=m["size"], light_scale=scale, look=look)
 
 
 _FLOOR: dict = {}
@@ -400,7 +679,8 @@ class RestingMotion:
         return chain.shape(*self.base.fish_kick(float(self.fish_clock(t))))
 
 
-def render_twin(look: str | None, seconds: float = 60.0, seed: int = 0, fps: float = 30.0, with_lure: bool = True):
+def render_twin(look: str | None, seconds: float = 60.0, seed: int = 0, fps: float = 30.0, with_lure: bool = True,
+                look_changes: dict | None = None):
     """Frames of the twin's top camera (fish + lure, :class:`RestingMotion`) with a measured look
     (``None``: the twin's own 512 px render), and the truth in pixels. ``with_lure=False`` moves the
     lure out of view (the fish's own contrast and length are then what a measurement sees).
@@ -415,7 +695,7 @@ def render_twin(look: str | None, seconds: float = 60.0, seed: int = 0, fps: flo
 
     model = load_scene_model()
     scene, data = TwinScene(model), mujoco.MjData(model)
-    settings = look_settings(look, seed=seed) if look else TOP_TRACKING
+    settings = look_settings(look, seed=seed, changes=look_changes) if look else TOP_TRACKING
     motion = RestingMotion(seed=seed, lure_magnet_offset=scene.lure_magnet_offset)
     times = np.arange(int(round(seconds * fps))) / fps
     pos, yaw = motion.arrays(times)
@@ -460,10 +740,11 @@ def truth_stats(px: np.ndarray, heading: np.ndarray, merge_events: list[dict], t
     return out
 
 
-def track_frames(frames: np.ndarray, n_targets: int, fps: float):
+def track_frames(frames: np.ndarray, n_targets: int, fps: float, with_autoconfig: bool = False):
     """Track a (T, H, W) stack with the self-configured tracker, as ``lurebot-sim track`` does:
     returns measured positions (T, N, 2) px (NaN unmeasured), headings (T, N) world frame (NaN
-    unmeasured), the merge log and the tracker's settings."""
+    unmeasured), the merge log and the tracker's settings (and, ``with_autoconfig``, the
+    :class:`~lurebot_sim.perception.autoconfig.AutoConfig` with its background and mask)."""
     from lurebot_sim.perception.autoconfig import autoconfigure, sample_frames
     from lurebot_sim.perception.tracker import Tracker
 
@@ -478,98 +759,184 @@ def track_frames(frames: np.ndarray, n_targets: int, fps: float):
         res = tr.update(frames[k])
         pos[k] = np.where(res.measured[:, None], res.positions, np.nan)
         head[k] = np.where(res.measured, res.headings, np.nan)
+    if with_autoconfig:
+        return pos, head, tr.finish(), ac.config, ac
     return pos, head, tr.finish(), ac.config
+
+
+def tracked_shape_statistics(frames, pos, head, cfg, ac, fps) -> dict:
+    """:func:`shape_statistics` of a stack tracked by :func:`track_frames` (its own background,
+    threshold, mask and one animal's area)."""
+    return shape_statistics(frames, pos, ac.background, float(cfg.background_margin), ac.mask,
+                            float(cfg.single_area_px), float(cfg.body_length_px), fps, heading=head)
 
 
 #: animals in the two recordings (their README)
 ANIMALS = {"fasttrack_14": 14, "zebrafish_8": 8}
 
 
-def compare(real: dict[str, str], seconds: float = 40.0, seed: int = 0) -> dict:
-    """The error statistics (``errorstats.footage_statistics``) of each real recording (``name ->
-    video path``, names of :data:`MEASURED`) and of the twin rendered with that recording's look,
-    tracked the same way (self-configured); on the renders also against the truth."""
+def compare(real: dict[str, str], seconds: float = 40.0, seed: int = 0,
+            profiles: tuple[str, ...] = ("static", "full")) -> dict:
+    """The error statistics (``errorstats.footage_statistics``) and the silhouettes' frame-to-frame
+    statistics (:func:`shape_statistics`) of each real recording (``name -> video path``, names of
+    :data:`MEASURED`) and of the twin rendered with that recording's look — ``"static"``: the look
+    alone, ``"full"``: with :data:`SHAPE` — tracked the same way (self-configured); on the renders
+    also against the truth."""
+    from dataclasses import asdict
+
     from lurebot_sim.perception.errorstats import footage_statistics
 
+    bad = sorted(set(profiles) - {"static", "full"})
+    if bad:
+        raise ValueError(f"unknown realism profile(s) {bad}; known: ['full', 'static']")
     out = {}
     for name, path in real.items():
         if name not in ANIMALS:
             raise ValueError(f"no animal count known for {name!r}; known: {sorted(ANIMALS)}")
         frames = read_gray_frames(path)
         fps = cv2.VideoCapture(str(path)).get(cv2.CAP_PROP_FPS) or 30.0
-        pos, head, merges, cfg = track_frames(frames, ANIMALS[name], fps)
+        pos, head, merges, cfg, ac = track_frames(frames, ANIMALS[name], fps, with_autoconfig=True)
+        out[name] = {"real": footage_statistics(pos, head, merges, fps, float(cfg.body_length_px)),
+                     "real_shape": tracked_shape_statistics(frames, pos, head, cfg, ac, fps),
+                     "twin": {}, "twin_shape": {}, "twin_truth": {}, "look": {}}
         del frames
-        out[name] = {"real": footage_statistics(pos, head, merges, fps, float(cfg.body_length_px))}
-        rf, truth, th, resting, _ = render_twin(name, seconds, seed)
-        pos, head, merges, cfg = track_frames(rf, 2, 30.0)
-        del rf
-        body = float(cfg.body_length_px)
-        out[name]["twin"] = footage_statistics(pos, head, merges, 30.0, body, reference_heading=th)
-        rest = np.stack([np.zeros_like(resting), resting], axis=1)  # the lure never rests
-        out[name]["twin_truth"] = truth_stats(pos, head, merges, truth, th, rest, body)
-        look_frames, _, _, _, _ = render_twin(name, 10.0, seed, with_lure=False)
-        out[name]["twin_look"] = measure_frames(look_frames, source=f"twin, {name} look, fish only").to_dict()
-        del look_frames
+        for prof in profiles:
+            look = name + (STATIC_SUFFIX if prof == "static" else "")
+            rf, truth, th, resting, _ = render_twin(look, seconds, seed)
+            pos, head, merges, cfg, ac = track_frames(rf, 2, 30.0, with_autoconfig=True)
+            body = float(cfg.body_length_px)
+            out[name]["twin"][prof] = footage_statistics(pos, head, merges, 30.0, body, reference_heading=th)
+            out[name]["twin_shape"][prof] = tracked_shape_statistics(rf, pos, head, cfg, ac, 30.0)
+            del rf
+            rest = np.stack([np.zeros_like(resting), resting], axis=1)  # the lure never rests
+            out[name]["twin_truth"][prof] = truth_stats(pos, head, merges, truth, th, rest, body)
+            out[name]["look"][prof] = {k: v for k, v in asdict(look_of(look, seed)).items()}
+    return out
+
+
+def _ratio(a, sa, b, sb):
+    """a / b with its SE from the two SEs (first-order: the relative errors add in quadrature)."""
+    if a is None or b is None or not (np.isfinite(a) and np.isfinite(b)) or b == 0:
+        return None, None
+    r = a / b
+    if sa is None or sb is None or not (np.isfinite(sa) and np.isfinite(sb)):
+        return r, None
+    return r, abs(r) * math.sqrt((sa / a) ** 2 + (sb / b) ** 2) if a else None
+
+
+def comparison_rows(res: dict) -> list[tuple[str, str, dict]]:
+    """(statistic, recording, {"real", "static", "full": (value, SE or None, samples or None)}) of
+    :func:`compare`'s result (values in the table's units)."""
+    def g(d, *keys):
+        for k in keys:
+            if isinstance(d, list) and isinstance(k, int) and k < len(d):
+                d = d[k]
+            elif isinstance(d, dict) and k in d:
+                d = d[k]
+            else:
+                return None
+        return d
+
+    def speed(i, key, se_key):
+        return lambda st, sh: (None if g(sh, "sigma_by_speed", i, key) is None else 100 * g(sh, "sigma_by_speed", i, key),
+                               None if g(sh, "sigma_by_speed", i, se_key) is None else 100 * g(sh, "sigma_by_speed", i, se_key),
+                               g(sh, "sigma_by_speed", i, "samples"))
+
+    def binom(st, sh):
+        p, n = g(st, "close_passes", "merged_rate"), g(st, "close_passes", "close_passes")
+        if p is None or not n or not np.isfinite(p):
+            return None, None, n
+        return p, math.sqrt(max(p * (1 - p), 0.25 / n) / n), n  # floor: p(1−p) ≥ 1/(4n)
+
+    def pct(fn):
+        return lambda st, sh: (None if fn(st, sh) is None else 100 * fn(st, sh), None, None)
+
+    n_cls = len(SPEED_CLASSES)
+    rows = [("centroid noise σ per frame, second differences, all samples (% BL)",
+             lambda st, sh: (None if g(st, "second_difference_jitter", "sigma_bl") is None
+                             else 100 * g(st, "second_difference_jitter", "sigma_bl"),
+                             None if g(sh, "sigma_by_speed", n_cls, "se_bl") is None else 100 * g(sh, "sigma_by_speed", n_cls, "se_bl"),
+                             g(st, "second_difference_jitter", "samples"))),
+            ("white measurement noise within it, all samples (% BL)", speed(n_cls, "white_bl", "white_se_bl"))]
+    for i, (lo, hi) in enumerate(SPEED_CLASSES):
+        label = f"{lo:g}–{hi:g}" if np.isfinite(hi) else f"≥ {lo:g}"
+        rows.append((f"centroid noise σ, speed {label} BL/s (% BL)", speed(i, "sigma_bl", "se_bl")))
+        rows.append((f"  white part, speed {label} BL/s (% BL)", speed(i, "white_bl", "white_se_bl")))
+    rows += [("second differences along the motion (% BL)", pct(lambda st, sh: g(sh, "along_across_motion", "along_bl"))),
+             ("second differences across the motion (% BL)", pct(lambda st, sh: g(sh, "along_across_motion", "across_bl"))),
+             ("blob area change per frame, robust SD (%)",
+              lambda st, sh: (None if g(sh, "area_change", "rel_sd") is None else 100 * g(sh, "area_change", "rel_sd"),
+                              None if g(sh, "area_change", "se") is None else 100 * g(sh, "area_change", "se"),
+                              g(sh, "area_change", "samples"))),
+             ("edge profile 1 px outside the blob (of its core)", lambda st, sh: (g(sh, "edge_profile", "-1"), None, None)),
+             ("edge profile 1 px inside the blob (of its core)", lambda st, sh: (g(sh, "edge_profile", "1"), None, None)),
+             ("tail fifth of the body's contrast (of its core)", lambda st, sh: (g(sh, "axial_profile", 0), None, None)),
+             ("noise spatial autocorrelation at 1 px", lambda st, sh: (g(sh, "noise_corr_lag1"), None, None)),
+             ("heading vs motion (≥ 1 BL/s): median (°)", lambda st, sh: (g(st, "heading_vs_motion", "median_deg"), None,
+                                                                          g(st, "heading_vs_motion", "samples"))),
+             ("heading vs motion: p90 (°)", lambda st, sh: (g(st, "heading_vs_motion", "p90_deg"), None, None)),
+             ("heading vs motion: flipped > 90° (%)",
+              pct(lambda st, sh: g(st, "heading_vs_motion", "flipped_fraction"))),
+             ("merged-blob rate per close pass", binom),
+             ("body length (px, the tracker's own)", lambda st, sh: (g(st, "body_length_px"), None, None))]
+    out = []
+    for label, fn in rows:
+        for name, r in res.items():
+            cells = {"real": fn(r["real"], r["real_shape"])}
+            for prof in r["twin"]:
+                cells[prof] = fn(r["twin"][prof], r["twin_shape"][prof])
+            out.append((label, name, cells))
     return out
 
 
 def comparison_markdown(res: dict) -> str:
-    """The render-vs-real table of :func:`compare`'s result."""
-    def g(d, *keys):
-        for k in keys:
-            if not isinstance(d, dict) or k not in d:
-                return None
-            d = d[k]
-        return d
-
-    def f(v, nd):
+    """The render-vs-real table of :func:`compare`'s result: per recording, real | twin with its look
+    alone | twin with the whole realism profile | full / real with its SE (and how many SEs from 1)."""
+    def f(v, nd=2):
         return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{nd}f}"
 
-    rows = [("centroid noise σ per frame, second differences (% body length)",
-             lambda r: g(r, "second_difference_jitter", "sigma_bl"), 100, 2),
-            ("centroid jitter at rest, RMS (% body length) [samples]",
-             lambda r: (g(r, "resting_jitter", "jitter_rms_bl"), g(r, "resting_jitter", "samples")), 100, 2),
-            ("heading vs motion (≥ 1 BL/s): median (°)", lambda r: g(r, "heading_vs_motion", "median_deg"), 1, 1),
-            ("heading vs motion: p90 (°)", lambda r: g(r, "heading_vs_motion", "p90_deg"), 1, 1),
-            ("heading vs motion: flipped > 90° (%)", lambda r: g(r, "heading_vs_motion", "flipped_fraction"), 100, 1),
-            ("merged-blob rate per close pass [passes]",
-             lambda r: (g(r, "close_passes", "merged_rate"), g(r, "close_passes", "close_passes")), 1, 2),
-            ("body length (px, the tracker's own)", lambda r: g(r, "body_length_px"), 1, 1)]
-    head = "| statistic | " + " | ".join(f"{n} real | twin, {n} look" for n in res) + " |\n"
-    head += "|---|" + "---|---|" * len(res) + "\n"
+    def cell(c):
+        v, se, n = c
+        txt = f(v)
+        if se is not None and v is not None:
+            txt += f" ± {f(se)}"
+        if n is not None:
+            txt += f" [{n}]"
+        return txt
+
     lines = []
-    for label, fn, scale, nd in rows:
-        cells = []
-        for n, r in res.items():
-            for side in ("real", "twin"):
-                v = fn(r[side])
-                if isinstance(v, tuple):
-                    val, cnt = v
-                    cells.append(f"{f(None if val is None else val * scale, nd)} [{cnt if cnt is not None else 0}]")
-                else:
-                    cells.append(f(None if v is None else v * scale, nd))
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    truth = ["", "Against the render's truth (twin only):", "",
-             "| statistic | " + " | ".join(f"twin, {n} look" for n in res) + " |",
-             "|---|" + "---|" * len(res)]
-    trows = [("position error at rest, RMS (% body length) [samples]",
-              lambda t: (g(t, "jitter_rms_bl"), g(t, "rest_samples")), 100, 2),
-             ("heading vs true heading: median (°)", lambda t: g(t, "heading", "median_deg"), 1, 1),
-             ("heading vs true heading: p90 (°)", lambda t: g(t, "heading", "p90_deg"), 1, 1),
-             ("heading vs true heading: flipped (%)", lambda t: g(t, "heading", "flipped_fraction"), 100, 1),
-             ("merged-blob rate per true close pass [passes]",
-              lambda t: (g(t, "close_passes", "merged_rate"), g(t, "close_passes", "close_passes")), 1, 2)]
-    for label, fn, scale, nd in trows:
-        cells = []
-        for n, r in res.items():
-            v = fn(r["twin_truth"])
-            if isinstance(v, tuple):
-                val, cnt = v
-                cells.append(f"{f(None if val is None else val * scale, nd)} [{cnt if cnt is not None else 0}]")
+    for name in res:
+        profs = list(res[name]["twin"])
+        lines += [f"**{name}**", "", "| statistic | real | " + " | ".join(f"twin, {p}" for p in profs)
+                  + " | ratio full / real (SEs from 1) |", "|---|---|" + "---|" * len(profs) + "---|"]
+        for label, rec, cells in comparison_rows(res):
+            if rec != name:
+                continue
+            row = f"| {label} | {cell(cells['real'])} | " + " | ".join(cell(cells[p]) for p in profs)
+            if "full" in cells:
+                r, se = _ratio(cells["full"][0], cells["full"][1], cells["real"][0], cells["real"][1])
+                row += f" | {f(r)}" + (f" ± {f(se)} ({abs(r - 1) / se:.1f})" if se else "") + " |"
             else:
-                cells.append(f(None if v is None else v * scale, nd))
+                row += " | |"
+            lines.append(row)
+        lines.append("")
+    truth = ["Against the render's truth (twin only):", "",
+             "| statistic | " + " | ".join(f"{n}, {p}" for n in res for p in res[n]["twin_truth"]) + " |",
+             "|---|" + "---|" * sum(len(res[n]["twin_truth"]) for n in res)]
+    trows = [("position error at rest, RMS (% BL) [samples]", lambda t: (t.get("jitter_rms_bl"), t.get("rest_samples")), 100),
+             ("heading vs true heading: median (°)", lambda t: (t["heading"].get("median_deg"), None), 1),
+             ("heading vs true heading: p90 (°)", lambda t: (t["heading"].get("p90_deg"), None), 1),
+             ("heading vs true heading: flipped (%)", lambda t: (t["heading"].get("flipped_fraction"), None), 100),
+             ("merged-blob rate per true close pass [passes]",
+              lambda t: (t["close_passes"].get("merged_rate"), t["close_passes"].get("close_passes")), 1)]
+    for label, fn, scale in trows:
+        cells = []
+        for n in res:
+            for p, t in res[n]["twin_truth"].items():
+                v, cnt = fn(t)
+                cells.append(f(None if v is None else v * scale) + ("" if cnt is None else f" [{cnt}]"))
         truth.append(f"| {label} | " + " | ".join(cells) + " |")
-    return head + "\n".join(lines) + "\n" + "\n".join(truth) + "\n"
+    return "\n".join(lines) + "\n" + "\n".join(truth) + "\n"
 
 
 # ------------------------------------------------------------------------------ the CLI
@@ -585,6 +952,8 @@ def main(argv=None) -> int:
     c.add_argument("--zebrafish-8", default="../shared/data/zebrafish_8/video.avi")
     c.add_argument("--fasttrack-14", default="../shared/data/fasttrack_14/frames.mkv")
     c.add_argument("--seconds", type=float, default=40.0, help="length of each twin render")
+    c.add_argument("--profiles", default="static,full",
+                   help="realism profiles of the twin, comma-separated: static (the look alone), full")
     c.add_argument("--json", default=None)
     a = p.parse_args(argv)
     out = {}
@@ -593,7 +962,7 @@ def main(argv=None) -> int:
                 if Path(v).is_file()}
         if not real:
             raise SystemExit("error: neither recording was found (see ../shared/data/README.md)")
-        out = compare(real, a.seconds)
+        out = compare(real, a.seconds, profiles=tuple(p for p in a.profiles.split(",") if p))
         print(comparison_markdown(out))
         if a.json:
             Path(a.json).write_text(json.dumps(out, indent=1, default=float))

@@ -18,6 +18,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from lurebot_sim.angles import wrap_angle
 from lurebot_sim.perception.camera_model import CameraModel
 
 
@@ -25,6 +26,8 @@ from lurebot_sim.perception.camera_model import CameraModel
 UNDER_FLOOR = ("lurebot", "left_wheel", "right_wheel", "robot_plate")
 #: The bodies above the floor: invisible from the bottom camera.
 ABOVE_FLOOR = ("lure", "fish")
+#: The fish's last two tail segments (``Look.tail_rgb_scale``).
+TAIL_END = ("fish_tail2", "fish_fin")
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,25 @@ class Look:
     ``flicker_rel_sd``, drawn per frame) and per-pixel noise (SD ``noise_sd`` DN, drawn per
     frame) are the camera's: :meth:`CameraRenderer.finish` applies them to the final frame.
     ``source`` says where the numbers were measured (:mod:`lurebot_sim.perception.realism`).
+
+    What makes a tracker's errors look like those on real footage (all off by default; measured
+    on the recordings by :func:`lurebot_sim.perception.realism.shape_statistics`):
+
+    - ``blur_px``: the optics' point-spread function, a Gaussian of this SD (px) applied to the
+      pinhole image — a soft fish edge, whose boundary pixels the sensor noise flips frame to frame;
+    - ``noise_corr_fraction`` of the noise variance is spatially correlated (white noise smoothed
+      by a Gaussian of SD ``noise_corr_px``, rescaled: lossy compression and demosaicing make
+      real noise blotchy); the rest is white. The autocorrelation at lag ℓ px is then
+      ``noise_corr_fraction · exp(−ℓ² / (4 noise_corr_px²))``;
+    - ``bend_jitter_rad``: the fish's tail (``fish_tail1``, ``fish_tail2``, ``fish_fin``) bends,
+      on top of the pose the physics gave, by a random angle: one AR(1) process with
+      stationary SD ``bend_jitter_rad + bend_jitter_per_speed × speed`` (speed of the head in
+      body lengths per second at ``frame_rate_hz``) and frame-to-frame correlation
+      ``bend_jitter_corr``, the yaw of the last segment relative to the head, the others in
+      proportion to their mid-points' distance behind the first joint (a C-shaped flexion):
+      fins and body flexion of a real fish, resting or swimming. It is
+      drawn by :meth:`CameraRenderer.finish` (once per frame) in the renderer's private copy
+      of the state: the simulation never sees it.
     """
 
     texture_rel_sd: float = 0.0
@@ -48,13 +70,43 @@ class Look:
     noise_sd: float = 0.0
     #: the fish's colour scaled by this (its contrast to the floor; the lure keeps its own)
     fish_rgb_scale: float = 1.0
+    #: optical point-spread function: Gaussian SD (px) applied to the pinhole image
+    blur_px: float = 0.0
+    #: fraction of the noise variance that is spatially correlated, and its Gaussian SD (px)
+    noise_corr_fraction: float = 0.0
+    noise_corr_px: float = 0.0
+    #: per-frame random yaw of each tail segment (rad): SD at rest, added SD per body length per
+    #: second of the head's speed, frame-to-frame correlation
+    bend_jitter_rad: float = 0.0
+    bend_jitter_per_speed: float = 0.0
+    bend_jitter_corr: float = 0.0
+    #: the colour of the tail's last two segments (``fish_tail2``, ``fish_fin``) scaled by this on top
+    #: of ``fish_rgb_scale``: a paler, translucent tail whose contrast lies near the tracker's
+    #: threshold, so that noise and flicker move its outline (and the centroid along the body)
+    tail_rgb_scale: float = 1.0
+    #: per-frame random relative change (SD, white, clipped to [0.2, 2]) of the tail fin's length
+    #: and width, its front edge kept at the joint: a caudal fin spreading, folding and flicking
+    fin_scale_jitter: float = 0.0
+    #: the camera's frame rate (Hz): turns the head's displacement per frame into a speed
+    frame_rate_hz: float = 30.0
     seed: int = 0
     source: str = ""
 
     def __post_init__(self):
-        if not (np.isfinite(self.fish_rgb_scale) and self.fish_rgb_scale > 0):
-            raise ValueError(f"Look.fish_rgb_scale must be > 0; got {self.fish_rgb_scale!r}")
-        for name in ("texture_rel_sd", "texture_length_px", "flicker_rel_sd", "noise_sd"):
+        for name in ("fish_rgb_scale", "tail_rgb_scale"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"Look.{name} must be > 0; got {v!r}")
+        if not (np.isfinite(self.frame_rate_hz) and self.frame_rate_hz > 0):
+            raise ValueError(f"Look.frame_rate_hz must be > 0; got {self.frame_rate_hz!r}")
+        for name in ("noise_corr_fraction", "bend_jitter_corr"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and 0 <= v < 1):
+                raise ValueError(f"Look.{name} must be in [0, 1); got {v!r}")
+        if self.noise_corr_fraction > 0 and not self.noise_corr_px > 0:
+            raise ValueError(f"Look.noise_corr_px must be > 0 when noise_corr_fraction > 0; got {self.noise_corr_px!r}")
+        for name in ("texture_rel_sd", "texture_length_px", "flicker_rel_sd", "noise_sd", "blur_px",
+                     "noise_corr_px", "bend_jitter_rad", "bend_jitter_per_speed", "fin_scale_jitter"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"Look.{name} must be a finite number >= 0; got {v!r}")
@@ -75,11 +127,38 @@ class Look:
         noise *= self.texture_rel_sd / max(float(noise.std()), 1e-12)
         return 1.0 + noise
 
+    @property
+    def moves_fish(self) -> bool:
+        """Whether the fish's drawn shape changes from frame to frame (bend or fin jitter)."""
+        return bool(self.bend_jitter_rad or self.bend_jitter_per_speed or self.fin_scale_jitter)
+
+    def noise(self, rng: np.random.Generator, shape) -> np.ndarray:
+        """One frame of sensor noise (float32, DN): SD ``noise_sd``, a ``noise_corr_fraction`` of its
+        variance smoothed by a Gaussian of SD ``noise_corr_px`` (rescaled to keep its variance)."""
+        white = rng.standard_normal(shape, dtype=np.float32)
+        w = self.noise_corr_fraction
+        if not w:
+            return np.float32(self.noise_sd) * white
+        kernel, gain = _gaussian_kernel(self.noise_corr_px)
+        smooth = cv2.sepFilter2D(rng.standard_normal(shape, dtype=np.float32), -1, kernel, kernel,
+                                 borderType=cv2.BORDER_REFLECT) / np.float32(gain)
+        return np.float32(self.noise_sd) * (np.float32(np.sqrt(1 - w)) * white + np.float32(np.sqrt(w)) * smooth)
+
     def vignette(self, height: int, width: int) -> np.ndarray:
         v, u = np.mgrid[0:height, 0:width].astype(np.float32)
         r2 = ((u - (width - 1) / 2) ** 2 + (v - (height - 1) / 2) ** 2) / (((width - 1) / 2) ** 2
                                                                             + ((height - 1) / 2) ** 2)
         return 1.0 - np.float32(self.vignetting) * r2
+
+
+def _gaussian_kernel(sigma: float) -> tuple[np.ndarray, float]:
+    """A normalised 1-D Gaussian kernel (±4σ) and the SD of white unit noise filtered by it in 2-D
+    (the kernel's squared L2 norm: separable, so Σk² per axis multiplies)."""
+    half = max(1, int(np.ceil(4 * sigma)))
+    x = np.arange(-half, half + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / sigma) ** 2)
+    k /= k.sum()
+    return k.astype(np.float32).reshape(-1, 1), float(np.sum(k ** 2))
 
 
 @dataclass(frozen=True)
@@ -191,6 +270,8 @@ class CameraRenderer:
         self._hide(s)
         if s.look is not None and s.look.fish_rgb_scale != 1.0:
             self._recolour_fish(s.look.fish_rgb_scale)
+        if s.look is not None and s.look.tail_rgb_scale != 1.0:
+            self._recolour_fish(s.look.tail_rgb_scale, bodies=TAIL_END)
         self.data = mujoco.MjData(self.model)
         if share is not None:
             gl = share._gl
@@ -222,6 +303,26 @@ class CameraRenderer:
         self._texture = look.texture(s.height, s.width) if look and look.texture_rel_sd else None
         self._vignette = look.vignette(s.height, s.width) if look and look.vignetting else None
         self._look_rng = np.random.default_rng(0 if look is None else look.seed + 1)
+        # The fish's shape jitter: its own stream, so that switching it on leaves the noise as it was.
+        self._bend_rng = np.random.default_rng(0 if look is None else look.seed + 2)
+        self._fish = None
+        if look is not None and look.moves_fish:
+            from lurebot_sim.physics.fish_body import FishBody
+
+            fish = FishBody(self.model)
+            if fish.n_tail:
+                self._fish = fish
+                self._bend = 0.0
+                # one bend mode: each segment turns in proportion to its mid-point's distance behind
+                # the first joint (a C-shaped flexion), the last one by the jitter itself
+                mid = 0.5 * (fish.xi[1:] + fish.xi[:-1])
+                self._bend_shape = mid / mid[-1]
+                fin_body = fish.mocap_bodies[-1]
+                self._fin_geoms = [g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == fin_body
+                                   and self.model.geom_group[g] != self._HIDDEN_GROUP]
+                self._fin_size = self.model.geom_size[self._fin_geoms].copy()
+                self._fin_front = self.model.geom_pos[self._fin_geoms, 0] + self._fin_size[:, 0]
+                self._head = self._head_before = None
         self._q0 = None
         self._dq = np.zeros(self.model.nv)
 
@@ -240,12 +341,12 @@ class CameraRenderer:
             if m.geom_bodyid[g] in bodies or any(name.startswith(p) for p in s.hidden_geom_prefixes):
                 m.geom_group[g] = self._HIDDEN_GROUP
 
-    def _recolour_fish(self, scale: float) -> None:
-        """Scale the colour of every visual geom of the fish's bodies (named ``fish*``)."""
+    def _recolour_fish(self, scale: float, bodies: tuple[str, ...] | None = None) -> None:
+        """Scale the colour of every visual geom of the fish's bodies (named ``fish*``, or ``bodies``)."""
         m = self.model
         for g in range(m.ngeom):
             body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) or ""
-            if body.startswith("fish"):
+            if (body in bodies) if bodies is not None else body.startswith("fish"):
                 m.geom_rgba[g, :3] = np.clip(m.geom_rgba[g, :3] * scale, 0.0, 1.0)
         # a geom's material colour would override its rgba: the fish has none
         assert all(m.geom_matid[g] < 0 for g in range(m.ngeom)
@@ -287,9 +388,41 @@ class CameraRenderer:
             self.data.qpos[:] = d.qpos
             self.data.mocap_pos[:] = d.mocap_pos
             self.data.mocap_quat[:] = d.mocap_quat
+        if self._fish is not None:
+            self._jitter_fish()
         self.data.time = d.time
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
+
+    def _jitter_fish(self) -> None:
+        """Add the current shape jitter to the tail segments' yaws (the scratch data only)."""
+        fish, mp, mq = self._fish, self.data.mocap_pos, self.data.mocap_quat
+        yaws = [2.0 * np.arctan2(mq[m][3], mq[m][0]) for m in fish.mocap]
+        head = fish.mocap[0]
+        if abs(mp[head][2] - fish.z) > 1.0:  # a fish moved out of view (TwinScene.hide_fish) stays there
+            self._head = None
+            return
+        self._head = (float(mp[head][0]), float(mp[head][1]))
+        rel = np.array([wrap_angle(y - yaws[0]) for y in yaws[1:]]) + self._bend * self._bend_shape
+        fish.pose(mp, mq, mp[head][0], mp[head][1], yaws[0], rel)
+
+    def _step_jitter(self) -> None:
+        """Draw the next frame's shape jitter (AR(1); its SD grows with the head's speed)."""
+        look = self.settings.look
+        speed = 0.0
+        if self._head is not None and self._head_before is not None:
+            step = np.hypot(self._head[0] - self._head_before[0], self._head[1] - self._head_before[1])
+            speed = float(step) * look.frame_rate_hz / self._fish.length
+            speed = speed if np.isfinite(speed) and speed < 100 else 0.0  # a fish moved out of view
+        self._head_before = self._head
+        sd = look.bend_jitter_rad + look.bend_jitter_per_speed * speed
+        rho = look.bend_jitter_corr
+        self._bend = rho * self._bend + np.sqrt(1 - rho * rho) * sd * float(self._bend_rng.standard_normal())
+        if look.fin_scale_jitter and self._fin_geoms:
+            k = float(np.clip(1.0 + look.fin_scale_jitter * self._bend_rng.standard_normal(), 0.2, 2.0))
+            g = self._fin_geoms
+            self.model.geom_size[g, :2] = self._fin_size[:, :2] * k
+            self.model.geom_pos[g, 0] = self._fin_front - self._fin_size[:, 0] * k
 
     @staticmethod
     def snapshot(source):
@@ -314,6 +447,8 @@ class CameraRenderer:
         # OpenGL reads rows bottom-up
         rgb = self._rgb[::-1]
         img = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY if s.grayscale else cv2.COLOR_RGB2BGR)
+        if s.look is not None and s.look.blur_px:
+            img = cv2.GaussianBlur(img, (0, 0), s.look.blur_px)
         if self._texture is not None:
             tex = self._texture if img.ndim == 2 else self._texture[..., None]
             img = np.clip(np.rint(img * tex), 0, 255).astype(np.uint8)
@@ -321,8 +456,11 @@ class CameraRenderer:
 
     def finish(self, image: np.ndarray) -> np.ndarray:
         """The camera's part of the :class:`Look` on a finished frame: vignetting, the frame's
-        global level (flicker) and per-pixel noise, drawn afresh for every call (every frame)."""
+        global level (flicker) and per-pixel noise, drawn afresh for every call (every frame); and the
+        next frame's fish shape jitter (:class:`Look`)."""
         look = self.settings.look
+        if self._fish is not None:
+            self._step_jitter()
         if look is None or not (look.vignetting or look.flicker_rel_sd or look.noise_sd):
             return image
         img = image.astype(np.float32)
@@ -331,7 +469,7 @@ class CameraRenderer:
         if look.flicker_rel_sd:
             img *= np.float32(1.0 + look.flicker_rel_sd * self._look_rng.standard_normal())
         if look.noise_sd:
-            img += np.float32(look.noise_sd) * self._look_rng.standard_normal(img.shape, dtype=np.float32)
+            img += look.noise(self._look_rng, img.shape)
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
     def render(self, source, previous=None, frame_period: float | None = None) -> np.ndarray:

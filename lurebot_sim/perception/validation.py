@@ -49,8 +49,9 @@ class ValidationConfig:
     background: str = "learn"
     #: the match gate for the MOT scores (m)
     match_threshold_m: float = 0.01
-    #: a look measured on real footage (floor texture, vignetting, flicker, noise, fish contrast):
-    #: a name of :data:`lurebot_sim.perception.realism.MEASURED` rendered at the twin's 512 px, or "" (none)
+    #: a look measured on real footage (floor texture, vignetting, flicker, noise, fish contrast; and,
+    #: unless the name ends in "_static", blur, correlated noise and the fish's shape jitter): a name
+    #: of :func:`lurebot_sim.perception.realism.look_names` rendered at the twin's 512 px, or "" (none)
     look: str = ""
     camera: dict = field(default_factory=dict)
     tracker: dict = field(default_factory=dict)
@@ -65,10 +66,10 @@ class ValidationConfig:
             raise ValueError(f"match_threshold_m must be > 0; got {self.match_threshold_m}")
         self.dropped_frames = tuple(int(i) for i in self.dropped_frames)
         if self.look:
-            from lurebot_sim.perception.realism import MEASURED
+            from lurebot_sim.perception.realism import look_names
 
-            if self.look not in MEASURED or MEASURED[self.look]["size"] != 512:
-                ok = sorted(k for k, v in MEASURED.items() if v["size"] == 512)
+            if self.look not in look_names(512):
+                ok = look_names(512)
                 raise ValueError(f"look must be one of {ok} (looks measured at the twin's 512 px scale) or ''; "
                                  f"got {self.look!r}")
         known = {f.name for f in fields(ScriptedMotion)}

@@ -73,6 +73,8 @@ class FishBody:
         if head < 0 or model.body_mocapid[head] < 0:
             raise ValueError("the model needs a mocap body 'fish'")
         self.mocap = [int(model.body_mocapid[head])]
+        #: the chain's body ids, head first (their geoms draw the fish)
+        self.mocap_bodies = [int(head)]
         self.z = float(model.body_pos[head][2])
         self.offsets = []  # joint k in the frame of segment k-1 (x, y)
         for name, site in zip(SEGMENTS[1:], JOINT_SITES):
@@ -83,6 +85,7 @@ class FishBody:
                 raise ValueError(f"fish segment {name!r} must be a mocap body hinged at site {site!r} "
                                  f"of {SEGMENTS[len(self.mocap) - 1]!r}")
             self.mocap.append(int(model.body_mocapid[b]))
+            self.mocap_bodies.append(int(b))
             self.offsets.append(model.site_pos[s][:2].astype(float).copy())
         self.n_tail = len(self.mocap) - 1
         # Arc positions behind the first joint: joints, then the tip of the last segment.
