@@ -161,14 +161,14 @@ def _batch(n: int, steps: int):
 def _memory(n: int) -> dict:
     """Peak resident memory of a fresh process that builds and steps n batched twins, against one that does not."""
     code = f"""
-import json, resource, numpy as np
+import json, numpy as np
 import lurebot_sim
 from lurebot_sim.batch.physics import BatchPhysics
 from lurebot_sim.controllers.batch import BatchFirmware
 from lurebot_sim.controllers.firmware import FirmwareConfig
-def rss():
+def rss(key='VmRSS:'):
     for line in open('/proc/self/status'):
-        if line.startswith('VmRSS:'):
+        if line.startswith(key):
             return int(line.split()[1]) * 1024
 e = lurebot_sim.load(seed=0, time_limit=float('inf')); e.reset()
 bp = BatchPhysics([e.physics], nthread=1); bp.step(10)
@@ -185,7 +185,7 @@ fw = BatchFirmware([FirmwareConfig()] * {n}); fw.reset(bp.time.copy())
 import gc; gc.collect()
 bp.step(30, fw)
 steady = rss()
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+peak = rss('VmHWM:')  # this process's own high-water mark (ru_maxrss would carry the parent's over exec)
 print(json.dumps({{"base": base, "steady": steady, "peak": peak, "state_bytes": int(bp.batch.state[0].nbytes)}}))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
@@ -246,7 +246,8 @@ def _campaign_slices(exp, out, idx, seeds, per, lockstep, durations) -> dict:
         if d == durations[0]:
             single = run_lockstep(e, idx[:lockstep], seeds[:lockstep], [None] * lockstep)
             out["same"] = all(not isinstance(a, BaseException) and np.array_equal(a.positions, b.positions)
-                              and np.array_equal(a.yaw, b.yaw) and np.array_equal(a.extra["goal"], b.extra["goal"], equal_nan=True)
+                              and np.array_equal(a.yaw, b.yaw)
+                              and np.array_equal(a.extra["goal"], b.extra["goal"], equal_nan=True)
                               for a, b in zip(single, batch[:lockstep]))
     (d1, d2), span = durations, durations[1] - durations[0]
     out["marginal_batch"] = (cpu_b[1] - cpu_b[0]) / (per * span)        # CPU s per simulated s per episode
@@ -305,25 +306,21 @@ def run(quick: bool = False) -> list[Row]:
     # -- the batch: aggregate rate vs N, against bare mj_step and the single twin, paired ---------
     sizes = SIZES if not quick else (1, 8, 64)
     for n in sizes:
-        n_steps = steps if n < 256 else steps // 2
         tb, rb, rr, rs, same = [], [], [], [], True
-        for _ in range(max(2, repeats // 2) if n < 64 else 2):
-            bp, run_n = _batch(n, n_steps)
+        for _ in range(2 if quick or n >= 256 else (4 if n >= 64 else 3)):
+            bp, run_n = _batch(n, steps)
             b = _cpu(run_n)
-            same &= n_steps != steps or all(np.array_equal(bp.qpos[i], base.final) for i in range(n))
+            same &= all(np.array_equal(bp.qpos[i], base.final) for i in range(n))
             a, r, s1 = _cpu(base.bare), _cpu(base.replay), _cpu(base.single)
-            k = n * n_steps / steps  # simulated seconds of the batch over those of one baseline run
             tb.append(b)
-            rb.append(k * a / b)
-            rr.append(k * r / b)
-            rs.append(k * s1 / b)
+            rb.append(n * a / b)
+            rr.append(n * r / b)
+            rs.append(n * s1 / b)
             del bp, run_n
             gc.collect()
-        rtf = n * n_steps * constants.CONTROL_TIMESTEP / statistics.median(tb)
-        check = f"every twin = the single twin bit for bit: {same}" if n_steps == steps else \
-            f"{n_steps * constants.CONTROL_TIMESTEP:g} s each"
+        rtf = n * seconds / statistics.median(tb)
         rows.append(Row(f"batch N={n}: aggregate real-time factor", rtf, "x/core",
-                        f"{n} physics-only twins, one thread; {check}"))
+                        f"{n} physics-only twins, one thread; every twin = the single twin bit for bit: {same}"))
         rows.append(Row(f"batch N={n}: throughput / bare mj_step", statistics.median(rb), "ratio",
                         "paired, median (target >= 0.8 at N >= 64)"))
         rows.append(Row(f"batch N={n}: throughput / replayed mj_step", statistics.median(rr), "ratio",
