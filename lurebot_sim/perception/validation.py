@@ -358,6 +358,12 @@ def run_validation(path_or_dict, out, quick: bool = False) -> int:
                                                               "match_threshold_m", "look")},
             "camera_model": CameraModel.from_dict(cfg.camera).to_dict() if cfg.camera else CameraModel().to_dict(),
             "tracker_config": TrackerConfig.from_dict(cfg.tracker).to_dict()}
+    if cfg.look:  # every setting of the look and realism profile the top camera rendered with
+        from dataclasses import asdict
+
+        from lurebot_sim.perception.realism import look_of
+
+        meta["look_settings"] = asdict(look_of(cfg.look, cfg.seed))
     write_trajectories(out / "truth.parquet", to_trajectories(res, "truth", meta))
     write_trajectories(out / "tracked.parquet", to_trajectories(res, "tracked", meta))
     (out / "scores.json").write_text(json.dumps(scores, indent=2, default=float))

@@ -18,7 +18,7 @@ def _base(**tables):
     return raw
 
 
-@pytest.mark.parametrize("path", sorted(p for p in EXPERIMENTS.glob("*.toml") if p.name != "tracking_validation.toml"),
+@pytest.mark.parametrize("path", sorted(p for p in EXPERIMENTS.glob("*.toml") if not p.name.startswith("tracking_validation")),
                          ids=lambda p: p.name)
 def test_shipped_experiments_validate(path):
     exp = load_experiment(path)  # every table, the rooms' included
@@ -27,7 +27,7 @@ def test_shipped_experiments_validate(path):
 
 
 def test_shipped_files_cover_each_kind():
-    kinds = {load_experiment(p).kind for p in EXPERIMENTS.glob("*.toml") if p.name != "tracking_validation.toml"}
+    kinds = {load_experiment(p).kind for p in EXPERIMENTS.glob("*.toml") if not p.name.startswith("tracking_validation")}
     assert {"episodes", "sweep", "gap"} <= kinds
 
 
