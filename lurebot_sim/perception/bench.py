@@ -160,6 +160,29 @@ def run(quick: bool = False) -> list[Row]:
                     f"{1 / t:.0f} frames/s (target >= 60)"))
     rows.append(Row("render top+bottom + track: CPU time of the process (all its threads)", cpu * 1e3,
                     "ms/frame", f"{1 / cpu:.0f} frames/s (the wall figure on a loaded machine is above it)"))
+    # The same with the fasttrack_14 realism profile on the top camera (look, blur, correlated
+    # noise, shape jitter: lurebot_sim.perception.realism), right after the row above.
+    from lurebot_sim.perception.realism import look_settings
+
+    top_real = CameraRenderer(model, "top", look_settings("fasttrack_14"), share=top)
+    per_real = Perception(cal, lure_z=scene.lure_z, fish_z=scene.fish_z, lure_magnet_offset=scene.lure_magnet_offset)
+    for i in range(110):
+        pose(i)
+        per_real.process(top_real.render(data), bottom.render(data), i / 30)
+
+    def full_real():
+        k[0] += 1
+        pose(k[0])
+        per_real.process(top_real.render(data), bottom.render(data), k[0] / 30)
+
+    c0 = time.process_time()
+    t_real = median_time(full_real, repeats=reps)
+    cpu_real = (time.process_time() - c0) / (reps + 1)
+    top_real.close()
+    rows.append(Row("render top+bottom + track, fasttrack_14 realism profile", t_real * 1e3, "ms/frame",
+                    f"{1 / t_real:.0f} frames/s (target >= 60); {t_real / t:.2f}x the row above"))
+    rows.append(Row("render top+bottom + track, realism profile: CPU time of the process", cpu_real * 1e3,
+                    "ms/frame", f"{1 / cpu_real:.0f} frames/s; {cpu_real / cpu:.2f}x the row above"))
     top.close()
     bottom.close()
 

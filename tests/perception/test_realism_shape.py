@@ -213,3 +213,18 @@ def test_shape_jitter_grows_with_the_fish_speed(scene):
     b = np.asarray(bends[10:])
     # white jitter (corr 0) of SD 0.05 + 0.1 × 2; the wrap-around frames (1 in 86) are left in
     assert b.std() == pytest.approx(0.25, rel=0.1)
+
+
+def test_ratio_carries_both_sampling_errors():
+    r, se = R._ratio(2.0, 0.2, 1.0, 0.1)
+    assert r == 2.0 and se == pytest.approx(2.0 * math.sqrt(0.1 ** 2 + 0.1 ** 2))
+    assert R._ratio(1.0, None, 2.0, 0.1) == (0.5, None)
+    assert R._ratio(1.0, 0.1, 0.0, 0.1) == (None, None)
+
+
+def test_validation_takes_only_looks_rendered_at_the_twins_size():
+    from lurebot_sim.perception.validation import ValidationConfig
+
+    assert ValidationConfig(look="fasttrack_14_static").look == "fasttrack_14_static"
+    with pytest.raises(ValueError, match="zebrafish_8"):
+        ValidationConfig(look="zebrafish_8")
