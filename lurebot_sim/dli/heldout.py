@@ -4,7 +4,9 @@ Scores every named weights file (DLI-SP started from the test experiments'
 own stretches) and every named fish preset against the same test experiments,
 beside the real floor of the split: the other experiments against the test
 ones. Each distance is the mean Hellinger over the six observables with its
-bootstrap SE over episodes.
+bootstrap SE over episodes. The simulated pairs are observed as the recordings
+were (:func:`lurebot_sim.dli.rollout.observe_like`: still fish and the segment
+rules of their preprocessing); ``--raw-sim`` compares them unobserved.
 
     python -m lurebot_sim.dli.heldout ../shared/data/rummy_pairs --fps 30 --test three ten \\
         --weights dli_default dli_virtual --fish rummy_pairs calovi2018
@@ -30,12 +32,17 @@ def main(argv=None) -> int:
     ap.add_argument("--minutes", type=float, default=30.0, help="minutes per simulated episode")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-boot", type=int, default=500)
+    ap.add_argument("--n-perm", type=int, default=0,
+                    help="partitions of each distance's size-matched permutation floor (0: none; the real floor "
+                         "row is the reference)")
+    ap.add_argument("--raw-sim", action="store_true",
+                    help="compare the simulated pairs as simulated, without observing them as the recordings were")
     ap.add_argument("--json", default=None, help="write the distances to this JSON file")
     args = ap.parse_args(argv)
 
     from lurebot_sim.analysis import OBS_KEYS, compare
     from lurebot_sim.dli.model import load_weights
-    from lurebot_sim.dli.rollout import simulate_dli_pairs
+    from lurebot_sim.dli.rollout import observe_like, simulate_dli_pairs
     from lurebot_sim.fish.calibrate import load_experiments, simulate
     from lurebot_sim.fish.params import BurstCoastParams
 
@@ -50,25 +57,46 @@ def main(argv=None) -> int:
     if not rest:
         print("every experiment is a test experiment: no real floor", file=sys.stderr)
         return 2
-    rows = {"real floor (other experiments)": compare(test, rest, n_boot=args.n_boot, seed=args.seed)}
+    rows = {"real floor (other experiments)": compare(test, rest, n_boot=args.n_boot, n_perm=args.n_perm, seed=args.seed)}
+    observed = {}
+
+    def observe(sim, label):
+        if args.raw_sim:
+            return sim
+        sim, c = observe_like(sim, test)
+        observed[label] = c
+        print(f"  {label}: observed {c['observation']}: of {c['observed_agent_samples']} agent-samples, "
+              f"{c['observed_still_removed']} still, {c['observed_partner_removed']} partner, "
+              f"{c['observed_short_segment_removed']} short-segment removed", flush=True)
+        return sim
+
     for w in args.weights:
         t = time.perf_counter()
         model = load_weights(w)
         sim = simulate_dli_pairs(model, n_episodes=args.episodes, duration=args.minutes * 60.0,
                                  seed=args.seed + 7919, var_coef=1.0, init=test)
-        rows[f"DLI-SP {w}"] = compare(test, sim, n_boot=args.n_boot, seed=args.seed)
+        rows[f"DLI-SP {w}"] = compare(test, observe(sim, f"DLI-SP {w}"), n_boot=args.n_boot,
+                                       n_perm=args.n_perm, seed=args.seed)
         print(f"  simulated DLI-SP with {w} ({time.perf_counter() - t:.0f} s)", flush=True)
     for preset in args.fish:
         sim = simulate(BurstCoastParams.preset(preset), hours=args.episodes * args.minutes / 60.0,
                        seed=args.seed + 7919, episode_minutes=args.minutes)
-        rows[f"fish {preset}"] = compare(test, sim, n_boot=args.n_boot, seed=args.seed)
+        rows[f"fish {preset}"] = compare(test, observe(sim, f"fish {preset}"), n_boot=args.n_boot,
+                                          n_perm=args.n_perm, seed=args.seed)
     print(f"\nagainst the test experiments {', '.join(args.test)} ({sum(e.duration for e in test) / 3600:.2f} h); "
           f"mean H ± bootstrap SE, then per observable")
-    print(f"  {'':<34} {'mean':>14} " + " ".join(f"{k:>7}" for k in OBS_KEYS))
+    print(f"  {'':<34} {'mean':>14} " + " ".join(f"{k:>15}" for k in OBS_KEYS))
     for label, c in rows.items():
-        print(f"  {label:<34} {c.mean:6.3f} ± {c.mean_se:5.3f} " + " ".join(f"{c.h[k]:7.3f}" for k in OBS_KEYS))
+        print(f"  {label:<34} {c.mean:6.3f} ± {c.mean_se:5.3f} "
+              + " ".join(f"{c.h[k]:7.3f} ± {c.se[k]:5.3f}" for k in OBS_KEYS))
+        if args.n_perm:
+            print(f"  {'  size-matched floor mean, p95':<34} {c.floor.mean['mean']:6.3f}, {c.floor.p95['mean']:5.3f} "
+                  + " ".join(f"{c.floor.mean[k]:7.3f}, {c.floor.p95[k]:5.3f}" for k in c.keys))
     if args.json:
-        Path(args.json).write_text(json.dumps({label: {"mean": c.mean, "mean_se": c.mean_se, "h": c.h, "se": c.se}
+        Path(args.json).write_text(json.dumps({label: {"mean": c.mean, "mean_se": c.mean_se, "h": c.h, "se": c.se,
+                                                       **({"floor_mean": c.floor.mean, "floor_p95": c.floor.p95}
+                                                          if args.n_perm else {}),
+                                                       **({"observation": observed[label]} if label in observed else {})}
                                                for label, c in rows.items()}, indent=2))
     return 0
 

@@ -310,6 +310,71 @@ def simulate_dli_pairs(model: DLIModel | str | None = None, n_episodes: int = 1,
     return out
 
 
+def observation_of(reference: list[Trajectories]) -> dict | None:
+    """The preprocessing settings the ``reference`` episodes went through, or None when they carry no record.
+
+    An error when some carry a record and others none, or when their settings differ:
+    a simulation is observed one way per comparison.
+    """
+    records = [r.metadata.get("preprocess") for r in reference]
+    if all(rec is None for rec in records):
+        return None
+    missing = [i for i, rec in enumerate(records) if rec is None]
+    if missing:
+        raise ValueError(f"reference episodes {missing} carry no preprocessing record while others do: "
+                         "a simulation cannot be observed like a mixture")
+    settings = {repr(sorted(rec["params"].items())) for rec in records}
+    if len(settings) > 1:
+        raise ValueError(f"the reference episodes were preprocessed with {len(settings)} different settings; "
+                         "compare a simulation with one of them at a time")
+    return dict(records[0]["params"])
+
+
+def observe_like(episodes: list[Trajectories], reference: list[Trajectories]) -> tuple[list[Trajectories], dict]:
+    """Simulated ``episodes`` observed as the ``reference`` recordings were; returns them and the counts.
+
+    A preprocessed recording has lost every sample where a fish was still, the
+    partner's sample at the same time and the usable runs shorter than the shortest
+    segment (:func:`lurebot_sim.trajectories.preprocess`, steps 3b and 4). The DLI
+    never sees those samples in training; a simulation compared with the recordings
+    must lose the same ones, or the distance weighs stalls the recordings cannot
+    show. When the reference carries a preprocessing record, every episode goes
+    through the same :func:`~lurebot_sim.trajectories.preprocess` with the
+    reference's settings, identities kept (``swaps=False``: a simulation knows who is
+    who) and the centroid window set to the episode's own step (a simulated position
+    is not tracker output to average again); at the 0.12 s step what then acts is
+    the stillness test (its path measured on the 0.12 s samples, not on 30 frames/s
+    tracker output), the partner rule and the shortest segment. A reference without
+    a record (virtual fish pairs) leaves ``episodes`` as they are.
+
+    Counts: ``observed_agent_samples`` (in), ``observed_still_removed``,
+    ``observed_partner_removed``, ``observed_short_segment_removed``, and
+    ``observation`` = ``"raw"`` or ``"as recorded"``.
+    """
+    from lurebot_sim.trajectories.preprocess import PreprocessParams, preprocess
+
+    episodes = list(episodes)
+    counts = {"observation": "raw", "observed_agent_samples": int(sum(e.n_samples * e.n_agents for e in episodes)),
+              "observed_still_removed": 0, "observed_partner_removed": 0, "observed_short_segment_removed": 0}
+    settings = observation_of(list(reference))
+    if settings is None:
+        return episodes, counts
+    counts["observation"] = "as recorded"
+    out = []
+    for i, ep in enumerate(episodes):
+        if "preprocess" in ep.metadata:
+            raise ValueError(f"episode {i} already carries a preprocessing record; a simulation is observed once")
+        if abs(ep.dt - settings["dt"]) > 1e-9:
+            raise ValueError(f"episode {i} has dt = {ep.dt} s; the reference was preprocessed to dt = {settings['dt']} s")
+        tr, rep = preprocess(ep, PreprocessParams.from_dict({**settings, "swaps": False, "window": ep.dt}))
+        c = rep["counts"]
+        counts["observed_still_removed"] += c["still_removed"]
+        counts["observed_partner_removed"] += c["partner_missing_removed"]
+        counts["observed_short_segment_removed"] += c["short_segment_removed"]
+        out.append(tr)
+    return out, counts
+
+
 # --------------------------------------------------------------------------- DLI + virtual fish
 
 def _state(p: np.ndarray, v: np.ndarray) -> AgentState:

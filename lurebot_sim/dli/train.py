@@ -75,6 +75,8 @@ class TrainResult:
     best_score: float | None = None
     stopped_early: bool = False
     seconds: float = 0.0
+    #: Epochs already run when the training resumed from a checkpoint (None: not resumed).
+    resumed_after: int | None = None
 
     def summary(self) -> dict[str, Any]:
         return {"best_epoch": self.best_epoch, "best_val_loss": self.best_val_loss, "best_score": self.best_score,
@@ -156,11 +158,14 @@ def _load_checkpoint(path: Path, net: DLINet, opt: torch.optim.Adam, rng: np.ran
 def train(dataset: DLIDataset, arch: Architecture | None = None, config: TrainConfig | None = None,
           checkpoint: str | Path | None = None, resume: bool = False,
           log: Callable[[str], None] | None = print,
-          score: Callable[[DLINet], float] | None = None) -> TrainResult:
+          score: Callable[[DLINet], float] | None = None,
+          monitor: Callable[[DLINet], float] | None = None) -> TrainResult:
     """Fit a :class:`DLINet` to ``dataset``; returns the network of the best epoch.
 
     The best epoch has the lowest validation NLL, or the lowest ``score(net)``
     when a score is given (e.g. :func:`rollout_score`; the NLL is still logged).
+    ``monitor(net)`` (e.g. a rollout score while selecting by the NLL) is computed
+    and recorded after every epoch (``history[i]["monitor"]``) but selects nothing.
     ``checkpoint`` names a file rewritten after every epoch (model, best model,
     optimiser and generator state); with ``resume`` a run continues from it.
     """
@@ -188,6 +193,7 @@ def train(dataset: DLIDataset, arch: Architecture | None = None, config: TrainCo
             result.best_score, best_crit = state.get("best_score"), state["best_crit"]
             bad_epochs, start_epoch = state["bad_epochs"], len(result.history)
             result.seconds = state.get("seconds", 0.0)
+            result.resumed_after = start_epoch
             log(f"resumed from {ckpt} after epoch {start_epoch}")
         n = len(dataset.train)
         per_epoch = min(n, config.windows_per_epoch or n)
@@ -225,6 +231,9 @@ def train(dataset: DLIDataset, arch: Architecture | None = None, config: TrainCo
             if score is not None:
                 crit = entry["score"] = float(score(net))
                 net.train()
+            if monitor is not None:
+                entry["monitor"] = float(monitor(net))
+                net.train()
             secs = time.perf_counter() - t0
             result.seconds += secs
             entry["seconds"] = secs
@@ -239,6 +248,7 @@ def train(dataset: DLIDataset, arch: Architecture | None = None, config: TrainCo
                 bad_epochs += 1
             log(f"epoch {epoch + 1}/{config.epochs}: train NLL {total / seen:.4f}, val NLL {val:.4f}"
                 + (f", rollout score {crit:.4f}" if score is not None else "")
+                + (f", monitored score {entry['monitor']:.4f}" if monitor is not None else "")
                 + f"{' (best)' if improved else ''}, {secs:.1f} s")
             if ckpt is not None:
                 _save_checkpoint(ckpt, net, best, opt, rng, {
@@ -260,20 +270,24 @@ def rollout_score(reference: list, n_episodes: int = 10, minutes: float = 10.0, 
     """A model-selection score: mean Hellinger distance (six observables) of DLI-SP rollouts against ``reference``.
 
     Each call simulates ``n_episodes`` DLI simulated pairs of ``minutes`` with a
-    copy of the network, started from stretches of the reference episodes,
+    copy of the network, started from stretches of the reference episodes and
+    observed as the reference was (:func:`lurebot_sim.dli.rollout.observe_like`:
+    preprocessed recordings lose their still fish, so the simulated pairs do too),
     always with the same seed, so the score of a network is reproducible and
     the training's own random stream is untouched.
     """
     from lurebot_sim.analysis import as_set, compare
     from lurebot_sim.dli.model import DLIModel
-    from lurebot_sim.dli.rollout import simulate_dli_pairs
+    from lurebot_sim.dli.rollout import observation_of, observe_like, simulate_dli_pairs
 
     ref_set = as_set(reference, "reference")
+    observation_of(reference)  # a reference that cannot be observed one way is refused before training
 
     def score(net: DLINet) -> float:
         model = DLIModel(net=copy.deepcopy(net), dt=dt, radius=radius)
         eps = simulate_dli_pairs(model, n_episodes=n_episodes, duration=minutes * 60.0, seed=seed,
                                  var_coef=var_coef, init=reference)
-        return compare(ref_set, eps, n_boot=2, seed=seed, label_b="DLI-SP").mean
+        eps, _ = observe_like(eps, reference)
+        return compare(ref_set, eps, n_boot=2, n_perm=0, seed=seed, label_b="DLI-SP").mean
 
     return score

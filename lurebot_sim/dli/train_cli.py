@@ -37,6 +37,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--select", choices=("val-loss", "rollout"), default="val-loss",
                         help="keep the epoch with the lowest validation NLL, or the lowest rollout score (mean Hellinger "
                              "of DLI-SP against the validation stretches of the data)")
+    parser.add_argument("--monitor-rollout", action="store_true",
+                        help="with --select val-loss: compute and record the rollout score after every epoch too "
+                             "(it selects nothing)")
     parser.add_argument("--select-episodes", type=int, default=10, help="DLI-SP episodes per rollout score")
     parser.add_argument("--select-minutes", type=float, default=10.0, help="minutes per rollout-score episode")
     parser.add_argument("--fish-preset", default=None, metavar="NAME",
@@ -57,6 +60,28 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue from the checkpoint")
 
 
+
+
+def fresh_command(argv: list[str]) -> list[str]:
+    """The arguments of the uninterrupted run that ``argv`` reproduces: without ``--resume`` and ``--checkpoint``.
+
+    Training resumed from a checkpoint continues bit for bit, so the weights of a
+    resumed run are those of the same command run in one go; that is the command
+    recorded in the weights.
+    """
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--resume":
+            continue
+        elif a == "--checkpoint":
+            skip = True
+        elif a.startswith("--checkpoint="):
+            continue
+        else:
+            out.append(a)
+    return out
 
 
 def load_source(args: argparse.Namespace) -> tuple[list, dict]:
@@ -128,8 +153,11 @@ def validation_stretches(episodes: list, val_fraction: float) -> list:
     out = []
     for ep in episodes:
         cut = int(np.floor((1.0 - val_fraction) * ep.n_samples))
+        md = {"condition": "validation stretch"}
+        if "preprocess" in ep.metadata:  # a stretch of a recording is observed as the recording was
+            md["preprocess"] = ep.metadata["preprocess"]
         out.append(Trajectories(positions=ep.positions[cut:], dt=ep.dt, agents=ep.agents, roles=dict(ep.roles),
-                                t0=ep.t0 + cut * ep.dt, metadata={"condition": "validation stretch"}))
+                                t0=ep.t0 + cut * ep.dt, metadata=md))
     return out
 
 
@@ -139,20 +167,23 @@ def test_score(net, *, train: list, test: list, n_episodes: int, minutes: float,
 
     from lurebot_sim.analysis import compare
     from lurebot_sim.dli.model import DLIModel
-    from lurebot_sim.dli.rollout import simulate_dli_pairs
+    from lurebot_sim.dli.rollout import observe_like, simulate_dli_pairs
 
     model = DLIModel(net=copy.deepcopy(net), dt=DLI_DT, radius=TANK_RADIUS)
-    sim = simulate_dli_pairs(model, n_episodes=n_episodes, duration=minutes * 60.0, seed=seed + 7919,
+    raw = simulate_dli_pairs(model, n_episodes=n_episodes, duration=minutes * 60.0, seed=seed + 7919,
                              var_coef=1.0, init=test)
+    sim, observed = observe_like(raw, test)
 
     def record(c):
         return {"mean": c.mean, "mean_se": c.mean_se, "h": c.h, "se": c.se}
 
     return {"episodes": n_episodes, "minutes": minutes, "var_coef": 1.0,
-            "dli_sp": record(compare(test, sim, n_boot=200, seed=seed, label_a="test", label_b="DLI-SP")),
-            "real_floor": record(compare(test, train, n_boot=200, seed=seed, label_a="test", label_b="train")),
-            "counts": {k: int(sum(e.metadata.get("counts", {}).get(k, 0) for e in sim))
-                       for k in sim[0].metadata.get("counts", {})}}
+            "dli_sp": record(compare(test, sim, n_boot=200, n_perm=0, seed=seed, label_a="test", label_b="DLI-SP")),
+            "real_floor": record(compare(test, train, n_boot=200, n_perm=0, seed=seed, label_a="test",
+                                         label_b="train")),
+            "observation": observed,
+            "counts": {k: int(sum(e.metadata.get("counts", {}).get(k, 0) for e in raw))
+                       for k in raw[0].metadata.get("counts", {})}}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -190,21 +221,30 @@ def run(args: argparse.Namespace) -> int:
                          seed=args.seed, threads=args.threads, augment=not args.no_augment,
                          windows_per_epoch=args.windows_per_epoch)
     ckpt = Path(args.checkpoint) if args.checkpoint else out.with_suffix(".ckpt")
-    score = None
-    if args.select == "rollout":
+    score = monitor = None
+    if args.monitor_rollout and args.select != "val-loss":
+        print("--monitor-rollout goes with --select val-loss (--select rollout scores every epoch already)",
+              file=sys.stderr)
+        return 2
+    if args.select == "rollout" or args.monitor_rollout:
         from lurebot_sim.dli.train import rollout_score
 
         reference = val_eps if val_eps is not None else validation_stretches(eps, args.val_fraction)
-        score = rollout_score(reference, n_episodes=args.select_episodes, minutes=args.select_minutes,
-                              seed=args.seed, dt=DLI_DT, radius=TANK_RADIUS)
-        print(f"selecting by rollout score: {args.select_episodes} DLI-SP episodes of {args.select_minutes:g} min "
-              f"against {len(reference)} validation episodes ({sum(r.duration for r in reference) / 3600:.2f} h)",
-              flush=True)
+        fn = rollout_score(reference, n_episodes=args.select_episodes, minutes=args.select_minutes,
+                           seed=args.seed, dt=DLI_DT, radius=TANK_RADIUS)
+        score, monitor = (fn, None) if args.select == "rollout" else (None, fn)
+        print(f"{'selecting by' if score else 'monitoring'} rollout score: {args.select_episodes} DLI-SP episodes of "
+              f"{args.select_minutes:g} min against {len(reference)} validation episodes "
+              f"({sum(r.duration for r in reference) / 3600:.2f} h)", flush=True)
     result = train(data, arch, config, checkpoint=ckpt, resume=args.resume, log=lambda s: print(s, flush=True),
-                   score=score)
-    command = "lurebot-sim train-dli " + " ".join(shlex.quote(a) for a in sys.argv[2:]) \
-        if len(sys.argv) > 1 and sys.argv[1] == "train-dli" else "lurebot-sim train-dli (called from Python)"
-    provenance = {**record, "command": command, "selected_by": args.select, "git_commit": code_version()["commit"] or "unknown", "versions": package_versions(),
+                   score=score, monitor=monitor)
+    argv = sys.argv[2:] if len(sys.argv) > 1 and sys.argv[1] == "train-dli" else None
+    command = ("lurebot-sim train-dli " + " ".join(shlex.quote(a) for a in fresh_command(argv))
+               if argv is not None else "lurebot-sim train-dli (called from Python)")
+    resumed = {"resumed": f"continued from the checkpoint {ckpt} after epoch {result.resumed_after}; a resumed run is "
+                          "bit-identical to the uninterrupted one, which the recorded command runs"} \
+        if args.resume else {}
+    provenance = {**record, "command": command, **resumed, "selected_by": args.select, "git_commit": code_version()["commit"] or "unknown", "versions": package_versions(),
                   "torch_threads": args.threads, "dataset_counts": data.counts,
                   "trained_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     training = {**result.summary(), "config": vars(config) if hasattr(config, "__dict__") else {},
