@@ -13,6 +13,7 @@ element: numpy's differ from the C library's in the last bit.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Sequence
 
@@ -683,7 +684,7 @@ class GroupedNet:
         u = layer.units
         xi = torch.cat([torch.matmul(p, layer.w_ih) for p in parts]) + layer.bias
         b, t, _ = xi.shape
-        act = _OUT_ACT.get(layer.activation)
+        act = _out_activations().get(layer.activation)
         w_hh = layer.w_hh
         if act is None:  # an activation without an out= form: the same arithmetic, fresh tensors
             act = layer._act
@@ -722,22 +723,12 @@ class GroupedNet:
         return [_aligned(whole[a:e]) for a, e in spans]
 
 
-def _out_activations():
+@functools.lru_cache(maxsize=None)
+def _out_activations() -> dict:
+    """The LSTM activations with an ``out=`` form (torch.relu is clamp_min(x, 0) in ATen)."""
     import torch
 
-    # torch.relu is clamp_min(x, 0) in ATen; the others are the ops of the network's table.
     return {"relu": lambda x, out: torch.clamp_min(x, 0, out=out), "tanh": torch.tanh, "sigmoid": torch.sigmoid}
-
-
-class _LazyActivations(dict):
-    def get(self, key, default=None):
-        if not self:
-            self.update(_out_activations())
-        return super().get(key, default)
-
-
-#: The LSTM activations with an ``out=`` form (filled on first use: torch loads with the network).
-_OUT_ACT = _LazyActivations()
 
 
 def _aligned(t):
