@@ -469,8 +469,32 @@ class CameraRenderer:
         if look.flicker_rel_sd:
             img *= np.float32(1.0 + look.flicker_rel_sd * self._look_rng.standard_normal())
         if look.noise_sd:
-            img += look.noise(self._look_rng, img.shape)
+            img += self._noise_frame(img.shape)
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+    #: the noise bank holds this many frames' worth of noise (as a field twice the frame's height and width)
+    NOISE_BANK_SCALE = 2
+
+    def _noise_frame(self, shape) -> np.ndarray:
+        """One frame of the look's sensor noise: a window at a random offset of a noise field drawn
+        once, twice the frame's height and width (:meth:`Look.noise`), wrapped around at its edges.
+        Drawing a field per frame cost 3 ms (white) to 6.5 ms (correlated) of CPU at 512 × 512;
+        a window costs a copy. A pixel's values in two frames are the field's at two random offsets:
+        independent (white part) or correlated only when the offsets lie within the correlation
+        length (a chance of 10⁻⁴ per pair of frames at 512 px)."""
+        look = self.settings.look
+        h, w = shape[:2]
+        bank = getattr(self, "_noise_bank", None)
+        if bank is None or self._noise_bank_for != (h, w):
+            self._noise_bank_for = (h, w)
+            bank = look.noise(self._look_rng, (self.NOISE_BANK_SCALE * h, self.NOISE_BANK_SCALE * w))
+            # tiled once more, so that every window at an offset in [0, 2h) × [0, 2w) is a plain slice
+            self._noise_bank = bank = np.concatenate([np.concatenate([bank, bank[:, :w]], axis=1),
+                                                      np.concatenate([bank, bank[:, :w]], axis=1)[:h]], axis=0)
+        oy = int(self._look_rng.integers(0, self.NOISE_BANK_SCALE * h))
+        ox = int(self._look_rng.integers(0, self.NOISE_BANK_SCALE * w))
+        win = bank[oy:oy + h, ox:ox + w]
+        return win if len(shape) == 2 else win[..., None]
 
     def render(self, source, previous=None, frame_period: float | None = None) -> np.ndarray:
         """One camera image of the simulation's current state, through the camera model.

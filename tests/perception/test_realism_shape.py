@@ -228,3 +228,24 @@ def test_validation_takes_only_looks_rendered_at_the_twins_size():
     assert ValidationConfig(look="fasttrack_14_static").look == "fasttrack_14_static"
     with pytest.raises(ValueError, match="zebrafish_8"):
         ValidationConfig(look="zebrafish_8")
+
+
+def test_renderer_noise_is_white_in_time_and_keeps_its_sd_and_spatial_correlation(scene):
+    """The renderer takes each frame's noise from a bank at a random offset: per pixel, the frames'
+    noise must still have the look's SD and no correlation from one frame to the next."""
+    from dataclasses import replace
+
+    from lurebot_sim.perception.render import TOP_TRACKING, CameraRenderer
+
+    model = scene[0]
+    look = Look(noise_sd=3.0, noise_corr_fraction=0.6, noise_corr_px=2.0, seed=7)
+    with CameraRenderer(model, "top", replace(TOP_TRACKING, height=128, width=128, look=look)) as r:
+        flat = np.full((128, 128), 100, np.uint8)
+        f = np.stack([r.finish(flat).astype(float) - 100 for _ in range(400)])
+    per_pixel = f.std(axis=0)
+    # 8-bit rounding adds 1/12 DN² of variance
+    assert float(np.median(per_pixel)) == pytest.approx(math.sqrt(9 + 1 / 12), rel=0.03)
+    lag1_time = float(np.mean((f[1:] - f.mean(0)) * (f[:-1] - f.mean(0))) / f.var())
+    assert abs(lag1_time) < 0.02
+    spatial = float(np.mean([R.spatial_autocorrelation(x - x.mean(), 1) for x in f[:50]]))
+    assert spatial == pytest.approx(0.6 * math.exp(-1 / 16) * 9 / (9 + 1 / 12), abs=0.03)
