@@ -345,24 +345,33 @@ def identifiability(study, top: int) -> dict:
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     done.sort(key=lambda t: t.value)
     best = done[:max(2, min(top, len(done)))]
+    note = ""
     try:
-        from optuna.importance import FanovaImportanceEvaluator, get_param_importances
+        # PED-ANOVA: how much each parameter sets the best 10 % of the trials apart (no scikit-learn needed).
+        from optuna.importance import PedAnovaImportanceEvaluator, get_param_importances
 
-        imp = get_param_importances(study, evaluator=FanovaImportanceEvaluator(seed=0)) if len(done) >= 8 else {}
-    except Exception as exc:  # noqa: BLE001 - importance is a diagnostic, its failure is reported
-        imp = {"_error": f"{type(exc).__name__}: {exc}"}
+        imp = get_param_importances(study, evaluator=PedAnovaImportanceEvaluator()) if len(done) >= 10 else {}
+    except Exception as exc:  # noqa: BLE001 - importance is a diagnostic; its failure is reported, not hidden
+        imp, note = {}, f"importance not computed: {type(exc).__name__}: {exc}"
+    from scipy.stats import spearmanr
+
+    y = np.array([t.value for t in done])
     out = {}
     for u in UNKNOWNS:
         vals = np.array([t.params[u.name] for t in best], float)
         frac = np.array([u.scaled(v) for v in vals])
         spread = float(frac.max() - frac.min())
+        x = np.array([t.params[u.name] for t in done], float)
+        rho = float(spearmanr(x, y).statistic) if len(done) > 2 and np.ptp(x) > 0 else math.nan
         out[u.name] = {"best": float(done[0].params[u.name]), "top_mean": float(vals.mean()),
                        "top_sd": float(vals.std(ddof=1)) if len(vals) > 1 else math.nan,
                        "top_min": float(vals.min()), "top_max": float(vals.max()),
                        "top_spread_of_range": spread, "importance": float(imp.get(u.name, math.nan)),
-                       "pinned": bool(spread < 0.35)}
-    return {"top_trials": len(best), "parameters": out,
-            "note": "pinned = the best trials agree within 35 % of the range (log scale where searched)"}
+                       "rank_correlation": rho, "pinned": bool(spread < 0.35)}
+    return {"top_trials": len(best), "parameters": out, "importance_note": note,
+            "note": "pinned = the best trials agree within 35 % of the range (log scale where searched); "
+                    "importance: PED-ANOVA of the best 10 %; rank_correlation: Spearman of value and objective "
+                    "over all trials (TPE samples near its best, so both are weaker evidence than a designed scan)"}
 
 
 def fit(args) -> int:
@@ -436,7 +445,13 @@ def fit(args) -> int:
     report = {"settings": settings, "trials": len(done), "best_trial": best.number, "best_values": best.params,
               "fit_score": best.user_attrs["score"], "identifiability": ident,
               "before_fit_score": study.trials[0].user_attrs.get("score")}
-    if args.holdout_seed is not None:
+    cached = out / "holdout.json"
+    key = json.loads(json.dumps({"settings": settings, "best": best.number, "values": best.params,
+                                 "seed": args.holdout_seed}, default=float))
+    if args.holdout_seed is not None and cached.is_file() and json.loads(cached.read_text()).get("key") == key:
+        report["holdout"] = json.loads(cached.read_text())["holdout"]  # the same best trial, scored already
+        print("held-out scores of this best trial: from", cached, flush=True)
+    elif args.holdout_seed is not None:
         t = time.perf_counter()
         before, before_set, _ = run_twin(None, episodes=args.episodes, duration=args.duration, seed=args.holdout_seed,
                                          network=network)
@@ -445,6 +460,7 @@ def fit(args) -> int:
         report["holdout"] = {"seed": args.holdout_seed, "before": score(before, ref, target),
                              "after": score(after, ref, target)}
         report["holdout"]["floors"] = _floors(before_set, after_set)
+        cached.write_text(json.dumps({"key": key, "holdout": report["holdout"]}, default=float))
         print(_line("held-out, before:", report["holdout"]["before"]), flush=True)
         print(_line("held-out, after: ", report["holdout"]["after"]), flush=True)
         print(f"held-out evaluation {time.perf_counter() - t:.0f} s", flush=True)
@@ -487,12 +503,14 @@ def table_markdown(report: dict, target: Target) -> str:
         lines.append(row("before (held-out)", report["holdout"]["before"]))
         lines.append(row("after (held-out)", report["holdout"]["after"]))
     lines.append("")
-    lines.append("| parameter | best | top-trial mean ± SD | top-trial range | spread / range | importance | pinned |")
-    lines.append("|---|---|---|---|---|---|---|")
+    lines.append("| parameter | best | top-trial mean ± SD | top-trial range | spread / range | importance "
+                 "| rank corr. | pinned |")
+    lines.append("|---|---|---|---|---|---|---|---|")
     for name, p in report["identifiability"]["parameters"].items():
         lines.append(f"| {name} | {p['best']:.4g} | {p['top_mean']:.4g} ± {p['top_sd']:.2g} | "
                      f"{p['top_min']:.4g}–{p['top_max']:.4g} | {p['top_spread_of_range']:.2f} | "
-                     f"{p['importance']:.2f} | {'yes' if p['pinned'] else 'no'} |")
+                     f"{p['importance']:.2f} | {p.get('rank_correlation', math.nan):+.2f} | "
+                     f"{'yes' if p['pinned'] else 'no'} |")
     return "\n".join(lines) + "\n"
 
 
