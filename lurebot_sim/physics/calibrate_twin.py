@@ -403,7 +403,10 @@ def fit(args) -> int:
                                                                    n_startup_trials=args.startup))
     old = study.user_attrs.get("settings")
     if old is None:
+        from lurebot_sim.provenance import code_version
+
         study.set_user_attr("settings", settings)
+        study.set_user_attr("code_version", code_version())  # the code the trials ran with
         study.enqueue_trial(unknown_defaults())  # trial 0: the twin as it is ("before")
     elif old != json.loads(json.dumps(settings)):
         diff = [k for k in settings if json.loads(json.dumps(settings[k])) != old.get(k)]
@@ -444,7 +447,8 @@ def fit(args) -> int:
     ident = identifiability(study, args.top)
     report = {"settings": settings, "trials": len(done), "best_trial": best.number, "best_values": best.params,
               "fit_score": best.user_attrs["score"], "identifiability": ident,
-              "before_fit_score": study.trials[0].user_attrs.get("score")}
+              "before_fit_score": study.trials[0].user_attrs.get("score"),
+              "code_version": study.user_attrs.get("code_version")}
     cached = out / "holdout.json"
     key = json.loads(json.dumps({"settings": settings, "best": best.number, "values": best.params,
                                  "seed": args.holdout_seed}, default=float))
@@ -522,10 +526,10 @@ def write_preset(name: str, report: dict, args) -> Path:
     values = report["best_values"]
     by_name = {u.name: u for u in UNKNOWNS}
     ident = report["identifiability"]["parameters"]
-    code = code_version()
+    code = report.get("code_version") or code_version()
 
-    def fmt(v):
-        return repr(int(v)) if isinstance(v, int) else f"{float(v):.6g}"
+    def fmt(v):  # full precision: the preset reproduces the scored episodes bit for bit
+        return repr(int(v)) if isinstance(v, int) else repr(float(v))
 
     lines = [f"# Twin preset {name!r}: the twin's unknowns fitted by `lurebot-sim calibrate-twin` so that its",
              "# DLI-BP reproduces the target below (docs/twin_calibration.md). Use it with [twin] preset = "
@@ -566,6 +570,46 @@ def write_preset(name: str, report: dict, args) -> Path:
     return path
 
 
+#: BOBI's controller-side settings that ``experiments/dli_bp.toml`` does not use (docs/control.md), for ``--diagnose``.
+DIAGNOSTICS = {
+    "dli.var_coef = 0 (BOBI's final runs: mean prediction)": {"dli.var_coef": 0.0},
+    "pid.derivative_kick = true (BOBI's PID)": {"pid.derivative_kick": True},
+    "dli.frames_per_call = 4 (BOBI's one frame in four)": {"dli.frames_per_call": 4},
+}
+
+
+def diagnose(args) -> int:
+    """Score a preset with each of :data:`DIAGNOSTICS` added, on the held-out seed (``--diagnose PRESET``)."""
+    from lurebot_sim.batch.closed_loop import run_batch
+    from lurebot_sim.physics.twin_presets import load_preset
+    from lurebot_sim.runner.closed_loop import load_network
+    from lurebot_sim.runner.seeds import episode_seeds
+
+    out = Path(args.out)
+    network = load_network("default")
+    ref, _ = dli_sp_reference(out, episodes=args.sp_episodes, duration=args.sp_duration, seed=args.sp_seed,
+                              network=network)
+    target = paper_target()
+    preset = load_preset(args.diagnose)
+    base = {f"{table}.{k}": v for table in ("physics", "link") for k, v in preset[table].items()}
+    seed = args.holdout_seed if args.holdout_seed is not None else args.fit_seed
+    report = {}
+    for name, extra in {"the preset": {}, **DIAGNOSTICS}.items():
+        exp = base_experiment(args.duration, args.episodes, seed).with_overrides({**base, **extra})
+        results = run_batch(exp, list(range(args.episodes)), episode_seeds(exp.seed, args.episodes), network=network,
+                            nthread=1)
+        ok = [r for r in results if not isinstance(r, BaseException)]
+        st, _ = stats_of(ok)
+        st.failed = args.episodes - len(ok)
+        report[name] = score(st, ref, target)
+        print(_line(f"{name}:", report[name]), flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"diagnostics_{Path(args.diagnose).stem}.json"
+    path.write_text(json.dumps(json.loads(json.dumps(report, default=float)), indent=1, sort_keys=True))
+    print(f"written: {path}")
+    return 0
+
+
 # --------------------------------------------------------------------------- the command
 
 
@@ -589,6 +633,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fresh", action="store_true", help="delete the study in --out and start over")
     parser.add_argument("--write-preset", default=None, metavar="NAME",
                         help="write the fitted values as lurebot_sim/physics/presets/NAME.toml")
+    parser.add_argument("--diagnose", default=None, metavar="PRESET",
+                        help="no fit: score PRESET alone and with each of BOBI's controller-side settings the "
+                             "default DLI-BP does not use, on the held-out seed")
 
 
 def run(args) -> int:
@@ -614,7 +661,7 @@ def run(args) -> int:
         print("error: --target is 'paper' or recording paths, not both", file=sys.stderr)
         return 2
     try:
-        return fit(args)
+        return diagnose(args) if args.diagnose else fit(args)
     except (FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
