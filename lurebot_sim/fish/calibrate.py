@@ -36,8 +36,10 @@ from lurebot_sim.trajectories import Trajectories
 FIT_RANGES: dict[str, tuple[float, float, bool]] = {
     "tau0": (0.3, 2.0, True),
     "tau_mean": (0.3, 1.2, True),
+    "tau_shape": (0.5, 5.0, True),
     "v_scale": (10.0, 60.0, True),
     "v_shape": (1.0, 8.0, True),
+    "v_max": (25.0, 60.0, True),
     "p_neighbour_speed": (0.0, 0.6, False),
     # At most 0.4 with p_neighbour_speed at most 0.6: every pair of values in the ranges is a valid model.
     "p_own_speed": (0.0, 0.4, False),
@@ -53,10 +55,11 @@ FIT_RANGES: dict[str, tuple[float, float, bool]] = {
     "gamma_noise": (0.05, 1.0, True),
     "noise_wall_reduction": (0.0, 1.0, False),
 }
-#: The fields fitted by default: speed (tau0, tau_mean, v_scale, v_shape), the wall (kick_margin,
-#: gamma_wall, wall_range), the neighbour (gamma_att, att_d0, gamma_ali) and the noise.
-DEFAULT_FIT: tuple[str, ...] = ("tau0", "tau_mean", "v_scale", "v_shape", "kick_margin", "gamma_wall", "wall_range",
-                                "gamma_att", "att_d0", "gamma_ali", "gamma_noise")
+#: The fields fitted by default (those of the shipped calibration): speed (tau0, v_scale, v_shape and the
+#: speed memory p_neighbour_speed, p_own_speed), the wall (kick_margin, gamma_wall, wall_range), the
+#: neighbour (gamma_att, att_d0, gamma_ali) and the noise.
+DEFAULT_FIT: tuple[str, ...] = ("tau0", "v_scale", "v_shape", "p_neighbour_speed", "p_own_speed", "kick_margin",
+                                "gamma_wall", "wall_range", "gamma_att", "att_d0", "gamma_ali", "gamma_noise")
 #: Simulated pairs per trial (hours), in episodes of this many minutes, each after this burn-in (s).
 SIM_HOURS = 2.0
 EPISODE_MINUTES = 30.0

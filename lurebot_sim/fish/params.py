@@ -95,32 +95,32 @@ class BurstCoastParams:
     """
 
     radius: float = 25.0
-    tau0: float = 1.6797612324195952
+    tau0: float = 0.8759551696505057
     tau_min: float = 0.2
-    tau_mean: float = 0.8936751542558472
+    tau_mean: float = 0.525
     tau_shape: float = 2.0
     v_min: float = 1.0
-    v_scale: float = 51.98271111367261
-    v_shape: float = 4.21155681998827
+    v_scale: float = 36.30784470539188
+    v_shape: float = 3.9964141346066393
     v_max: float = 35.0
-    p_neighbour_speed: float = 0.5
-    p_own_speed: float = 0.4
-    kick_margin: float = 0.414561453191184
+    p_neighbour_speed: float = 0.22047950318302964
+    p_own_speed: float = 0.13886924627818928
+    kick_margin: float = 0.34294943698562
 
-    gamma_wall: float = 0.044598631337167995
-    wall_range: float = 8.856897239320746
+    gamma_wall: float = 0.12907777481285437
+    wall_range: float = 6.5570900204568865
     wall_cos2: float = 0.7
-    gamma_att: float = 0.36255968556964924
-    att_d0: float = 3.7747610895635737
+    gamma_att: float = 0.33630096414499316
+    att_d0: float = 5.399632869109897
     att_scale: float = 3.0
     att_range: float = 20.0
     att_cos: float = 0.33
-    gamma_ali: float = 0.16817774808230593
+    gamma_ali: float = 0.3713202959866801
     ali_range: float = 20.0
     ali_cos2: float = 0.3
     ali_psi_cos: float = 0.6
     ali_psi_cos2: float = 0.32
-    gamma_noise: float = 0.12714258764403666
+    gamma_noise: float = 0.12460055711641298
     noise_wall_reduction: float = 0.0
     n_perceived: int = 1
 

@@ -137,3 +137,20 @@ def test_scaling_rows_fit_the_first_k_fields(target):
     for r in rows:
         assert r["seconds"] > 0 and 0 < r["objective_share"] <= 1
         assert r["best"] <= r["best_at_half"] <= r["best_at_quarter"]
+
+
+def test_the_cmaes_sampler_improves_on_its_start_and_is_part_of_the_study_settings(tmp_path, target):
+    pytest.importorskip("cmaes")
+    store = tmp_path / "c.journal"
+    res = cal.fit(target, list(TRUTH), n_trials=16, sim_hours=0.25, seed=2, storage=store, study_name="c",
+                  sampler="cmaes")
+    start_score = cal.distances(cal.histograms(cal.simulate(BurstCoastParams.calovi2018(), 0.25, seed=2)),
+                                target)["mean"]
+    assert res.history[0] == pytest.approx(start_score)  # the first trial is the published start
+    assert res.score < start_score
+    # Both fields moved towards the truth from the published values (v_scale 40 -> 28, gamma_wall 0.23 -> 0.12).
+    assert res.fitted["v_scale"] < 40.0 and res.fitted["gamma_wall"] < 0.23, res.fitted
+    with pytest.raises(ValueError, match="other settings"):
+        cal.fit(target, list(TRUTH), n_trials=17, sim_hours=0.25, seed=2, storage=store, study_name="c")
+    with pytest.raises(ValueError, match="sampler"):
+        cal.fit(target, list(TRUTH), n_trials=2, sampler="grid")
