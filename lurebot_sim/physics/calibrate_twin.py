@@ -262,7 +262,10 @@ def dli_sp_reference(out: Path, *, episodes: int, duration: float, seed: int, ne
     from lurebot_sim.dli.rollout import simulate_dli_pairs
 
     cache = out / "dli_sp_reference.npz"
-    key = json.dumps({"episodes": episodes, "duration": duration, "seed": seed}, sort_keys=True)
+    key = json.dumps({"episodes": episodes, "duration": duration, "seed": seed, "weights": weights_digest()},
+                     sort_keys=True)
+    if cache.is_file() and str(np.load(cache, allow_pickle=False)["key"]) != key:
+        print(f"{cache}: made with other settings or DLI weights; simulated again", flush=True)
     if cache.is_file():
         z = np.load(cache, allow_pickle=False)
         if str(z["key"]) == key:
@@ -276,6 +279,15 @@ def dli_sp_reference(out: Path, *, episodes: int, duration: float, seed: int, ne
     np.savez(cache, key=key, episodes=st.episodes, seconds=st.seconds,
              **{f"hist_{k}": st.hist[k] for k in H_KEYS}, **{f"mean_{k}": st.means[k] for k in H_KEYS})
     return st, trajs
+
+
+def weights_digest() -> str:
+    """A short hash of the shipped default DLI weights (the reference and the fit depend on them)."""
+    import hashlib
+
+    from lurebot_sim.dli.model import default_weights_path
+
+    return hashlib.sha256(Path(default_weights_path()).read_bytes()).hexdigest()[:16]
 
 
 def logs_target(paths: Sequence[str]) -> tuple[Target, Stats]:
@@ -593,7 +605,9 @@ def diagnose(args) -> int:
     preset = load_preset(args.diagnose)
     base = {f"{table}.{k}": v for table in ("physics", "link") for k, v in preset[table].items()}
     seed = args.holdout_seed if args.holdout_seed is not None else args.fit_seed
-    report = {}
+    from lurebot_sim.provenance import code_version
+
+    report = {"_code_version": code_version(), "_weights": weights_digest(), "_seed": seed}
     for name, extra in {"the preset": {}, **DIAGNOSTICS}.items():
         exp = base_experiment(args.duration, args.episodes, seed).with_overrides({**base, **extra})
         results = run_batch(exp, list(range(args.episodes)), episode_seeds(exp.seed, args.episodes), network=network,
