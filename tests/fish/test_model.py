@@ -31,8 +31,10 @@ def test_the_calovi2018_preset_has_the_published_coefficients():
     ("gamma_wall", float("nan"), "gamma_wall"),
 ])
 def test_bad_coefficient_is_named(field, value, words):
+    # p_neighbour_speed at the published 0.5, so that p_own_speed 0.6 makes the shares sum past 1
+    # whatever the default preset's value.
     with pytest.raises(ValueError, match=words):
-        BurstCoastParams(**{field: value})
+        BurstCoastParams(**{"p_neighbour_speed": 0.5, field: value})
 
 
 def test_non_number_and_unknown_fields_are_rejected():
