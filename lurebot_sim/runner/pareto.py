@@ -37,6 +37,9 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
+from concurrent.futures.process import BrokenProcessPool
+
+from lurebot_sim.runner.executors import WorkerLost, run_all
 
 #: Generation of a trial in NSGA-II's bookkeeping (Optuna's GA samplers keep it in a trial system attribute).
 GENERATION_KEY = "NSGAIISampler:generation"
@@ -119,26 +122,39 @@ def plot_front(rows, front, objectives: Sequence[str], path: Path, title: str = 
 # --------------------------------------------------------------------------- the NSGA-II search
 
 
-def run_nsga2(exp, exp_dict, table, executor, evaluate: Callable, context, progress: bool, log, retry=()) -> int:
+def optuna_distributions(exp) -> dict[str, Any]:
+    """Optuna's distribution of each swept parameter: a list is categorical, a range ``{low, high, log}`` a float."""
+    from optuna.distributions import CategoricalDistribution, FloatDistribution
+
+    return {name: CategoricalDistribution(spec) if isinstance(spec, list)
+            else FloatDistribution(spec["low"], spec["high"], log=spec["log"])
+            for name, spec in exp.sweep_parameters.items()}
+
+
+def _param(name: str) -> str:
+    return "param:" + name   # the sweep table's column of a parameter (runner/sweep.py, param_column)
+
+
+def run_nsga2(exp, exp_dict, table, executor, evaluate: Callable, context, progress: bool, log, retry=(), *,
+              point_type, lost_row: Callable, progress_bar: Callable) -> int:
     """Ask NSGA-II for ``[sweep] n_points`` trials, ``executor.workers`` at a time; returns how many ran now.
 
-    Called by :func:`lurebot_sim.runner.sweep.run_sweep` (which owns the table, the executor and the
-    reference); every row gets its trial's ``generation``.
+    Called by :func:`lurebot_sim.runner.sweep.run_sweep`, which owns the table, the executor and the
+    reference, and hands over its point type, its row for a lost point and its progress bar (so that
+    this module does not import the sweep driver back); every row gets its trial's ``generation``.
     """
     import optuna
     from optuna.trial import TrialState, create_trial
 
-    from lurebot_sim.runner import sweep as sw
-
     cfg = exp["sweep"]
     objectives, population = pareto_settings(exp)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    dists = sw.optuna_distributions(exp)
+    dists = optuna_distributions(exp)
     sampler = optuna.samplers.NSGAIISampler(population_size=population, seed=exp.seed)
     study = optuna.create_study(directions=["minimize"] * len(objectives), sampler=sampler)
 
     def tell_row(row):
-        params = {n: row[sw.param_column(n)] for n in dists}
+        params = {n: row[_param(n)] for n in dists}
         values = [row.get(o) for o in objectives]
         attrs = {GENERATION_KEY: int(row["generation"])} if _finite(row.get("generation")) else {}
         if row["status"] == "ok" and all(_finite(v) for v in values):
@@ -151,12 +167,12 @@ def run_nsga2(exp, exp_dict, table, executor, evaluate: Callable, context, progr
     for row in table.rows:
         tell_row(row)
     if retry:
-        again = [(sw.Point(r["point_id"], {n: r[sw.param_column(n)] for n in dists}), r.get("generation"))
+        again = [(point_type(r["point_id"], {n: r[_param(n)] for n in dists}), r.get("generation"))
                  for r in retry]
         rows: list[dict[str, Any]] = []
-        sw.run_all(executor, evaluate, [(exp_dict, p, context) for p, _ in again],
+        run_all(executor, evaluate, [(exp_dict, p, context) for p, _ in again],
                    on_result=lambda i, r: rows.append({**r, "generation": again[i][1]}),
-                   on_lost=lambda i, err: rows.append({**sw.lost_row(again[i][0], err), "generation": again[i][1]}))
+                   on_lost=lambda i, err: rows.append({**lost_row(again[i][0], err), "generation": again[i][1]}))
         for row in rows:
             table.append(row)
             tell_row(row)
@@ -164,7 +180,7 @@ def run_nsga2(exp, exp_dict, table, executor, evaluate: Callable, context, progr
     if n_done:
         log(f"resuming {table.path}: {n_done} of {cfg['n_points']} trials already done")
     remaining = cfg["n_points"] - n_done
-    bar = sw._progress_bar(cfg["n_points"], n_done, progress, "nsga2")
+    bar = progress_bar(cfg["n_points"], n_done, progress, "nsga2")
     pending: dict[Any, tuple] = {}
     next_index = n_done
 
@@ -185,7 +201,7 @@ def run_nsga2(exp, exp_dict, table, executor, evaluate: Callable, context, progr
                 generation = frozen.system_attrs.get(GENERATION_KEY)
                 if generation is None:
                     generation = sampler.get_trial_generation(study, frozen)
-                point = sw.Point(f"n{next_index:05d}", dict(trial.params))
+                point = point_type(f"n{next_index:05d}", dict(trial.params))
                 next_index += 1
                 remaining -= 1
                 pending[executor.submit(evaluate, exp_dict, point, context)] = (trial, point, generation, 0)
@@ -193,14 +209,14 @@ def run_nsga2(exp, exp_dict, table, executor, evaluate: Callable, context, progr
             trial, point, generation, lost = pending.pop(fut)
             try:
                 row = fut.result()
-            except sw.BrokenProcessPool:
+            except BrokenProcessPool:
                 # A worker died: the pool restarts and the trials in flight run again (twice at most each).
                 inflight = [(trial, point, generation, lost)] + list(pending.values())
                 pending.clear()
                 executor.restart()
                 for t, pt, g, k in inflight:
                     if k + 1 > 2:
-                        record(t, {**sw.lost_row(pt, sw.WorkerLost(
+                        record(t, {**lost_row(pt, WorkerLost(
                             f"the worker process running {pt.point_id} died {k + 1} times (killed or out of "
                             "memory)")), "generation": g})
                     else:

@@ -206,7 +206,8 @@ def run_sweep(exp: Experiment, out_dir: str | Path, executor: Executor | None = 
         elif sweep["method"] == "nsga2":
             from lurebot_sim.runner.pareto import run_nsga2
 
-            n_run = run_nsga2(exp, exp_dict, table, executor, evaluate, context, progress, log, retry)
+            n_run = run_nsga2(exp, exp_dict, table, executor, evaluate, context, progress, log, retry,
+                              point_type=Point, lost_row=lost_row, progress_bar=_progress_bar)
             n_total = sweep["n_points"]
         else:
             n_total = len(points)
@@ -311,21 +312,14 @@ def lost_row(point: Point, err: BaseException) -> dict[str, Any]:
     return row
 
 
-def optuna_distributions(exp: Experiment) -> dict[str, Any]:
-    """Optuna's distribution of each swept parameter: a list is categorical, a range ``{low, high, log}`` a float."""
-    from optuna.distributions import CategoricalDistribution, FloatDistribution
-
-    return {name: CategoricalDistribution(spec) if isinstance(spec, list)
-            else FloatDistribution(spec["low"], spec["high"], log=spec["log"])
-            for name, spec in exp.sweep_parameters.items()}
-
-
 def _run_optuna(exp, exp_dict, table, executor, evaluate, context, progress, log, retry=()):
     import optuna
     from optuna.trial import TrialState, create_trial
 
     sweep = exp["sweep"]
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    from lurebot_sim.runner.pareto import optuna_distributions
+
     dists = optuna_distributions(exp)
     sampler = optuna.samplers.TPESampler(seed=exp.seed, n_startup_trials=min(8, max(2, sweep["n_points"] // 3)))
     study = optuna.create_study(direction=sweep["direction"], sampler=sampler)
