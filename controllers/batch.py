@@ -51,6 +51,13 @@ def _pmin(a, b):
     return np.where(b < a, b, a)
 
 
+def check_finite_command(left: np.ndarray, right: np.ndarray, mask: np.ndarray) -> None:
+    """Refuse a wheel-speed command with a non-finite value for a robot in ``mask``, naming the robots."""
+    if not (np.isfinite(left[mask]).all() and np.isfinite(right[mask]).all()):
+        bad = np.flatnonzero(mask & ~(np.isfinite(left) & np.isfinite(right)))
+        raise ValueError(f"wheel-speed command must be finite; robot(s) {bad.tolist()} got "
+                         f"left={left[bad].tolist()}, right={right[bad].tolist()}")
+
 class BatchFirmware:
     """The speed ramp, cap, deadband and watchdog of N robots (one :class:`FirmwareConfig` each)."""
 
@@ -92,10 +99,7 @@ class BatchFirmware:
         m = mask
         left = np.asarray(left, float).copy()
         right = np.asarray(right, float).copy()
-        if not (np.isfinite(left[m]).all() and np.isfinite(right[m]).all()):
-            bad = np.flatnonzero(m & ~(np.isfinite(left) & np.isfinite(right)))
-            raise ValueError(f"wheel-speed command must be finite; robot(s) {bad.tolist()} got "
-                             f"left={left[bad].tolist()}, right={right[bad].tolist()}")
+        check_finite_command(left, right, m)
         cap, db = self.cap, self.db
         cl = (left > cap) | (left < -cap)
         cr = (right > cap) | (right < -cap)
@@ -546,7 +550,7 @@ class BatchBehaviour:
         its order), and the rest is element-wise. Returns goal (k, 2), speed,
         rejected, fallback (k,), and adds each robot's counts to its predictor's.
         """
-        from lurebot_sim.dli.rollout import FALLBACK_CLIP, FALLBACK_MEAN, FALLBACK_NONE, _valid
+        from lurebot_sim.dli.rollout import FALLBACK_CLIP, FALLBACK_MEAN, FALLBACK_NONE, _valid, onto_unit_disc
 
         focal = self.fed[rows]
         radius, dt = self.radius, self.dt_pred
@@ -593,12 +597,7 @@ class BatchBehaviour:
                 v_new[bad] = (q - p[bad]) / dt
                 fallback[bad] = FALLBACK_CLIP
                 rejected[bad] += var[bad] == 0.0
-        p_new = p + v_new * dt
-        r = np.hypot(p_new[:, 0], p_new[:, 1])
-        over = r > 1.0
-        if over.any():
-            p_new[over] /= r[over, None]
-            v_new[over] = (p_new[over] - p[over]) / dt
+        p_new = onto_unit_disc(p, v_new, dt)
         for j, i in enumerate(rows.tolist()):
             pc = self.predictors[i].counts
             rj = int(rejected[j])

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lurebot_sim.controllers.batch import check_finite_command
 from lurebot_sim.tables import Bound, TableError, read_table
 
 #: A command is due at a tick when the tick's time is within this of its arrival (as the firmware's own tick slack).
@@ -153,10 +154,7 @@ class BatchLink:
         m = np.ones(n, bool) if mask is None else np.asarray(mask, bool).copy()
         left = np.asarray(left, float).copy()
         right = np.asarray(right, float).copy()
-        if not (np.isfinite(left[m]).all() and np.isfinite(right[m]).all()):
-            bad = np.flatnonzero(m & ~(np.isfinite(left) & np.isfinite(right)))
-            raise ValueError(f"wheel-speed command must be finite; robot(s) {bad.tolist()} got "
-                             f"left={left[bad].tolist()}, right={right[bad].tolist()}")
+        check_finite_command(left, right, m)
         arrival = np.broadcast_to(np.asarray(time, float), (n,)) + self.delays
         self.queue.append([arrival, left, right, m])
 

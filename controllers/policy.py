@@ -31,6 +31,17 @@ RECORD_FIELDS = (
 )
 
 
+def observed_pose(obs: Mapping[str, np.ndarray], key: str, n: int) -> np.ndarray:
+    """The first ``n`` numbers of observation ``key``; errors name a missing key or a short value."""
+    try:
+        value = np.asarray(obs[key], dtype=float).reshape(-1)
+    except KeyError:
+        raise KeyError(f"observation has no {key!r}; it has {sorted(obs)}") from None
+    if value.size < n:
+        raise ValueError(f"observation {key!r} must hold at least {n} numbers; got {value!r}")
+    return value[:n]
+
+
 @dataclass(frozen=True)
 class ObservationKeys:
     """Where a policy finds each pose in the observation dict; each is (x, y[, yaw]) in m, rad."""
@@ -76,13 +87,7 @@ class Policy:
         return {"policy": type(self).__name__, "pid": d}
 
     def _pose(self, obs: Mapping[str, np.ndarray], key: str, n: int) -> np.ndarray:
-        try:
-            value = np.asarray(obs[key], dtype=float).reshape(-1)
-        except KeyError:
-            raise KeyError(f"observation has no {key!r}; it has {sorted(obs)}") from None
-        if value.size < n:
-            raise ValueError(f"observation {key!r} must hold at least {n} numbers; got {value!r}")
-        return value[:n]
+        return observed_pose(obs, key, n)
 
     def _begin(self, time_step) -> Mapping[str, np.ndarray]:
         if time_step.first():

@@ -61,7 +61,7 @@ import numpy as np
 from lurebot_sim import constants
 from lurebot_sim.angles import wrap_angle
 from lurebot_sim.controllers.dli_behaviour import BehaviourConfig, DLIBehaviour, StepPredictor
-from lurebot_sim.controllers.policy import RECORD_FIELDS, ObservationKeys
+from lurebot_sim.controllers.policy import RECORD_FIELDS, ObservationKeys, observed_pose
 from lurebot_sim.tables import Bound, TableError, read_table
 
 #: The controllers a ``[controller]`` table may name; "pid" is BOBI's law, configured by ``[pid]``.
@@ -520,13 +520,7 @@ class TrackingPolicy:
 
     # -- pose ----------------------------------------------------------------
     def _pose(self, obs, key: str, n: int) -> np.ndarray:
-        try:
-            value = np.asarray(obs[key], dtype=float).reshape(-1)
-        except KeyError:
-            raise KeyError(f"observation has no {key!r}; it has {sorted(obs)}") from None
-        if value.size < n:
-            raise ValueError(f"observation {key!r} must hold at least {n} numbers; got {value!r}")
-        return value[:n]
+        return observed_pose(obs, key, n)
 
     def _robot_now(self, measured) -> tuple[float, float, float] | None:
         """The robot's pose now: the measurement (or a dead-reckoned stand-in) predicted over the latency."""

@@ -100,14 +100,20 @@ def sample_step(p: np.ndarray, v: np.ndarray, mu: np.ndarray, sigma: np.ndarray,
             fallback[bad] = FALLBACK_CLIP
             if var_coef == 0.0:
                 rejected[bad] += 1
+    p_new = onto_unit_disc(p, v_new, dt)
+    return StepResult(p_new, v_new, rejected, fallback)
+
+
+def onto_unit_disc(p: np.ndarray, v_new: np.ndarray, dt: float) -> np.ndarray:
+    """The next positions ``p + v_new dt``; rounding may put a clipped point a hair outside the unit
+    disc, so such a point is pulled onto the rim and its velocity (``v_new``, in place) recomputed."""
     p_new = p + v_new * dt
-    # Rounding may put a clipped point a hair outside the unit disc; pull it onto the rim.
     r = np.hypot(p_new[:, 0], p_new[:, 1])
     over = r > 1.0
     if over.any():
         p_new[over] /= r[over, None]
         v_new[over] = (p_new[over] - p[over]) / dt
-    return StepResult(p_new, v_new, rejected, fallback)
+    return p_new
 
 
 def _counts(rejected: np.ndarray, fallback: np.ndarray) -> dict[str, int]:
