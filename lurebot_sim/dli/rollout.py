@@ -345,39 +345,31 @@ def observe_like(episodes: list[Trajectories], reference: list[Trajectories]) ->
     never sees those samples in training; a simulation compared with the recordings
     must lose the same ones, or the distance weighs stalls the recordings cannot
     show. When the reference carries a preprocessing record, every episode goes
-    through the same :func:`~lurebot_sim.trajectories.preprocess` with the
-    reference's settings, identities kept (``swaps=False``: a simulation knows who is
-    who) and the centroid window set to the episode's own step (a simulated position
-    is not tracker output to average again); at the 0.12 s step what then acts is
-    the stillness test (its path measured on the 0.12 s samples, not on 30 frames/s
-    tracker output), the partner rule and the shortest segment. A reference without
-    a record (virtual fish pairs) leaves ``episodes`` as they are.
+    through :func:`lurebot_sim.trajectories.observe.observe_simulation` with the
+    reference's settings (identities kept; at the 0.12 s step the centroid window is
+    the step itself, so what acts is the stillness test, the partner rule and the
+    shortest segment; an episode at a camera's rate is preprocessed whole). A reference
+    without a record (virtual fish pairs) leaves ``episodes`` as they are.
 
-    Counts: ``observed_agent_samples`` (in), ``observed_still_removed``,
-    ``observed_partner_removed``, ``observed_short_segment_removed``, and
+    Counts: those of :mod:`lurebot_sim.trajectories.observe` summed over the episodes, and
     ``observation`` = ``"raw"`` or ``"as recorded"``.
     """
-    from lurebot_sim.trajectories.preprocess import PreprocessParams, preprocess
+    from lurebot_sim.trajectories.observe import COUNT_KEYS, observe_simulation
 
     episodes = list(episodes)
-    counts = {"observation": "raw", "observed_agent_samples": int(sum(e.n_samples * e.n_agents for e in episodes)),
-              "observed_still_removed": 0, "observed_partner_removed": 0, "observed_short_segment_removed": 0}
+    counts = {"observation": "raw", **{k: 0 for k in COUNT_KEYS}}
+    counts["observed_agent_samples"] = int(sum(e.n_samples * e.n_agents for e in episodes))
     settings = observation_of(list(reference))
     if settings is None:
         return episodes, counts
     counts["observation"] = "as recorded"
+    counts["observed_agent_samples"] = 0
     out = []
     for i, ep in enumerate(episodes):
-        if "preprocess" in ep.metadata:
-            raise ValueError(f"episode {i} already carries a preprocessing record; a simulation is observed once")
-        if abs(ep.dt - settings["dt"]) > 1e-9:
-            raise ValueError(f"episode {i} has dt = {ep.dt} s; the reference was preprocessed to dt = {settings['dt']} s")
-        tr, rep = preprocess(ep, PreprocessParams.from_dict({**settings, "swaps": False, "window": ep.dt}))
-        c = rep["counts"]
-        counts["observed_still_removed"] += c["still_removed"]
-        counts["observed_partner_removed"] += c["partner_missing_removed"]
-        counts["observed_short_segment_removed"] += c["short_segment_removed"]
-        out.append(tr)
+        try:
+            out.append(observe_simulation(ep, settings, counts))
+        except ValueError as exc:
+            raise ValueError(f"episode {i}: {exc}") from None
     return out, counts
 
 

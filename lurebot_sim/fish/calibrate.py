@@ -160,69 +160,11 @@ class Observation:
 
 def observe(raw: Trajectories, settings: dict[str, Any] | None = None,
             counts: dict[str, int] | None = None) -> Trajectories:
-    """A simulated episode sampled at the camera's rate, observed as :func:`~lurebot_sim.trajectories.preprocess` observes a recording.
+    """A simulated episode sampled at the camera's rate, observed as the recordings were
+    (:func:`lurebot_sim.trajectories.observe.observe_simulation`, whose counts it adds into ``counts``)."""
+    from lurebot_sim.trajectories.observe import observe_simulation
 
-    For a clean track (every sample present and inside the tank, no step long enough
-    for the swap and jump test to look at it) the steps of the preprocessing that
-    change anything are the still-fish test, the segment rules, the centroid window,
-    the resampling and the wall projection; they are applied here with the same
-    functions and ``settings`` (default: the preprocessing's defaults) without the
-    per-frame pass, which would leave such a track unchanged (it costs about a second
-    per simulated hour). A track that is not clean goes through
-    :func:`~lurebot_sim.trajectories.preprocess` itself, counted in ``counts``
-    (``observe_full_preprocess``). ``counts["observe_still_removed"]`` and
-    ``counts["observe_samples"]`` add up the agent-samples removed as still and seen.
-    """
-    from lurebot_sim.trajectories import preprocess as _full
-    from lurebot_sim.trajectories import resample
-    from lurebot_sim.trajectories.preprocess import PreprocessParams, _moving_average, _runs, _still
-
-    params = PreprocessParams.from_dict(settings) if settings is not None else PreprocessParams()
-    counts = counts if counts is not None else {}
-    fps = 1.0 / raw.dt
-    bl = params.body_length
-    pos = np.array(raw.positions, dtype=float)
-    T, N = pos.shape[:2]
-    clean = bool(np.isfinite(pos).all())
-    if clean:
-        r = np.hypot(pos[..., 0], pos[..., 1])
-        step = np.hypot(*(pos[1:] - pos[:-1]).transpose(2, 0, 1))
-        clean = bool((r <= params.tank_radius + params.wall_tolerance * bl).all()
-                     and (step <= params.swap_length * bl).all())
-    if not clean:
-        counts["observe_full_preprocess"] = counts.get("observe_full_preprocess", 0) + 1
-        bare = Trajectories(positions=pos, dt=raw.dt, agents=raw.agents, roles=dict(raw.roles), t0=raw.t0)
-        out, rep = _full(bare, params)
-        counts["observe_still_removed"] = counts.get("observe_still_removed", 0) + rep["counts"]["still_removed"]
-        counts["observe_samples"] = counts.get("observe_samples", 0) + T * N
-        return out
-    n_still = 0
-    if params.still_distance is not None:
-        still = _still(pos, int(round(params.still_window * fps)), params.still_distance * bl)
-        pos[still] = np.nan
-        n_still = int(still.sum())
-    valid = np.isfinite(pos).all(axis=2)
-    usable = valid.all(axis=1) if params.require_all else valid.any(axis=1)
-    if params.require_all:
-        pos[valid & ~usable[:, None]] = np.nan
-    min_frames = int(np.ceil(params.min_segment * fps - 1e-9))
-    for a, b in _runs(usable):
-        if b - a < min_frames:
-            pos[a:b] = np.nan
-    w = max(1, int(round(params.window * fps)))
-    avg = _moving_average(pos, w)
-    mid = Trajectories(positions=avg, dt=raw.dt, agents=raw.agents, roles=dict(raw.roles),
-                       t0=raw.t0 + (w - 1) / 2 * raw.dt)
-    out = resample(mid, params.dt) if avg.shape[0] else mid
-    p = out.positions.copy()
-    rr = np.hypot(p[..., 0], p[..., 1])
-    beyond = np.isfinite(rr) & (rr > params.tank_radius)
-    p[beyond] *= (params.tank_radius / rr[beyond])[:, None]
-    counts["observe_still_removed"] = counts.get("observe_still_removed", 0) + n_still
-    counts["observe_samples"] = counts.get("observe_samples", 0) + T * N
-    return Trajectories(positions=p, dt=out.dt, agents=raw.agents, roles=dict(raw.roles), t0=out.t0,
-                        metadata={"observation": {"fps": fps, "preprocess": dataclasses.asdict(params),
-                                                  "still_removed": n_still}})
+    return observe_simulation(raw, settings, counts)
 
 
 def simulate(params: BurstCoastParams, hours: float = SIM_HOURS, seed: int = 0,

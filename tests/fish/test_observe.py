@@ -65,8 +65,8 @@ def test_a_fish_slower_than_the_still_threshold_is_removed_with_its_partner():
     assert present[outside & (times > 0.2) & (times < 5.8)].all()
     assert not np.isfinite(out.positions[inside]).any()
     # Frame-level count: fish 1's still frames span ~2.1 s, 63 frames (plus or minus the discretisation).
-    assert 60 <= counts["observe_still_removed"] <= 66, counts
-    assert counts["observe_samples"] == raw.positions.shape[0] * 2
+    assert 60 <= counts["observed_still_removed"] <= 66, counts
+    assert counts["observed_agent_samples"] == raw.positions.shape[0] * 2
     # Without the still test nothing is removed: the test above is the still-fish filter's doing.
     kept = cal.observe(raw, {**_defaults(), "still_distance": None})
     assert np.isfinite(kept.positions).all()
@@ -92,8 +92,8 @@ def test_observe_equals_the_recordings_preprocessing_on_simulated_and_constructe
         assert got.t0 == pytest.approx(want.t0) and got.dt == pytest.approx(want.dt)
         np.testing.assert_array_equal(np.isfinite(got.positions), np.isfinite(want.positions))
         np.testing.assert_allclose(got.positions, want.positions, atol=1e-12, equal_nan=True)
-        assert counts["observe_still_removed"] == rep["counts"]["still_removed"]
-        assert "observe_full_preprocess" not in counts
+        assert counts["observed_still_removed"] == rep["counts"]["still_removed"]
+        assert "observed_full_preprocess" not in counts
 
 
 def test_a_track_that_is_not_clean_goes_through_the_full_preprocessing_and_is_counted():
@@ -104,8 +104,8 @@ def test_a_track_that_is_not_clean_goes_through_the_full_preprocessing_and_is_co
     dirty = Trajectories(positions=pos, dt=raw.dt, agents=raw.agents, roles=raw.roles)
     counts = {}
     got = cal.observe(dirty, counts=counts)
-    want, _ = preprocess(dirty)
-    assert counts["observe_full_preprocess"] == 1
+    want, _ = preprocess(dirty, swaps=False)  # a simulation knows who is who
+    assert counts["observed_full_preprocess"] == 1
     np.testing.assert_allclose(got.positions, want.positions, atol=1e-12, equal_nan=True)
 
 
@@ -118,7 +118,7 @@ def test_simulate_observes_at_the_frame_rate_only_when_told():
     assert direct[0].dt == pytest.approx(ANALYSIS_DT) and seen[0].dt == pytest.approx(ANALYSIS_DT)
     assert "observation" not in direct[0].metadata
     assert seen[0].metadata["observation"]["fps"] == pytest.approx(FPS)
-    assert counts["observe_samples"] == round(3 * 60 * FPS) * 2
+    assert counts["observed_agent_samples"] == round(3 * 60 * FPS) * 2
 
 
 def test_the_observation_of_experiments_is_one_and_is_checked():
