@@ -143,13 +143,16 @@ class TrackedObserver:
 
     Parameters mirror the runner's ``[perception]`` table: ``camera_noise``, ``blur``,
     ``distortion`` switch on the camera model's effects (values of
-    :meth:`CameraModel.realistic`); ``calibration`` (a path or :class:`Calibration`)
-    skips the render-based calibration done at construction.
+    :meth:`CameraModel.realistic`); ``look`` renders the top camera with a look and
+    realism profile measured on real footage (a name of
+    :func:`lurebot_sim.perception.realism.look_names` at the twin's 512 px, e.g.
+    ``"fasttrack_14"``; ``""``: the plain twin); ``calibration`` (a path or
+    :class:`Calibration`) skips the render-based calibration done at construction.
     """
 
     def __init__(self, env, camera_noise: bool = False, blur: bool = False, distortion: bool = False,
                  latency_frames: int = 1, calibration=None, tracker: dict | None = None,
-                 background: str = "empty_tank", seed: int = 0):
+                 background: str = "empty_tank", seed: int = 0, look: str = ""):
         from lurebot_sim.perception.calibration import calibrate_twin
         from lurebot_sim.perception.camera_model import CameraModel
         from lurebot_sim.perception.render import BOTTOM_TRACKING, TOP_TRACKING, CameraRenderer
@@ -181,7 +184,17 @@ class TrackedObserver:
         self.perception = Perception(calibration, TrackerConfig.from_dict(tracker or {}),
                                      lure_z=self.scene.lure_z, fish_z=self.scene.fish_z,
                                      lure_magnet_offset=self.scene.lure_magnet_offset)
-        self.top = CameraRenderer(model, "top", TOP_TRACKING, camera_model=self.top_camera)
+        if look:
+            from lurebot_sim.perception.realism import look_names, look_settings
+
+            if look not in look_names(512):
+                raise ValueError(f"look must be one of {look_names(512)} (measured at the twin's 512 px) or ''; "
+                                 f"got {look!r}")
+            top_settings = look_settings(look, seed=seed)
+        else:
+            top_settings = TOP_TRACKING
+        self.look = look
+        self.top = CameraRenderer(model, "top", top_settings, camera_model=self.top_camera)
         self.bottom = CameraRenderer(model, "bottom", BOTTOM_TRACKING, camera_model=self.bottom_camera, share=self.top)
         if background == "empty_tank":
             self.perception.tracker.set_background(self._empty_tank(physics))

@@ -84,6 +84,14 @@ def _one_of(options):
     return check
 
 
+def _look(v):
+    if v == "":
+        return None
+    from lurebot_sim.perception.realism import look_names  # OpenCV: only when a look is named
+
+    return None if v in look_names(512) else f"must be '' or one of {look_names(512)} (measured at the twin's 512 px)"
+
+
 def _registered(v):
     return None if v in CONDITIONS else f"must be a registered condition, one of {list(CONDITIONS)}"
 
@@ -139,6 +147,8 @@ _PERCEPTION = {
     "camera_noise": Field(bool, False, None, "turn on the camera model's sensor noise"),
     "blur": Field(bool, False, None, "turn on motion blur"),
     "distortion": Field(bool, False, None, "turn on lens distortion"),
+    "look": Field(str, "", _look, "top camera rendered with a look and realism profile measured on real footage "
+                  "(e.g. fasttrack_14; '' = the plain twin)"),
 }
 
 _SWEEP = {
