@@ -353,50 +353,21 @@ def _run_optuna(exp, exp_dict, table, executor, evaluate, context, progress, log
     bar = _progress_bar(sweep["n_points"], n_done, progress, "optuna")
     per = points_per_batch(exp_dict) if evaluate is evaluate_point else 1
     if per > 1:
-        try:
-            _optuna_batches(study, dists, objective, exp_dict, table, executor, context, bar, per, remaining, n_done)
-        finally:
-            bar.close()
-        return sweep["n_points"] - n_done
-    pending = {}
-    next_index = n_done
+        def submit(points):
+            return executor.submit(evaluate_points, exp_dict, points, context)
+    else:
+        def submit(points):
+            return executor.submit(_rows_of_one, evaluate, exp_dict, points[0], context)
     try:
-        while remaining > 0 or pending:
-            while remaining > 0 and len(pending) < executor.workers:
-                trial = study.ask(dists)
-                point = Point(f"t{next_index:05d}", dict(trial.params))
-                next_index += 1
-                remaining -= 1
-                pending[executor.submit(evaluate, exp_dict, point, context)] = (trial, point, 0)
-            fut = next(iter(executor.as_completed(list(pending))))
-            trial, point, lost = pending.pop(fut)
-            try:
-                row = fut.result()
-            except BrokenProcessPool:
-                # A worker died: the pool restarts and the trials in flight run again (twice at most each).
-                inflight = [(trial, point, lost)] + list(pending.values())
-                pending.clear()
-                executor.restart()
-                row = None
-                for t, pt, k in inflight:
-                    if k + 1 > 2:
-                        table.append(lost_row(pt, WorkerLost(f"the worker process running {pt.point_id} died "
-                                                             f"{k + 1} times (killed or out of memory)")))
-                        study.tell(t, state=TrialState.FAIL)
-                        bar.update(1)
-                    else:
-                        pending[executor.submit(evaluate, exp_dict, pt, context)] = (t, pt, k + 1)
-                continue
-            table.append(row)
-            value = row.get(objective)
-            if row["status"] == "ok" and _finite(value):
-                study.tell(trial, float(value))
-            else:
-                study.tell(trial, state=TrialState.FAIL)
-            bar.update(1)
+        _optuna_batches(study, dists, objective, table, executor, submit, bar, per, remaining, n_done)
     finally:
         bar.close()
     return sweep["n_points"] - n_done
+
+
+def _rows_of_one(evaluate, exp_dict, point, context) -> list[dict[str, Any]]:
+    """``evaluate``'s row of one point, as the list a batch of one returns."""
+    return [evaluate(exp_dict, point, context)]
 
 
 def _tell(study, trial, row, objective) -> None:
@@ -409,13 +380,14 @@ def _tell(study, trial, row, objective) -> None:
         study.tell(trial, state=TrialState.FAIL)
 
 
-def _optuna_batches(study, dists, objective, exp_dict, table, executor, context, bar, per, remaining, next_index):
-    """Optuna with the batched backend: each task asks ``per`` trials (``study.ask`` that many times), runs
-    their points' episodes in one MuJoCo batch (:func:`evaluate_points`), and tells every result.
+def _optuna_batches(study, dists, objective, table, executor, submit, bar, per, remaining, next_index):
+    """The Optuna loop, ``executor.workers`` tasks in flight: each task asks ``per`` trials (``study.ask``
+    that many times), runs their points (``submit(points)``: a future of their rows; with the batched
+    backend one MuJoCo batch, :func:`evaluate_points`, otherwise one point per task), and tells every result.
 
     Trial ids follow the order of asking, as one trial at a time; rows reach the
-    table (the study's memory on a resume) as their batch finishes. A batch
-    whose worker died runs again, twice at most.
+    table (the study's memory on a resume) as their task finishes. A task whose
+    worker died runs again, twice at most.
     """
     from optuna.trial import TrialState
 
@@ -427,7 +399,7 @@ def _optuna_batches(study, dists, objective, exp_dict, table, executor, context,
             points = [Point(f"t{next_index + j:05d}", dict(t.params)) for j, t in enumerate(trials)]
             next_index += k
             remaining -= k
-            pending[executor.submit(evaluate_points, exp_dict, points, context)] = (trials, points, 0)
+            pending[submit(points)] = (trials, points, 0)
         fut = next(iter(executor.as_completed(list(pending))))
         trials, points, lost = pending.pop(fut)
         try:
@@ -444,7 +416,7 @@ def _optuna_batches(study, dists, objective, exp_dict, table, executor, context,
                         study.tell(t, state=TrialState.FAIL)
                         bar.update(1)
                 else:
-                    pending[executor.submit(evaluate_points, exp_dict, pts, context)] = (ts, pts, k + 1)
+                    pending[submit(pts)] = (ts, pts, k + 1)
             continue
         for trial, row in zip(trials, rows):
             table.append(row)
