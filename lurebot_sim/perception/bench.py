@@ -143,19 +143,24 @@ def run(quick: bool = False) -> list[Row]:
     rows.append(Row("tracker while MOG2 learns (first 100 frames)", t_learn * 1e3, "ms/frame"))
 
     cal = calibrate_twin(model, n_views=10, grid=5)
-    per = Perception(cal, lure_z=scene.lure_z, fish_z=scene.fish_z, lure_magnet_offset=scene.lure_magnet_offset)
-    for i in range(110):
-        pose(i)
-        per.process(top.render(data), bottom.render(data), i / 30)
 
-    def full():
-        k[0] += 1
-        pose(k[0])
-        per.process(top.render(data), bottom.render(data), k[0] / 30)
+    def render_and_track(top_renderer) -> tuple[float, float]:
+        """Wall and process CPU seconds per frame of render top + bottom + track, after 110 warm-up frames."""
+        per = Perception(cal, lure_z=scene.lure_z, fish_z=scene.fish_z, lure_magnet_offset=scene.lure_magnet_offset)
+        for i in range(110):
+            pose(i)
+            per.process(top_renderer.render(data), bottom.render(data), i / 30)
 
-    c0 = time.process_time()
-    t = median_time(full, repeats=reps)
-    cpu = (time.process_time() - c0) / (reps + 1)  # warm-up + repeats, one frame each
+        def full():
+            k[0] += 1
+            pose(k[0])
+            per.process(top_renderer.render(data), bottom.render(data), k[0] / 30)
+
+        c0 = time.process_time()
+        wall = median_time(full, repeats=reps)
+        return wall, (time.process_time() - c0) / (reps + 1)  # warm-up + repeats, one frame each
+
+    t, cpu = render_and_track(top)
     rows.append(Row("render top+bottom + track (Perception), bending fish", t * 1e3, "ms/frame",
                     f"{1 / t:.0f} frames/s (target >= 60)"))
     rows.append(Row("render top+bottom + track: CPU time of the process (all its threads)", cpu * 1e3,
@@ -165,19 +170,7 @@ def run(quick: bool = False) -> list[Row]:
     from lurebot_sim.perception.realism import look_settings
 
     top_real = CameraRenderer(model, "top", look_settings("fasttrack_14"), share=top)
-    per_real = Perception(cal, lure_z=scene.lure_z, fish_z=scene.fish_z, lure_magnet_offset=scene.lure_magnet_offset)
-    for i in range(110):
-        pose(i)
-        per_real.process(top_real.render(data), bottom.render(data), i / 30)
-
-    def full_real():
-        k[0] += 1
-        pose(k[0])
-        per_real.process(top_real.render(data), bottom.render(data), k[0] / 30)
-
-    c0 = time.process_time()
-    t_real = median_time(full_real, repeats=reps)
-    cpu_real = (time.process_time() - c0) / (reps + 1)
+    t_real, cpu_real = render_and_track(top_real)
     top_real.close()
     rows.append(Row("render top+bottom + track, fasttrack_14 realism profile", t_real * 1e3, "ms/frame",
                     f"{1 / t_real:.0f} frames/s (target >= 60); {t_real / t:.2f}x the row above"))
