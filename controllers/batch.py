@@ -1,14 +1,17 @@
-"""The robot's controllers for N twins at once: the firmware's ramp and the goal PID, vectorised in numpy.
+"""The robot's controllers for N twins at once: the firmware, the goal PID and the DLI behaviour.
 
-:class:`BatchFirmware` is :class:`~lurebot_sim.controllers.firmware.Firmware`
-and :class:`BatchPID` is :class:`~lurebot_sim.controllers.pid.GoalPID`, one
-row per robot, each with its own constants (a sweep may vary them). Every
-branch of the single versions is a mask here, every counter an array, and the
-arithmetic is theirs operation for operation, so each row is bit for bit what
-the single object computes (``tests/batch``). Python's ``max(a, b)`` keeps
-``a`` unless ``b > a``; ``np.where`` reproduces that (``np.maximum`` would
-differ on signed zeros). ``hypot`` and ``atan2`` go through ``math`` per
-element: numpy's differ from the C library's in the last bit.
+:class:`BatchFirmware` is :class:`~lurebot_sim.controllers.firmware.Firmware`,
+:class:`BatchPID` is :class:`~lurebot_sim.controllers.pid.GoalPID` and
+:class:`BatchBehaviour` is :class:`~lurebot_sim.controllers.dli_behaviour.DLIBehaviour`,
+one row per robot, each with its own constants (a sweep may vary them). The
+firmware's tick and commands, the PID and the DLI's draw are compiled
+(:mod:`lurebot_sim.batch.kernels`): per robot, every branch of the single version
+in its order and its arithmetic operation for operation, so each row is bit for
+bit what the single object computes (``tests/batch``). Python's ``max(a, b)``
+keeps ``a`` unless ``b > a``, and the kernels write it so. ``math.hypot`` is
+Python's own algorithm, which no compiled hypot matches in every last bit: the
+PID's distance error is computed with it per element between two kernels. The
+rest (the network call, each robot's generator, the counters) stays in Python.
 """
 
 from __future__ import annotations
@@ -19,10 +22,13 @@ from typing import Sequence
 
 import numpy as np
 
-from lurebot_sim.angles import wrap_angle
+from lurebot_sim.batch import kernels
 from lurebot_sim.controllers.firmware import FirmwareConfig
 from lurebot_sim.controllers.pid import _COUNT_KEYS as PID_COUNT_KEYS
 from lurebot_sim.controllers.pid import PIDConfig
+
+if tuple(PID_COUNT_KEYS) != kernels.PID_COUNTS:
+    raise ImportError("lurebot_sim.batch.kernels.PID_COUNTS must list GoalPID's counters in their order")
 
 FIRMWARE_COUNT_KEYS = ("commands", "capped_commands", "ticks", "deadband_commands", "deadband_ticks",
                        "watchdog_stops")
@@ -37,18 +43,21 @@ def _columns(arrays, axis: int = 1) -> np.ndarray:
     return out
 
 
+class _View:
+    """An attribute that is a view of one of the object's state matrices: read as a view, assigned by copy."""
+
+    def __init__(self, matrix: str, key):
+        self.matrix, self.key = matrix, key
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else getattr(obj, self.matrix)[self.key]
+
+    def __set__(self, obj, value) -> None:
+        getattr(obj, self.matrix)[self.key] = value
+
+
 def _col(configs, name):
     return np.array([float(getattr(c, name)) for c in configs])
-
-
-def _pmax(a, b):
-    """Python's ``max(a, b)`` element-wise."""
-    return np.where(b > a, b, a)
-
-
-def _pmin(a, b):
-    """Python's ``min(a, b)`` element-wise."""
-    return np.where(b < a, b, a)
 
 
 def check_finite_command(left: np.ndarray, right: np.ndarray, mask: np.ndarray) -> None:
@@ -74,20 +83,40 @@ class BatchFirmware:
         self.cap = _col(configs, "speed_cap")
         self.db = _col(configs, "deadband")
         self.timeout = _col(configs, "watchdog_timeout") + 1e-9
-        self._ndb = -self.db
-        self._ncap = -self.cap
+        # The state lives in one (8, n) matrix and the counters in one (6, n) matrix, which the compiled
+        # substep (lurebot_sim.batch.kernels) changes in place; the attributes are views of their rows,
+        # and assigning to one copies into its row.
+        self.state = np.zeros((kernels.FIRMWARE_STATE_ROWS, self.n))
+        self.consts = kernels.as_rows([self.tick_s, self.step_size, self.db, self.timeout], self.n)
+        self.count_rows = np.zeros((len(FIRMWARE_COUNT_KEYS), self.n), np.int64)
+        self.counts = {k: self.count_rows[i] for i, k in enumerate(FIRMWARE_COUNT_KEYS)}
+        self._tripped = np.zeros(self.n, bool)
         self.reset(np.zeros(self.n))
 
+    left = _View("state", kernels.LEFT)
+    right = _View("state", kernels.RIGHT)
+    ramp_left = _View("state", kernels.RAMP_LEFT)
+    ramp_right = _View("state", kernels.RAMP_RIGHT)
+    target_left = _View("state", kernels.TARGET_LEFT)
+    target_right = _View("state", kernels.TARGET_RIGHT)
+    last_command = _View("state", kernels.LAST_COMMAND)
+    next_tick = _View("state", kernels.NEXT_TICK)
+
+    @property
+    def tripped(self) -> np.ndarray:
+        return self._tripped
+
+    @tripped.setter
+    def tripped(self, value) -> None:
+        self._tripped[...] = value
+
     def reset(self, time) -> None:
-        n = self.n
-        time = np.broadcast_to(np.asarray(time, float), (n,))
-        self.left, self.right = np.zeros(n), np.zeros(n)
-        self.ramp_left, self.ramp_right = np.zeros(n), np.zeros(n)
-        self.target_left, self.target_right = np.zeros(n), np.zeros(n)
-        self.last_command = time.copy()
+        time = np.broadcast_to(np.asarray(time, float), (self.n,))
+        self.state[:] = 0.0
+        self.last_command = time
         self.next_tick = time + self.tick_s
-        self.tripped = np.zeros(n, bool)
-        self.counts = {k: np.zeros(n, np.int64) for k in FIRMWARE_COUNT_KEYS}
+        self.tripped = False
+        self.count_rows[:] = 0
 
     def counts_of(self, i: int) -> dict[str, int]:
         return {k: int(v[i]) for k, v in self.counts.items()}
@@ -122,90 +151,47 @@ class BatchFirmware:
 
     def _command_all(self, left: np.ndarray, right: np.ndarray, time) -> None:
         """:meth:`command` for every robot (the mask all true)."""
-        if not (np.isfinite(left).all() and np.isfinite(right).all()):
+        time = np.asarray(time, float)
+        if time.shape != (self.n,):
+            time = np.full(self.n, float(time))
+        if not kernels.firmware_command_all(left, right, time, self.state, self._tripped, self.cap, self.db,
+                                            self.count_rows):
             bad = np.flatnonzero(~(np.isfinite(left) & np.isfinite(right)))
             raise ValueError(f"wheel-speed command must be finite; robot(s) {bad.tolist()} got "
                              f"left={left[bad].tolist()}, right={right[bad].tolist()}")
-        cap, db, ndb = self.cap, self.db, self._ndb
-        cl = (left > cap) | (left < self._ncap)
-        cr = (right > cap) | (right < self._ncap)
-        c = self.counts
-        c["commands"] += 1
-        capped = cl | cr
-        if capped.any():
-            left = np.where(cl, np.copysign(cap, left), left)
-            right = np.where(cr, np.copysign(cap, right), right)
-            c["capped_commands"] += capped
-        inl = (ndb < left) & (left < db)
-        inr = (ndb < right) & (right < db)
-        band = ((left != 0.0) & inl) | ((right != 0.0) & inr)
-        if band.any():
-            c["deadband_commands"] += band
-            left = np.where(band & inl, 0.0, left)
-            right = np.where(band & inr, 0.0, right)
-        self.target_left = left.copy()
-        self.target_right = right.copy()
-        self.last_command = np.array(np.broadcast_to(np.asarray(time, float), (self.n,)))
-        self.tripped = np.zeros(self.n, bool)
 
     def tick(self, time, due: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One ramp update for the robots in ``due``; returns (left, right) wheel speeds (rows in ``due``)."""
-        if due.all():
-            stop = np.asarray(time, float) - self.last_command > self.timeout
-            if not stop.any():
-                return self._tick_running()
-        c = self.counts
-        c["ticks"] += due
-        self.next_tick = np.where(due, self.next_tick + self.tick_s, self.next_tick)
-        stop = due & (np.asarray(time, float) - self.last_command > self.timeout)
-        c["watchdog_stops"] += stop & ~self.tripped
-        self.tripped |= stop
-        run = due & ~stop
-        step = self.step_size
-        rl = _ramp(self.ramp_left, self.target_left, step)
-        rr = _ramp(self.ramp_right, self.target_right, step)
-        self.ramp_left = np.where(run, rl, np.where(stop, 0.0, self.ramp_left))
-        self.ramp_right = np.where(run, rr, np.where(stop, 0.0, self.ramp_right))
-        self.target_left = np.where(stop, 0.0, self.target_left)
-        self.target_right = np.where(stop, 0.0, self.target_right)
-        db = self.db
-        zl = (rl != 0.0) & (-db < rl) & (rl < db)
-        zr = (rr != 0.0) & (-db < rr) & (rr < db)
-        c["deadband_ticks"] += (run & zl).astype(np.int64) + (run & zr)
-        self.left = np.where(run, np.where(zl, 0.0, rl), np.where(stop, 0.0, self.left))
-        self.right = np.where(run, np.where(zr, 0.0, rr), np.where(stop, 0.0, self.right))
+        """One ramp update for the robots in ``due``; returns (left, right) wheel speeds (rows in ``due``).
+
+        The arrays returned are views of the state: read them before the next tick.
+        """
+        time = np.broadcast_to(np.asarray(time, float), (self.n,))
+        kernels.firmware_tick(time, np.asarray(due, bool), self.state, self._tripped, self.consts, self.count_rows)
         return self.left, self.right
-
-    def _tick_running(self) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`tick` when every robot is due and none has lost its host (every mask all true)."""
-        c = self.counts
-        c["ticks"] += 1
-        self.next_tick = self.next_tick + self.tick_s
-        step = self.step_size
-        rl = self.ramp_left = _ramp(self.ramp_left, self.target_left, step)
-        rr = self.ramp_right = _ramp(self.ramp_right, self.target_right, step)
-        db, ndb = self.db, self._ndb
-        zl = (rl != 0.0) & (ndb < rl) & (rl < db)
-        zr = (rr != 0.0) & (ndb < rr) & (rr < db)
-        if zl.any() or zr.any():
-            c["deadband_ticks"] += zl.astype(np.int64) + zr
-            self.left = np.where(zl, 0.0, rl)
-            self.right = np.where(zr, 0.0, rr)
-        else:
-            self.left, self.right = rl, rr
-        return self.left, self.right
-
-
-def _ramp(speed, target, step):
-    up, down = speed + step, speed - step
-    return np.where(target > up, up, np.where(target < down, down, target))
 
 
 class BatchPID:
     """N goal PIDs (BOBI's position / a-priori law), one :class:`PIDConfig` each; see :class:`GoalPID`.
 
     :meth:`step` returns a dict of (n,) arrays with the fields of ``PIDStep``.
+    The law runs compiled (:mod:`lurebot_sim.batch.kernels`), on a state held in
+    two matrices whose columns are the attributes below (assigning to one copies
+    into its column).
     """
+
+    goal = _View("fstate", np.s_[:, kernels.GOAL:kernels.GOAL + 2])
+    desired_speed = _View("fstate", np.s_[:, kernels.SPEED])
+    integral = _View("fstate", np.s_[:, kernels.INTEGRAL:kernels.INTEGRAL + 2])
+    prev = _View("fstate", np.s_[:, kernels.PREV:kernels.PREV + 2])
+    raw = _View("fstate", np.s_[:, kernels.RAW:kernels.RAW + 3])
+    fresh = _View("fstate", np.s_[:, kernels.FRESH:kernels.FRESH + 3])
+    velocity = _View("fstate", np.s_[:, kernels.VELOCITY:kernels.VELOCITY + 3])
+    has_goal = _View("flags", np.s_[:, kernels.HAS_GOAL])
+    goal_is_new = _View("flags", np.s_[:, kernels.GOAL_IS_NEW])
+    rotating = _View("flags", np.s_[:, kernels.ROTATING])
+    has_prev = _View("flags", np.s_[:, kernels.HAS_PREV])
+    has_raw = _View("flags", np.s_[:, kernels.HAS_RAW])
+    has_fresh = _View("flags", np.s_[:, kernels.HAS_FRESH])
 
     def __init__(self, configs: Sequence[PIDConfig]):
         configs = list(configs)
@@ -220,150 +206,50 @@ class BatchPID:
                      "wheel_base", "period", "max_extrapolation"):
             setattr(self, name, _col(configs, name))
         self.kick = np.array([bool(c.derivative_kick) for c in configs])
-        self.counts = {k: np.zeros(n, np.int64) for k in PID_COUNT_KEYS}
+        self.consts = kernels.as_rows([getattr(self, name) for name in kernels.PID_CONSTS], n)
+        self.count_rows = np.zeros((len(kernels.PID_COUNTS), n), np.int64)
+        self.counts = {k: self.count_rows[i] for i, k in enumerate(kernels.PID_COUNTS)}
+        self.fstate = np.zeros((n, kernels.PID_FLOAT_COLS))
+        self.flags = np.zeros((n, kernels.PID_FLAG_COLS), bool)
+        self.fresh_age = np.zeros(n, np.int64)
+        self._est = np.zeros((n, 5))
+        self._tmp = np.zeros((n, 4), bool)
         self.reset()
 
     def counts_of(self, i: int) -> dict[str, int]:
         return {k: int(v[i]) for k, v in self.counts.items()}
 
     def reset(self) -> None:
-        n = self.n
-        self.has_goal = np.zeros(n, bool)
-        self.goal = np.zeros((n, 2))
-        self.desired_speed = np.zeros(n)
-        self.goal_is_new = np.zeros(n, bool)
-        self.rotating = np.zeros(n, bool)
-        self.integral = np.zeros((n, 2))
-        self.has_prev = np.zeros(n, bool)
-        self.prev = np.zeros((n, 2))
-        self.has_raw = np.zeros(n, bool)
-        self.raw = np.zeros((n, 3))
-        self.has_fresh = np.zeros(n, bool)
-        self.fresh = np.zeros((n, 3))
-        self.fresh_age = np.zeros(n, np.int64)
-        self.velocity = np.zeros((n, 3))
+        self.fstate[:] = 0.0
+        self.flags[:] = False
+        self.fresh_age[:] = 0
 
     def set_goal(self, mask: np.ndarray, goal: np.ndarray, desired_speed: np.ndarray) -> None:
         """``GoalPID.set_goal`` for the robots in ``mask`` (goal (n, 2) m, desired speed (n,) m/s)."""
-        sp = desired_speed[mask]
-        if not (np.isfinite(sp).all() and (sp >= 0).all()):
-            raise ValueError(f"desired_speed must be a finite speed >= 0 m/s; got {sp.tolist()}")
-        g = goal
-        if not np.isfinite(g[mask]).all():
-            raise ValueError(f"goal must be a finite (x, y) point in metres; got {g[mask].tolist()}")
-        self.desired_speed = np.where(mask, desired_speed, self.desired_speed)
-        new = mask & (~self.has_goal | (g[:, 0] != self.goal[:, 0]) | (g[:, 1] != self.goal[:, 1]))
-        self.goal_is_new |= new
-        self.goal = np.where(mask[:, None], g, self.goal)
-        self.has_goal |= mask
-
-    def _estimate(self, p: np.ndarray, c: dict):
-        """``GoalPID._estimate_pose`` for all robots: (estimate (n, 3), known (n,), extrapolated (n,))."""
-        missing = ~np.isfinite(p).all(1)
-        stale = missing | (self.has_raw & (p == self.raw).all(1))
-        ok = ~missing
-        self.raw = np.where(ok[:, None], p, self.raw)
-        self.has_raw |= ok
-        fresh = ~stale
-        upd = fresh & self.has_fresh
-        span = (self.fresh_age + 1).astype(float) * self.period
-        f = self.fresh
-        vel = _columns([(p[:, 0] - f[:, 0]) / span, (p[:, 1] - f[:, 1]) / span,
-                        wrap_angle(p[:, 2] - f[:, 2]) / span], 1)
-        self.velocity = np.where(upd[:, None], vel, self.velocity)
-        c["pid_pose_missing"] += missing
-        st = stale & self.has_fresh
-        self.fresh_age = np.where(fresh, 0, np.where(st, self.fresh_age + 1, self.fresh_age))
-        age = self.fresh_age.astype(float) * self.period
-        v = self.velocity
-        still = (v == 0.0).all(1)
-        held = st & ~still & (age > self.max_extrapolation + 1e-12)
-        extra = st & ~still & ~held
-        c["pid_pose_stale_held"] += held
-        c["pid_pose_extrapolated"] += extra
-        ext = _columns([f[:, 0] + v[:, 0] * age, f[:, 1] + v[:, 1] * age,
-                        wrap_angle(f[:, 2] + v[:, 2] * age)], 1)
-        est = np.where(fresh[:, None], p, np.where(extra[:, None], ext, self.fresh))
-        self.fresh = np.where(fresh[:, None], p, self.fresh)
-        known = fresh | self.has_fresh
-        self.has_fresh |= fresh
-        return est, known, extra
+        mask = np.asarray(mask, bool)
+        goal = np.asarray(goal, float)
+        desired_speed = np.asarray(desired_speed, float)
+        bad = kernels.pid_set_goal(mask, goal, desired_speed, self.fstate, self.flags)
+        if bad == 1:
+            raise ValueError(f"desired_speed must be a finite speed >= 0 m/s; got {desired_speed[mask].tolist()}")
+        if bad == 2:
+            raise ValueError(f"goal must be a finite (x, y) point in metres; got {goal[mask].tolist()}")
 
     def step(self, pose: np.ndarray) -> dict[str, np.ndarray]:
         """One control cycle of every robot from its measured pose (n, 3) (x, y, yaw; NaN: not seen)."""
-        n = self.n
-        c = self.counts
-        pose = np.asarray(pose, float)
-        c["pid_cycles"] += 1
-        est, known, extrapolated = self._estimate(pose, c)
-        reset_terms = ~known
-        nan = np.full(n, math.nan)
-        out = {"left": np.zeros(n), "right": np.zeros(n), "v": np.zeros(n), "w": np.zeros(n),
-               "distance_error": nan.copy(), "angular_error": nan.copy(), "rotating": np.zeros(n, bool),
-               "in_deadband": np.zeros(n, bool), "extrapolated": known & extrapolated,
-               "v_saturated": np.zeros(n, bool), "w_saturated": np.zeros(n, bool)}
-        nogoal = known & ~self.has_goal
-        c["pid_no_goal"] += nogoal
-        self.rotating &= ~nogoal
-        reset_terms |= nogoal
-        live = known & self.has_goal
-        x, y, yaw = est[:, 0], est[:, 1], est[:, 2]
-        dx, dy = self.goal[:, 0] - x, self.goal[:, 1] - y
-        e_d = np.fromiter(map(math.hypot, dx.tolist(), dy.tolist()), float, n)
-        e_a = wrap_angle(np.fromiter(map(math.atan2, dy.tolist(), dx.tolist()), float, n) - yaw)
-        new = live & self.goal_is_new
-        c["pid_new_goal"] += new
-        self.goal_is_new &= ~new
-        self.rotating &= ~new
-        self.integral[new] = 0.0
-        self.has_prev &= ~new
-        dead = live & (e_d < self.deadband)
-        c["pid_deadband_stop"] += dead
-        self.rotating &= ~dead
-        reset_terms |= dead
-        out["distance_error"] = np.where(dead, e_d, out["distance_error"])
-        out["angular_error"] = np.where(dead, e_a, out["angular_error"])
-        out["in_deadband"] = dead
-        run = live & ~dead
-        enter = run & ~self.rotating & (np.abs(e_a) > self.rotate_enter)
-        leave = run & self.rotating & ~enter & (np.abs(e_a) <= self.rotate_exit)
-        self.rotating = (self.rotating | enter) & ~leave
-        self.integral[enter | leave] = 0.0
-        first = run & ~self.has_prev
-        init = np.where(self.kick[:, None], 0.0, _columns([e_d, e_a], 1))
-        self.prev = np.where(first[:, None], init, self.prev)
-        self.has_prev |= first
-        T = self.period
-        de_d = (e_d - self.prev[:, 0]) / T
-        de_a = wrap_angle(e_a - self.prev[:, 1]) / T
-        i_d = self.integral[:, 0] + e_d * T
-        i_a = self.integral[:, 1] + e_a * T
-        v_raw = self.kp_v * e_d + self.ki_v * i_d + self.kd_v * de_d + self.feedforward * self.desired_speed
-        w_raw = self.kp_w * e_a + self.ki_w * i_a + self.kd_w * de_a
-        v = _pmin(_pmax(v_raw, self.v_min), self.v_max)
-        w = _pmin(_pmax(w_raw, -self.w_max), self.w_max)
-        v_sat, w_sat = v != v_raw, w != w_raw
-        c["pid_v_saturated_high"] += run & (v_raw > self.v_max)
-        c["pid_v_saturated_low"] += run & ~(v_raw > self.v_max) & (v_raw < self.v_min)
-        c["pid_w_saturated"] += run & w_sat
-        hold_d = (self.ki_v > 0) & v_sat & ((v_raw - v) * e_d > 0)
-        hold_a = (self.ki_w > 0) & w_sat & ((w_raw - w) * e_a > 0)
-        i_d = np.where(hold_d, self.integral[:, 0], i_d)
-        i_a = np.where(hold_a, self.integral[:, 1], i_a)
-        c["pid_integrator_held"] += run & (hold_d | hold_a)
-        self.integral = np.where(run[:, None], _columns([i_d, i_a], 1), self.integral)
-        self.prev = np.where(run[:, None], _columns([e_d, e_a], 1), self.prev)
-        rot = run & self.rotating
-        c["pid_rotate_in_place"] += rot
-        v = np.where(rot, 0.0, v)
-        half = 0.5 * w * self.wheel_base
-        for key, val in (("left", v - half), ("right", v + half), ("v", v), ("w", w), ("distance_error", e_d),
-                         ("angular_error", e_a), ("rotating", self.rotating), ("v_saturated", v_sat),
-                         ("w_saturated", w_sat)):
-            out[key] = np.where(run, val, out[key])
-        self.integral[reset_terms] = 0.0
-        self.has_prev &= ~reset_terms
-        return out
+        pose = np.ascontiguousarray(pose, dtype=float)
+        if pose.shape != (self.n, 3):
+            raise ValueError(f"poses must have shape ({self.n}, 3); got {pose.shape}")
+        est, tmp = self._est, self._tmp
+        kernels.pid_estimate(pose, self.fstate, self.flags, self.fresh_age, self.consts, self.count_rows, est, tmp)
+        # The distance error by Python's math.hypot (its own algorithm, which no compiled hypot matches bit for bit).
+        e_d = np.fromiter(map(math.hypot, est[:, 3].tolist(), est[:, 4].tolist()), float, self.n)
+        out = np.empty((len(kernels.PID_OUT_FLOATS), self.n))
+        flags = np.empty((len(kernels.PID_OUT_FLAGS), self.n), bool)
+        kernels.pid_law(e_d, self.fstate, self.flags, self.consts, self.count_rows, est, tmp, out, flags)
+        res = dict(zip(kernels.PID_OUT_FLOATS, out))
+        res.update(zip(kernels.PID_OUT_FLAGS, flags))
+        return res
 
 
 class BatchBehaviour:
@@ -551,15 +437,12 @@ class BatchBehaviour:
         its order), and the rest is element-wise. Returns goal (k, 2), speed,
         rejected, fallback (k,), and adds each robot's counts to its predictor's.
         """
-        from lurebot_sim.dli.rollout import FALLBACK_CLIP, FALLBACK_MEAN, FALLBACK_NONE, _valid, onto_unit_disc
+        from lurebot_sim.dli.rollout import FALLBACK_CLIP, FALLBACK_MEAN
 
-        focal = self.fed[rows]
         radius, dt = self.radius, self.dt_pred
-        p = focal[:, -1] / radius
-        v = (focal[:, -1] - focal[:, -2]) / (radius * dt)
-        r = np.hypot(p[:, 0], p[:, 1])
-        p = np.where((r > 1.0)[:, None], p / np.maximum(r, 1e-300)[:, None], p)
         k = rows.size
+        p, v = np.empty((k, 2)), np.empty((k, 2))
+        kernels.draw_start(self.fed, rows, radius, dt, p, v)
         var = self.var[rows]
         max_step = self.max_step[rows]
         tries = np.where(var > 0.0, self.max_tries[rows], 0)
@@ -574,31 +457,10 @@ class BatchBehaviour:
             if todo.size == 0:
                 break
             z = np.concatenate([rngs[i].standard_normal((1, 2)) for i in rows[todo].tolist()])
-            g = mu[todo] + var[todo, None] * sigma[todo] * z
-            cand = v[todo] + g
-            ok = _valid(p[todo] + cand * dt, cand * dt, max_step[todo])
-            v_new[todo[ok]] = cand[ok]
-            accepted[todo[ok]] = True
-            rejected[todo[~ok]] += 1
-            todo = todo[~ok]
-        todo = np.flatnonzero(~accepted)  # no draw accepted (or none made): the mean, else the clipped mean
-        if todo.size:
-            cand = v[todo] + mu[todo]
-            ok = _valid(p[todo] + cand * dt, cand * dt, max_step[todo])
-            v_new[todo[ok]] = cand[ok]
-            fallback[todo[ok]] = np.where(var[todo[ok]] > 0.0, FALLBACK_MEAN, FALLBACK_NONE)
-            bad = todo[~ok]
-            if bad.size:
-                step = (v[bad] + mu[bad]) * dt
-                n = np.hypot(step[:, 0], step[:, 1])
-                step *= np.minimum(1.0, max_step[bad] / np.maximum(n, 1e-300))[:, None]
-                q = p[bad] + step
-                r = np.hypot(q[:, 0], q[:, 1])
-                q *= np.minimum(1.0, 1.0 / np.maximum(r, 1e-300))[:, None]
-                v_new[bad] = (q - p[bad]) / dt
-                fallback[bad] = FALLBACK_CLIP
-                rejected[bad] += var[bad] == 0.0
-        p_new = onto_unit_disc(p, v_new, dt)
+            todo = kernels.draw_round(todo, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected)
+        goal, speed = np.empty((k, 2)), np.empty(k)
+        kernels.draw_finish(accepted, var, mu, v, p, dt, max_step, v_new, rejected, fallback,
+                            self.fed[rows, -1], radius, goal, speed)
         for j, i in enumerate(rows.tolist()):
             pc = self.predictors[i].counts
             rj = int(rejected[j])
@@ -607,9 +469,8 @@ class BatchBehaviour:
             pc["dli_steps_with_rejection"] += rj > 0
             pc["dli_fallback_mean"] += int(fallback[j] == FALLBACK_MEAN)
             pc["dli_fallback_clip"] += int(fallback[j] == FALLBACK_CLIP)
-        goal = p_new * radius
-        vel = (goal - focal[:, -1]) / dt
-        return goal, np.hypot(vel[:, 0], vel[:, 1]), rejected, fallback
+        return goal, speed, rejected, fallback
+
 
 def _push(window: np.ndarray, value: np.ndarray) -> None:
     window[:, :-1] = window[:, 1:]

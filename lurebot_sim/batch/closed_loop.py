@@ -183,19 +183,16 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
     limit = diverge_radius if diverge_radius is not None else math.inf
     check_every_step = diverge_radius is not None or every > 1
     active = physics.active
-    offset_now = physics.lure_robot_offset()  # the state's offset, read once per step (records and coupling)
-    task_coupled = physics.coupled(offset_now)
+    obs = physics.observe()  # the state as the accessors read it: once per step, after the physics
+    task_coupled = physics.coupled(obs["offset"])
     counts = {k: np.zeros(n, np.int64) for k in ("slips", "recaptures", "lure_lifted_steps")}
     from lurebot_sim.task.biohybrid import CONTROL_TIMESTEP, LIFT_THRESHOLD
 
     warn0 = physics.warnings()
-    after = None
     try:
         for step in range(n_steps):
             t_step = step * period
-            # The poses after the last step's check are this state's (nothing moved since).
-            lure, robot = after if after is not None else (physics.lure_pose(), physics.robot_pose())
-            fishp = physics.fish_pose()
+            lure, robot, fishp = obs["lure"], obs["robot"], obs["fish"]
             # -- the policy (DLIPolicy.__call__): behaviour, then the PID --------------------------
             s_lure, s_robot, s_fish = (lure, robot, fishp) if not latency.any() else \
                 _latent(seen, latency, lure, robot, fishp)  # [link] pose_latency: what the controller sees
@@ -210,7 +207,7 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
                         single._note(progress_files[j], t_step)
             if step % every == 0:
                 k = rec.next_row(sink, active)
-                offset = offset_now
+                offset = obs["offset"]
                 goal = np.where(behaviour.has_goal[:, None], behaviour.goal, math.nan)
                 rec.pos[k, :, 0], rec.pos[k, :, 1], rec.pos[k, :, 2] = lure[:, :2], robot[:, :2], fishp[:, :2]
                 rec.yaw[k] = np.stack([lure[:, 2], robot[:, 2], fishp[:, 2]], 1)
@@ -240,7 +237,7 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
                 fail(j, ValueError(f"action must be finite; got {[float(left[j]), float(right[j])]}"))
             t_now = physics.time.copy()
             fw.command(left, right, t_now, mask=active.copy())
-            vel = physics.lure_velocity()
+            vel = obs["lure_velocity"]
             t_fish = t_now + CONTROL_TIMESTEP
             fx, fy, fvx, fvy = school.advance(t_fish, lure, vel, np.flatnonzero(active),
                                               lambda j: _lure_state(lure[j], vel[j]), fail)
@@ -263,20 +260,18 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
                 fail(j, single.Unstable(f"MuJoCo: Physics state is invalid. Warning(s) raised: {', '.join(names)} "
                                         f"at t = {t_step:.2f} s"))
             warn0 = warn
-            offset_now = physics.lure_robot_offset()
-            coupled = physics.coupled(offset_now)
+            obs = physics.observe()
+            coupled = physics.coupled(obs["offset"])
             slipped = task_coupled & ~coupled
             recaptured = coupled & ~task_coupled
             counts["slips"] += slipped
             counts["recaptures"] += recaptured
             task_coupled = coupled
-            counts["lure_lifted_steps"] += physics.lure_height() > LIFT_THRESHOLD
+            counts["lure_lifted_steps"] += obs["lure_height"] > LIFT_THRESHOLD
             rec.mark(slipped & active, "slipped")
             rec.mark(recaptured & active & ~slipped, "recaptured")
-            after = None
             if check_every_step or step == n_steps - 1:
-                lure2, robot2 = after = physics.lure_pose(), physics.robot_pose()
-                for j, msg in _check_xy(lure2, robot2, limit, (step + 1) * period, active):
+                for j, msg in _check_xy(obs["lure"], obs["robot"], limit, (step + 1) * period, active):
                     fail(j, single.Unstable(msg))
             if not active.any():
                 break

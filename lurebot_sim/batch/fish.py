@@ -11,9 +11,10 @@ time, and the pose. An episode whose glide ends runs its kicks through its own
 ``VirtualFish`` object (its own generator, kick rule and counters), with the
 speeds the fish would hold; then its new glide is read back. So the kicks, the
 draws and the counters are the single path's, and the poses are its arithmetic
-in its order: ``exp`` goes through Python's ``math`` per element (numpy's
-differs from the C library's in the last bit for some arguments), the cosine
-and sine of a glide's heading are computed once, with ``math``, at its kick.
+in its order: the glide is compiled (:mod:`lurebot_sim.batch.kernels`, with the
+C library's ``exp``, which Python's ``math`` calls too; numpy's differs in the
+last bit for some arguments), the cosine and sine of a glide's heading are
+computed once, with ``math``, at its kick.
 """
 
 from __future__ import annotations
@@ -24,9 +25,9 @@ from typing import Sequence
 
 import numpy as np
 
+from lurebot_sim.batch import kernels
 from lurebot_sim.fish.agent import SPEED_SAMPLING, VirtualFish
 
-_CM = 100.0  # cm per metre, as in lurebot_sim.fish.agent
 
 
 class BatchFish:
@@ -117,10 +118,7 @@ class BatchFish:
             f._time = t
             self._read(j)
         # -- state(time): the glide's closed form -----------------------------------------------------
-        tau0 = self.tau0
-        decay = np.fromiter(map(math.exp, (-(time - self.t0) / tau0).tolist()), float, self.n)
-        s = self.v * tau0 * (1.0 - decay)
-        x = (self.x0 + s * self.cos) / _CM
-        y = (self.y0 + s * self.sin) / _CM
-        speed = self.v * decay / _CM
-        return x, y, speed * self.cos, speed * self.sin
+        x, y, vx, vy = (np.empty(self.n) for _ in range(4))
+        kernels.fish_glide(np.ascontiguousarray(time, float), self.t0, self.x0, self.y0, self.v, self.tau0, self.cos,
+                           self.sin, x, y, vx, vy)
+        return x, y, vx, vy

@@ -1,66 +1,36 @@
-"""N twins stepped together: one ``mujoco.batch.Batch``, the magnet force and the firmware vectorised over them.
+"""N twins stepped together: one ``mujoco.batch.Batch``, the magnet force and the firmware compiled over them.
 
 Each simulation is one twin (:class:`lurebot_sim.physics.Physics`) whose state
 was set up by the single-environment path (``lurebot_sim.load(...).reset()``)
 and copied in as a row (``mj_getState``, ``mjSTATE_INTEGRATION``). A control
 step is ``n_sub_steps`` calls of ``Batch.step``, each preceded, as in
 :meth:`Physics.step`, by the firmware tick where one is due and by the dipole
-force recomputed from ``qpos``, here for all simulations at once in numpy.
+force recomputed from ``qpos``, here for all simulations in one compiled call
+(:mod:`lurebot_sim.batch.kernels`).
 
-The arithmetic is the single path's, operation for operation: sums and products
-are evaluated in the same order (IEEE-754 gives the same bits element-wise as
-for Python floats), and the transcendental functions (``cos``, ``sin``,
-``atan2``, ``hypot``) go through Python's ``math`` per element, because
-numpy's SIMD versions differ from the C library in the last bit. MuJoCo's batch
-is bit-identical to a loop over one ``MjData`` per simulation, so each twin's
-trajectory is the single path's, bit for bit (``tests/batch``).
+The arithmetic is the single path's, operation for operation (the kernels'
+docstring says how that is kept), and MuJoCo's batch is bit-identical to a loop
+over one ``MjData`` per simulation, so each twin's trajectory is the single
+path's, bit for bit (``tests/batch``). ``hypot`` is Python's ``math.hypot`` per
+element where the single path calls it: no compiled hypot matches its own
+algorithm in every last bit.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 
 import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
-from lurebot_sim.controllers.batch import _columns
-
-#: The firmware is due when the time reaches its next tick less this slack (as in Physics.step).
-_TICK_SLACK = 1e-9
+from lurebot_sim.batch import kernels
 
 _cos, _sin, _atan2, _hypot = math.cos, math.sin, math.atan2, math.hypot
 
 
-def _map(fn, x: np.ndarray) -> np.ndarray:
-    return np.fromiter(map(fn, x.tolist()), float, x.size)
-
-
 def _map2(fn, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.fromiter(map(fn, x.tolist(), y.tolist()), float, x.size)
-
-
-@functools.lru_cache(maxsize=None)
-def _trig():
-    """Element-wise cos and sin equal to the C library's: numpy's where they agree on a check, else ``math`` per element.
-
-    numpy's float64 ``cos``/``sin`` call the C library on most builds and a SIMD
-    version on some; 20000 arguments over the yaw range decide which this one has.
-    """
-    x = np.random.default_rng(0).uniform(-4.0 * math.pi, 4.0 * math.pi, 20000)
-    xs = x.tolist()
-    same = np.array_equal(np.cos(x), np.array([_cos(v) for v in xs])) and \
-        np.array_equal(np.sin(x), np.array([_sin(v) for v in xs]))
-    if same:
-        return np.cos, np.sin
-    return (lambda a: _map(_cos, a)), (lambda a: _map(_sin, a))
-
-
-def wrap(a: np.ndarray) -> np.ndarray:
-    """``atan2(sin a, cos a)`` per element with the C library (the single path's ``_wrap``)."""
-    cos, sin = _trig()
-    return np.fromiter(map(_atan2, sin(a).tolist(), cos(a).tolist()), float, a.size)
 
 
 def substep_constants(physics) -> dict:
@@ -154,10 +124,9 @@ class BatchPhysics:
         self.rax, self.ray = col("robot_arm", 0), col("robot_arm", 1)
         self.robot_turns = (self.rsx != 0.0) | (self.rsy != 0.0) | (self.rax != 0.0) | (self.ray != 0.0)
         self.magnet_on = self.k != 0.0
-        self._any_on, self._all_on = bool(self.magnet_on.any()), bool(self.magnet_on.all())
-        self._any_turns = bool(self.robot_turns.any())
-        self._cos, self._sin = _trig()
-        self._ufunc_trig = isinstance(self._cos, np.ufunc)
+        self._m = kernels.as_rows([getattr(self, name) for name in kernels.MAGNET_ROWS], n)
+        self._no_firmware = (np.zeros((kernels.FIRMWARE_STATE_ROWS, 0)), np.zeros(0, bool),
+                             np.zeros((kernels.FIRMWARE_CONST_ROWS, 0)), np.zeros((6, 0), np.int64))
         self.wheel_radius = col("wheel_radius")
         self.inv_r = 1.0 / self.wheel_radius
         self.capture_radius = col("capture_radius")
@@ -168,7 +137,6 @@ class BatchPhysics:
         self._ctrl_l, self._ctrl_r = self.ctrl[:, 0], self.ctrl[:, 1]
         self.xfrc = b.bind("xfrc_applied").reshape(n, -1)
         self.mocap_pos, self.mocap_quat = b.bind("mocap_pos"), b.bind("mocap_quat")
-        self._views = None
         self.active = np.ones(n, bool)
         #: Per simulation: the error that stopped it (MuJoCo raised), or None.
         self.errors: list[str | None] = [None] * n
@@ -182,31 +150,35 @@ class BatchPhysics:
     def step(self, nstep: int, firmware=None) -> None:
         """Advance the active simulations ``nstep`` substeps: firmware tick when due, magnet force, ``mj_step``.
 
-        A simulation in which MuJoCo raises is stopped where it was (``errors``
-        says why) and drops out of :attr:`active`.
+        ``firmware`` is a :class:`~lurebot_sim.controllers.batch.BatchFirmware`
+        (its tick compiled into the substep) or anything with its ``next_tick``
+        and ``tick(time, due)`` (a link in front of it). A simulation in which
+        MuJoCo raises is stopped where it was (``errors`` says why) and drops out
+        of :attr:`active`.
         """
+        from lurebot_sim.controllers.batch import BatchFirmware
+
         act = self.active
         ids = None if act.all() else np.flatnonzero(act).astype(np.int32)
         if ids is not None and ids.size == 0:
             return
-        magnet = self._magnet_fixed if self._all_on and not self._any_turns else self._magnet
-        ctrl_l, ctrl_r, inv_r = self._ctrl_l, self._ctrl_r, self.inv_r
-        t, step = self.time, self.batch.step
+        t, step, inv_r, ctrl = self.time, self.batch.step, self.inv_r, self.ctrl
+        q, xf, m, on, turns = self.qpos, self.xfrc, self._m, self.magnet_on, self.robot_turns
+        rq, lq, a, b = self.rq, self.lq, self._a, self._b
+        fw = firmware if type(firmware) is BatchFirmware else None
+        fs, tripped, fc, counts = (fw.state, fw.tripped, fw.consts, fw.count_rows) if fw is not None \
+            else self._no_firmware
         for _ in range(nstep):
-            if firmware is not None:
-                due = t >= firmware.next_tick - _TICK_SLACK
+            if firmware is not None and fw is None:
+                due = t >= firmware.next_tick - kernels.TICK_SLACK
                 if ids is not None:
                     due &= act
-                if due.all():
+                if due.any():
                     left, right = firmware.tick(t, due)
-                    np.multiply(left, inv_r, out=ctrl_l)
-                    np.multiply(right, inv_r, out=ctrl_r)
-                elif due.any():
-                    left, right = firmware.tick(t, due)
-                    self.ctrl[due, 0] = left[due] * inv_r[due]
-                    self.ctrl[due, 1] = right[due] * inv_r[due]
-            if self._any_on:
-                magnet()
+                    ctrl[due, 0] = left[due] * inv_r[due]
+                    ctrl[due, 1] = right[due] * inv_r[due]
+            kernels.substep(t, act, fw is not None, fs, tripped, fc, counts, ctrl, inv_r, q, xf, m, on, turns,
+                            rq, lq, a, b)
             try:
                 step(ids)
             except mjbatch.SimulationError as exc:
@@ -217,126 +189,6 @@ class BatchPhysics:
                 if ids.size == 0:
                     return
 
-    def _magnet(self) -> None:
-        """The dipole force of Physics.step for every simulation, same operations in the same order."""
-        if not self._any_on:
-            return
-        if self._all_on and not self._any_turns:
-            self._magnet_fixed()
-            return
-        q = self.qpos
-        rq, lq = self.rq, self.lq
-        cos, sin = self._cos, self._sin
-        rx = self.rox + q[:, rq]
-        ry = self.roy + q[:, rq + 1]
-        if self._any_turns:
-            turns = self.robot_turns
-            c, s = cos(q[:, rq + 3]), sin(q[:, rq + 3])
-            rx = np.where(turns, self.rox + q[:, rq] + c * self.rsx - s * self.rsy, rx)
-            ry = np.where(turns, self.roy + q[:, rq + 1] + s * self.rsx + c * self.rsy, ry)
-            bx, by = c * self.rax - s * self.ray, s * self.rax + c * self.ray
-        c, s = cos(q[:, lq + 3]), sin(q[:, lq + 3])
-        dx = self.lox + q[:, lq] + c * self.lsx - s * self.lsy - rx
-        dy = self.loy + q[:, lq + 1] + s * self.lsx + c * self.lsy - ry
-        dz = self.loz + q[:, lq + 2] + self.lsz - (self.roz + q[:, rq + 2] + self.rsz)
-        r2 = dx * dx + dy * dy + dz * dz
-        near = r2 > 1e-12
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            inv = 1.0 / r2
-            cc = self.k * inv * inv / np.sqrt(r2)
-            qq = 5.0 * dz * dz * inv
-            lat = cc * (1.0 - qq)
-            fx = np.where(near, lat * dx, 0.0)
-            fy = np.where(near, lat * dy, 0.0)
-            fz = np.where(near, cc * dz * (3.0 - qq), 0.0)
-        tz = (c * self.lax - s * self.lay) * fy - (s * self.lax + c * self.lay) * fx
-        xf, a, b = self.xfrc, self._a, self._b
-        on = self.magnet_on
-        xf[on, a], xf[on, a + 1], xf[on, a + 2], xf[on, a + 5] = fx[on], fy[on], fz[on], tz[on]
-        xf[on, b], xf[on, b + 1], xf[on, b + 2] = -fx[on], -fy[on], -fz[on]
-        if self._any_turns:
-            t = turns & on
-            xf[t, b + 5] = (by * fx - bx * fy)[t]
-
-    def _magnet_fixed(self) -> None:
-        """:meth:`_magnet` when every magnet is on and no robot's magnet sits off its turning axis.
-
-        The same operations in the same order (``a - b`` as ``a + (-b)``, which
-        IEEE-754 makes the same number), with x, y and z as the rows of (3, n)
-        views of the state and force rows bound once and preallocated buffers:
-        a substep's fixed cost is about 35 numpy calls, whatever N.
-        """
-        v = self._views
-        if v is None:
-            v = self._views = self._bind_views()
-        (ql3, qr3, qlt, fa3, fa_t, fb3, cs, sc, lsx2, lsy2, lax2, lay2, lo3, ro3,
-         d3, t3, u2, r3, w2, x2, r2, inv, cc, qq, e1, e2) = v
-        add, sub, mul = np.add, np.subtract, np.multiply
-        if self._ufunc_trig:
-            self._cos(qlt, out=cs[0])
-            self._sin(qlt, out=cs[1])
-        else:
-            cs[0], cs[1] = self._cos(qlt), self._sin(qlt)
-        np.negative(cs[1], out=sc[0])
-        np.copyto(sc[1], cs[0])
-        # dx = lox + q[lq] + c lsx - s lsy - (rox + q[rq]); dy = loy + q[lq+1] + s lsx + c lsy - (roy + q[rq+1]);
-        # dz = loz + q[lq+2] + lsz - (roz + q[rq+2] + rsz)
-        add(lo3, ql3, out=d3)
-        mul(cs, lsx2, out=t3[:2])        # t3[2] holds lsz
-        add(d3, t3, out=d3)
-        mul(sc, lsy2, out=u2)
-        add(d3[:2], u2, out=d3[:2])
-        add(ro3, qr3, out=r3)
-        add(r3[2], self.rsz, out=r3[2])
-        sub(d3, r3, out=d3)
-        dx, dy, dz = d3
-        # r2 = dx dx + dy dy + dz dz
-        mul(d3, d3, out=r3)
-        add(r3[0], r3[1], out=r2)
-        add(r2, r3[2], out=r2)
-        if not r2.min() > 1e-12:  # coincident dipoles (a corrupted state): the general path's zero force
-            self._all_on = False
-            try:
-                self._magnet()
-            finally:
-                self._all_on = True
-            return
-        np.divide(1.0, r2, out=inv)
-        # cc = k inv inv / sqrt(r2); qq = 5 dz dz inv; lat = cc (1 - qq)
-        mul(self.k, inv, out=cc)
-        mul(cc, inv, out=cc)
-        np.divide(cc, np.sqrt(r2, out=e1), out=cc)
-        mul(5.0, dz, out=qq)
-        mul(qq, dz, out=qq)
-        mul(qq, inv, out=qq)
-        lat = mul(cc, sub(1.0, qq, out=e1), out=e1)
-        mul(lat, d3[:2], out=fa3[:2])      # fx, fy
-        mul(cc, dz, out=e2)
-        mul(e2, sub(3.0, qq, out=e1), out=fa3[2])   # fz = cc dz (3 - qq)
-        # tz = (c lax - s lay) fy - (s lax + c lay) fx
-        mul(cs, lax2, out=w2)             # c lax, s lax
-        mul(cs, lay2, out=x2)             # c lay, s lay
-        sub(w2[0], x2[1], out=e1)
-        add(w2[1], x2[0], out=e2)
-        mul(e1, fa3[1], out=e1)
-        mul(e2, fa3[0], out=e2)
-        sub(e1, e2, out=fa_t)
-        np.negative(fa3, out=fb3)
-
-    def _bind_views(self):
-        q, xf, a, b, rq, lq, n = self.qpos, self.xfrc, self._a, self._b, self.rq, self.lq, self.n
-
-        def rows(*cols):
-            return np.array(cols, dtype=float).reshape(len(cols), n)
-
-        t3 = np.empty((3, n))
-        t3[2] = self.lsz
-        return (q[:, lq:lq + 3].T, q[:, rq:rq + 3].T, q[:, lq + 3], xf[:, a:a + 3].T, xf[:, a + 5], xf[:, b:b + 3].T,
-                np.empty((2, n)), np.empty((2, n)), rows(self.lsx, self.lsx), rows(self.lsy, self.lsy),
-                rows(self.lax, self.lax), rows(self.lay, self.lay), rows(self.lox, self.loy, self.loz),
-                rows(self.rox, self.roy, self.roz), np.empty((3, n)), t3, np.empty((2, n)), np.empty((3, n)),
-                np.empty((2, n)), np.empty((2, n)), *(np.empty(n) for _ in range(6)))
-
     @property
     def force(self) -> np.ndarray:
         """(n, 3) the last magnetic force on each lure (N, world frame; as ``Physics.magnet_force``)."""
@@ -345,14 +197,29 @@ class BatchPhysics:
 
     # -- the state, as the single path's accessors give it --------------------------------------
 
+    def observe(self) -> dict[str, np.ndarray]:
+        """The state as the single path's accessors give it, for every simulation, in one compiled pass (fresh arrays):
+
+        ``lure``, ``robot``, ``fish`` (n, 3) x, y, yaw wrapped (``Physics.lure_pose``,
+        ``robot_pose``, ``fish_pose``; the robot's x, y its axle midpoint, the fish's
+        from its mocap body), ``lure_velocity`` (n, 2), ``offset`` (n, 2) the
+        horizontal offset of the lure's magnet from the robot's (``Physics._offset``)
+        and ``lure_height`` (n,).
+        """
+        n = self.n
+        out = {"lure": np.empty((n, 3)), "robot": np.empty((n, 3)), "fish": np.empty((n, 3)),
+               "lure_velocity": np.empty((n, 2)), "offset": np.empty((n, 2)), "lure_height": np.empty(n)}
+        kernels.observe(self.qpos, self.qvel, self.mocap_pos, self.mocap_quat, self._m, self.rq, self.lq, self.lv,
+                        self.fish_mocap, out["lure"], out["robot"], out["fish"], out["lure_velocity"],
+                        out["offset"], out["lure_height"])
+        return out
+
     def robot_pose(self) -> np.ndarray:
         """(n, 3): x, y of the axle midpoint, yaw wrapped (as ``Physics.robot_pose``)."""
-        q, i = self.qpos, self.rq
-        return _columns([self.rox + q[:, i], self.roy + q[:, i + 1], wrap(q[:, i + 3])], 1)
+        return self.observe()["robot"]
 
     def lure_pose(self) -> np.ndarray:
-        q, i = self.qpos, self.lq
-        return _columns([self.lox + q[:, i], self.loy + q[:, i + 1], wrap(q[:, i + 3])], 1)
+        return self.observe()["lure"]
 
     def lure_velocity(self) -> np.ndarray:
         return self.qvel[:, self.lv:self.lv + 2].copy()
@@ -365,23 +232,11 @@ class BatchPhysics:
 
     def fish_pose(self) -> np.ndarray:
         """(n, 3) from the fish's mocap body (as ``Physics.fish_pose``)."""
-        k = self.fish_mocap
-        p, qt = self.mocap_pos[:, k], self.mocap_quat[:, k]
-        yaw = np.fromiter((_atan2(_sin(v), _cos(v)) for v in
-                           (2.0 * _atan2(z, w) for z, w in zip(qt[:, 3].tolist(), qt[:, 0].tolist()))),
-                          float, self.n)
-        return _columns([p[:, 0].copy(), p[:, 1].copy(), yaw], 1)
+        return self.observe()["fish"]
 
     def lure_robot_offset(self) -> np.ndarray:
         """(n, 2) horizontal offset of the lure's magnet from the robot's (as ``Physics._offset``)."""
-        q, rq, lq = self.qpos, self.rq, self.lq
-        cos, sin = self._cos, self._sin
-        c, s = cos(q[:, rq + 3]), sin(q[:, rq + 3])
-        rx = self.rox + q[:, rq] + c * self.rsx - s * self.rsy
-        ry = self.roy + q[:, rq + 1] + s * self.rsx + c * self.rsy
-        c, s = cos(q[:, lq + 3]), sin(q[:, lq + 3])
-        return _columns([self.lox + q[:, lq] + c * self.lsx - s * self.lsy - rx,
-                         self.loy + q[:, lq + 1] + s * self.lsx + c * self.lsy - ry], 1)
+        return self.observe()["offset"]
 
     def coupled(self, offset: np.ndarray | None = None) -> np.ndarray:
         """(n,) bool: the lure's offset is inside the capture radius (as ``Physics.lure_coupled``)."""

@@ -1,0 +1,542 @@
+"""The batch's per-substep and per-cycle arithmetic compiled with numba: one call for all simulations.
+
+A substep of :class:`~lurebot_sim.batch.physics.BatchPhysics` is the firmware's
+tick where one is due, the wheel servo targets, and the dipole force, for every
+simulation; in numpy that was about 35 calls whose cost does not fall with N,
+here it is one compiled call. The arithmetic is the single path's
+(:meth:`lurebot_sim.physics.Physics.step`, :meth:`Firmware.tick
+<lurebot_sim.controllers.firmware.Firmware.tick>`) operation for operation: the
+same sums and products in the same order on IEEE-754 doubles, compiled without
+fast-math (LLVM then neither reorders nor fuses them), and ``cos``, ``sin`` and
+``sqrt`` from the C library as Python's ``math`` calls them, so that every
+simulation's trajectory stays the single path's bit for bit (``tests/batch``).
+
+The compiled code is cached beside this file (numba's ``cache=True``): the first
+process compiles it (a few seconds), later ones load it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Rows of :class:`~lurebot_sim.controllers.batch.BatchFirmware`'s state matrix.
+LEFT, RIGHT, RAMP_LEFT, RAMP_RIGHT, TARGET_LEFT, TARGET_RIGHT, LAST_COMMAND, NEXT_TICK = range(8)
+FIRMWARE_STATE_ROWS = 8
+#: Rows of its constants: tick period (s), ramp step per tick (m/s), deadband (m/s), watchdog timeout + 1e-9 (s).
+TICK, STEP, DEADBAND, TIMEOUT = range(4)
+FIRMWARE_CONST_ROWS = 4
+#: Rows of its counters (the order of ``FIRMWARE_COUNT_KEYS``) that a tick changes.
+C_TICKS, C_DEADBAND_TICKS, C_WATCHDOG = 2, 4, 5
+#: Rows of the magnet's constants per simulation (``BatchPhysics``).
+MAGNET_ROWS = ("rox", "roy", "roz", "rsx", "rsy", "rsz", "rax", "ray",
+               "lox", "loy", "loz", "lsx", "lsy", "lsz", "lax", "lay", "k")
+#: The firmware is due when the time reaches its next tick less this slack (as in Physics.step).
+TICK_SLACK = 1e-9
+
+
+@njit(cache=True, nogil=True)
+def _ramp(speed, target, step):
+    up = speed + step
+    down = speed - step
+    if target > up:
+        return up
+    if target < down:
+        return down
+    return target
+
+
+@njit(cache=True, nogil=True)
+def _tick_one(i, t, s, tripped, c, counts):
+    """``Firmware.tick`` of robot ``i`` at time ``t`` (its state column of ``s`` changed in place)."""
+    counts[C_TICKS, i] += 1
+    s[NEXT_TICK, i] = s[NEXT_TICK, i] + c[TICK, i]
+    if t - s[LAST_COMMAND, i] > c[TIMEOUT, i]:
+        if not tripped[i]:
+            counts[C_WATCHDOG, i] += 1
+        tripped[i] = True
+        for row in (LEFT, RIGHT, RAMP_LEFT, RAMP_RIGHT, TARGET_LEFT, TARGET_RIGHT):
+            s[row, i] = 0.0
+        return
+    step = c[STEP, i]
+    db = c[DEADBAND, i]
+    rl = _ramp(s[RAMP_LEFT, i], s[TARGET_LEFT, i], step)
+    rr = _ramp(s[RAMP_RIGHT, i], s[TARGET_RIGHT, i], step)
+    s[RAMP_LEFT, i] = rl
+    s[RAMP_RIGHT, i] = rr
+    zl = rl != 0.0 and -db < rl and rl < db
+    zr = rr != 0.0 and -db < rr and rr < db
+    counts[C_DEADBAND_TICKS, i] += int(zl) + int(zr)
+    s[LEFT, i] = 0.0 if zl else rl
+    s[RIGHT, i] = 0.0 if zr else rr
+
+
+@njit(cache=True, nogil=True)
+def firmware_tick(time, due, s, tripped, c, counts):
+    """``BatchFirmware.tick``: one ramp update for the robots where ``due`` holds."""
+    for i in range(time.shape[0]):
+        if due[i]:
+            _tick_one(i, time[i], s, tripped, c, counts)
+
+
+@njit(cache=True, nogil=True)
+def _dipole_one(i, q, xf, m, turns, rq, lq, a, b):
+    """The dipole force and torques of simulation ``i`` into its ``xfrc_applied`` row (``Physics.step``)."""
+    if turns:
+        cr = math.cos(q[i, rq + 3])
+        sr = math.sin(q[i, rq + 3])
+        rx = m[0, i] + q[i, rq] + cr * m[3, i] - sr * m[4, i]
+        ry = m[1, i] + q[i, rq + 1] + sr * m[3, i] + cr * m[4, i]
+        bx = cr * m[6, i] - sr * m[7, i]
+        by = sr * m[6, i] + cr * m[7, i]
+    else:
+        rx = m[0, i] + q[i, rq]
+        ry = m[1, i] + q[i, rq + 1]
+        bx = 0.0
+        by = 0.0
+    cl = math.cos(q[i, lq + 3])
+    sl = math.sin(q[i, lq + 3])
+    lsx, lsy = m[11, i], m[12, i]
+    dx = m[8, i] + q[i, lq] + cl * lsx - sl * lsy - rx
+    dy = m[9, i] + q[i, lq + 1] + sl * lsx + cl * lsy - ry
+    dz = m[10, i] + q[i, lq + 2] + m[13, i] - (m[2, i] + q[i, rq + 2] + m[5, i])
+    r2 = dx * dx + dy * dy + dz * dz
+    if r2 > 1e-12:
+        inv = 1.0 / r2
+        cc = m[16, i] * inv * inv / math.sqrt(r2)
+        qq = 5.0 * dz * dz * inv
+        lat = cc * (1.0 - qq)
+        fx = lat * dx
+        fy = lat * dy
+        fz = cc * dz * (3.0 - qq)
+    else:
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+    lax, lay = m[14, i], m[15, i]
+    xf[i, a] = fx
+    xf[i, a + 1] = fy
+    xf[i, a + 2] = fz
+    xf[i, a + 5] = (cl * lax - sl * lay) * fy - (sl * lax + cl * lay) * fx
+    xf[i, b] = -fx
+    xf[i, b + 1] = -fy
+    xf[i, b + 2] = -fz
+    if turns:
+        xf[i, b + 5] = by * fx - bx * fy
+
+
+@njit(cache=True, nogil=True)
+def substep(time, active, with_firmware, s, tripped, c, counts, ctrl, inv_r, q, xf, m, on, turns, rq, lq, a, b):
+    """One substep's inputs for every simulation: the firmware tick where due (active ones), the servo
+    targets it sets, and the dipole force where the magnet is on (``Physics.step``'s loop body)."""
+    for i in range(time.shape[0]):
+        if with_firmware and active[i] and time[i] >= s[NEXT_TICK, i] - TICK_SLACK:
+            _tick_one(i, time[i], s, tripped, c, counts)
+            ctrl[i, 0] = s[LEFT, i] * inv_r[i]
+            ctrl[i, 1] = s[RIGHT, i] * inv_r[i]
+        if on[i]:
+            _dipole_one(i, q, xf, m, turns[i], rq, lq, a, b)
+
+
+@njit(cache=True, nogil=True)
+def dipole(q, xf, m, on, turns, rq, lq, a, b):
+    """The dipole force of every simulation whose magnet is on."""
+    for i in range(q.shape[0]):
+        if on[i]:
+            _dipole_one(i, q, xf, m, turns[i], rq, lq, a, b)
+
+
+def as_rows(columns, n: int) -> np.ndarray:
+    """A (len(columns), n) C-ordered float matrix of per-simulation values (scalars broadcast)."""
+    out = np.empty((len(columns), n))
+    for k, v in enumerate(columns):
+        out[k] = v
+    return out
+
+
+# -- the goal PID (``GoalPID.step`` of lurebot_sim.controllers.pid, one row per robot) ---------------
+
+#: Columns of BatchPID's float state: goal (2), desired speed, integral (2), previous errors (2), last
+#: raw pose (3), last fresh pose (3), velocity estimate (3).
+GOAL, SPEED, INTEGRAL, PREV, RAW, FRESH, VELOCITY = 0, 2, 3, 5, 7, 10, 13
+PID_FLOAT_COLS = 16
+#: Columns of its flags.
+HAS_GOAL, GOAL_IS_NEW, ROTATING, HAS_PREV, HAS_RAW, HAS_FRESH = range(6)
+PID_FLAG_COLS = 6
+#: Rows of its constants.
+PID_CONSTS = ("kp_v", "ki_v", "kd_v", "kp_w", "ki_w", "kd_w", "feedforward", "v_min", "v_max", "w_max",
+              "rotate_enter", "rotate_exit", "deadband", "wheel_base", "period", "max_extrapolation", "kick")
+#: Rows of its counters (``lurebot_sim.controllers.pid._COUNT_KEYS``, checked at import by BatchPID).
+PID_COUNTS = ("pid_cycles", "pid_no_goal", "pid_new_goal", "pid_deadband_stop", "pid_rotate_in_place",
+              "pid_v_saturated_high", "pid_v_saturated_low", "pid_w_saturated", "pid_integrator_held",
+              "pid_pose_extrapolated", "pid_pose_missing", "pid_pose_stale_held")
+#: Rows of a step's outputs: floats, then flags.
+PID_OUT_FLOATS = ("left", "right", "v", "w", "distance_error", "angular_error")
+PID_OUT_FLAGS = ("rotating", "in_deadband", "extrapolated", "v_saturated", "w_saturated")
+_TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, nogil=True)
+def _wrap(a):
+    """``lurebot_sim.angles.wrap_angle`` (Python's float ``%``, which numba's follows)."""
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+@njit(cache=True, nogil=True)
+def pid_estimate(pose, fs, fl, age, par, counts, est, tmp):
+    """``GoalPID._estimate_pose`` and the errors' components for every robot (the part before ``hypot``).
+
+    Writes the estimate into ``est`` (n, 5: x, y, yaw, goal dx, goal dy) and the
+    flags the law needs into ``tmp`` (n, 4: known, extrapolated, reset, live).
+    """
+    for i in range(pose.shape[0]):
+        p0, p1, p2 = pose[i, 0], pose[i, 1], pose[i, 2]
+        counts[0, i] += 1
+        missing = not (math.isfinite(p0) and math.isfinite(p1) and math.isfinite(p2))
+        stale = missing or (fl[i, HAS_RAW] and p0 == fs[i, RAW] and p1 == fs[i, RAW + 1] and p2 == fs[i, RAW + 2])
+        if not missing:
+            fs[i, RAW], fs[i, RAW + 1], fs[i, RAW + 2] = p0, p1, p2
+            fl[i, HAS_RAW] = True
+        fresh = not stale
+        period = par[14, i]
+        f0, f1, f2 = fs[i, FRESH], fs[i, FRESH + 1], fs[i, FRESH + 2]
+        if fresh and fl[i, HAS_FRESH]:
+            span = float(age[i] + 1) * period
+            fs[i, VELOCITY] = (p0 - f0) / span
+            fs[i, VELOCITY + 1] = (p1 - f1) / span
+            fs[i, VELOCITY + 2] = _wrap(p2 - f2) / span
+        if missing:
+            counts[10, i] += 1
+        st = stale and fl[i, HAS_FRESH]
+        if fresh:
+            age[i] = 0
+        elif st:
+            age[i] += 1
+        a = float(age[i]) * period
+        v0, v1, v2 = fs[i, VELOCITY], fs[i, VELOCITY + 1], fs[i, VELOCITY + 2]
+        still = v0 == 0.0 and v1 == 0.0 and v2 == 0.0
+        held = st and not still and a > par[15, i] + 1e-12
+        extra = st and not still and not held
+        if held:
+            counts[11, i] += 1
+        if extra:
+            counts[9, i] += 1
+        if fresh:
+            x, y, yaw = p0, p1, p2
+            fs[i, FRESH], fs[i, FRESH + 1], fs[i, FRESH + 2] = p0, p1, p2
+        elif extra:
+            x, y, yaw = f0 + v0 * a, f1 + v1 * a, _wrap(f2 + v2 * a)
+        else:
+            x, y, yaw = f0, f1, f2
+        known = fresh or fl[i, HAS_FRESH]
+        fl[i, HAS_FRESH] = fl[i, HAS_FRESH] or fresh
+        reset = not known
+        nogoal = known and not fl[i, HAS_GOAL]
+        if nogoal:
+            counts[1, i] += 1
+            fl[i, ROTATING] = False
+            reset = True
+        est[i, 0], est[i, 1], est[i, 2] = x, y, yaw
+        est[i, 3] = fs[i, GOAL] - x
+        est[i, 4] = fs[i, GOAL + 1] - y
+        tmp[i, 0], tmp[i, 1], tmp[i, 2], tmp[i, 3] = known, extra, reset, known and fl[i, HAS_GOAL]
+
+
+@njit(cache=True, nogil=True)
+def pid_law(e_dist, fs, fl, par, counts, est, tmp, out, flags):
+    """The rest of ``GoalPID.step`` for every robot, from the distance errors ``e_dist`` (``math.hypot``)."""
+    nan = math.nan
+    for i in range(e_dist.shape[0]):
+        known, extra, reset, live = tmp[i, 0], tmp[i, 1], tmp[i, 2], tmp[i, 3]
+        for k in range(4):
+            out[k, i] = 0.0
+        out[4, i] = nan
+        out[5, i] = nan
+        for k in range(5):
+            flags[k, i] = False
+        flags[2, i] = known and extra
+        if not live:
+            if reset:
+                fs[i, INTEGRAL] = 0.0
+                fs[i, INTEGRAL + 1] = 0.0
+                fl[i, HAS_PREV] = False
+            continue
+        e_d = e_dist[i]
+        e_a = _wrap(math.atan2(est[i, 4], est[i, 3]) - est[i, 2])
+        if fl[i, GOAL_IS_NEW]:
+            counts[2, i] += 1
+            fl[i, GOAL_IS_NEW] = False
+            fl[i, ROTATING] = False
+            fs[i, INTEGRAL] = 0.0
+            fs[i, INTEGRAL + 1] = 0.0
+            fl[i, HAS_PREV] = False
+        if e_d < par[12, i]:
+            counts[3, i] += 1
+            fl[i, ROTATING] = False
+            out[4, i] = e_d
+            out[5, i] = e_a
+            flags[1, i] = True
+            fs[i, INTEGRAL] = 0.0          # reset
+            fs[i, INTEGRAL + 1] = 0.0
+            fl[i, HAS_PREV] = False
+            continue
+        rotating = fl[i, ROTATING]
+        enter = not rotating and abs(e_a) > par[10, i]
+        leave = rotating and not enter and abs(e_a) <= par[11, i]
+        rotating = (rotating or enter) and not leave
+        fl[i, ROTATING] = rotating
+        if enter or leave:
+            fs[i, INTEGRAL] = 0.0
+            fs[i, INTEGRAL + 1] = 0.0
+        if not fl[i, HAS_PREV]:
+            if par[16, i] != 0.0:
+                fs[i, PREV], fs[i, PREV + 1] = 0.0, 0.0
+            else:
+                fs[i, PREV], fs[i, PREV + 1] = e_d, e_a
+            fl[i, HAS_PREV] = True
+        T = par[14, i]
+        de_d = (e_d - fs[i, PREV]) / T
+        de_a = _wrap(e_a - fs[i, PREV + 1]) / T
+        i_d = fs[i, INTEGRAL] + e_d * T
+        i_a = fs[i, INTEGRAL + 1] + e_a * T
+        v_raw = par[0, i] * e_d + par[1, i] * i_d + par[2, i] * de_d + par[6, i] * fs[i, SPEED]
+        w_raw = par[3, i] * e_a + par[4, i] * i_a + par[5, i] * de_a
+        v_min, v_max, w_max = par[7, i], par[8, i], par[9, i]
+        v = v_min if v_min > v_raw else v_raw        # Python's max(v_raw, v_min), then min(., v_max)
+        v = v_max if v_max < v else v
+        w = -w_max if -w_max > w_raw else w_raw
+        w = w_max if w_max < w else w
+        v_sat = v != v_raw
+        w_sat = w != w_raw
+        if v_raw > v_max:
+            counts[5, i] += 1
+        elif v_raw < v_min:
+            counts[6, i] += 1
+        if w_sat:
+            counts[7, i] += 1
+        hold_d = par[1, i] > 0 and v_sat and (v_raw - v) * e_d > 0
+        hold_a = par[4, i] > 0 and w_sat and (w_raw - w) * e_a > 0
+        if hold_d:
+            i_d = fs[i, INTEGRAL]
+        if hold_a:
+            i_a = fs[i, INTEGRAL + 1]
+        if hold_d or hold_a:
+            counts[8, i] += 1
+        fs[i, INTEGRAL], fs[i, INTEGRAL + 1] = i_d, i_a
+        fs[i, PREV], fs[i, PREV + 1] = e_d, e_a
+        if rotating:
+            counts[4, i] += 1
+            v = 0.0
+        half = 0.5 * w * par[13, i]
+        out[0, i] = v - half
+        out[1, i] = v + half
+        out[2, i] = v
+        out[3, i] = w
+        out[4, i] = e_d
+        out[5, i] = e_a
+        flags[0, i] = rotating
+        flags[3, i] = v_sat
+        flags[4, i] = w_sat
+        if reset:
+            fs[i, INTEGRAL] = 0.0
+            fs[i, INTEGRAL + 1] = 0.0
+            fl[i, HAS_PREV] = False
+
+
+# -- the DLI's draw (``lurebot_sim.dli.rollout.sample_step`` for the robots of one network call) --------
+# numba's hypot is the C library's, which numpy's np.hypot calls too (math.hypot is Python's own).
+
+@njit(cache=True, nogil=True)
+def _np_minimum(a, b):
+    """``np.minimum`` of two floats (NaN propagates)."""
+    if a != a or b != b:
+        return a + b
+    return b if b < a else a
+
+
+@njit(cache=True, nogil=True)
+def _np_maximum(a, b):
+    """``np.maximum`` of two floats (NaN propagates)."""
+    if a != a or b != b:
+        return a + b
+    return b if b > a else a
+
+
+@njit(cache=True, nogil=True)
+def draw_start(fed, rows, radius, dt, p, v):
+    """Each robot's normalised position (pulled onto the disc) and velocity from its fed window."""
+    w = fed.shape[1]
+    for j in range(rows.shape[0]):
+        i = rows[j]
+        p0 = fed[i, w - 1, 0] / radius
+        p1 = fed[i, w - 1, 1] / radius
+        v[j, 0] = (fed[i, w - 1, 0] - fed[i, w - 2, 0]) / (radius * dt)
+        v[j, 1] = (fed[i, w - 1, 1] - fed[i, w - 2, 1]) / (radius * dt)
+        r = np.hypot(p0, p1)
+        if r > 1.0:
+            s = _np_maximum(r, 1e-300)
+            p0, p1 = p0 / s, p1 / s
+        p[j, 0], p[j, 1] = p0, p1
+
+
+@njit(cache=True, nogil=True)
+def draw_round(todo, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
+    """One try of every robot in ``todo`` with its normals ``z`` (len(todo), 2); returns those rejected."""
+    keep = np.empty(todo.shape[0], np.int64)
+    m = 0
+    for k in range(todo.shape[0]):
+        j = todo[k]
+        c0 = v[j, 0] + (mu[j, 0] + var[j] * sigma[j, 0] * z[k, 0])
+        c1 = v[j, 1] + (mu[j, 1] + var[j] * sigma[j, 1] * z[k, 1])
+        s0, s1 = c0 * dt, c1 * dt
+        if np.hypot(s0, s1) <= max_step[j] and np.hypot(p[j, 0] + s0, p[j, 1] + s1) <= 1.0:
+            v_new[j, 0], v_new[j, 1] = c0, c1
+            accepted[j] = True
+        else:
+            rejected[j] += 1
+            keep[m] = j
+            m += 1
+    return keep[:m]
+
+
+@njit(cache=True, nogil=True)
+def draw_finish(accepted, var, mu, v, p, dt, max_step, v_new, rejected, fallback, focal_last, radius, goal, speed):
+    """The mean, else the clipped mean, for robots with no accepted draw; then the goal and its speed."""
+    for j in range(accepted.shape[0]):
+        if not accepted[j]:
+            c0 = v[j, 0] + mu[j, 0]
+            c1 = v[j, 1] + mu[j, 1]
+            s0, s1 = c0 * dt, c1 * dt
+            if np.hypot(s0, s1) <= max_step[j] and np.hypot(p[j, 0] + s0, p[j, 1] + s1) <= 1.0:
+                v_new[j, 0], v_new[j, 1] = c0, c1
+                fallback[j] = 1 if var[j] > 0.0 else 0
+            else:
+                s0 = (v[j, 0] + mu[j, 0]) * dt
+                s1 = (v[j, 1] + mu[j, 1]) * dt
+                f = _np_minimum(1.0, max_step[j] / _np_maximum(np.hypot(s0, s1), 1e-300))
+                s0, s1 = s0 * f, s1 * f
+                q0, q1 = p[j, 0] + s0, p[j, 1] + s1
+                f = _np_minimum(1.0, 1.0 / _np_maximum(np.hypot(q0, q1), 1e-300))
+                q0, q1 = q0 * f, q1 * f
+                v_new[j, 0] = (q0 - p[j, 0]) / dt
+                v_new[j, 1] = (q1 - p[j, 1]) / dt
+                fallback[j] = 2
+                if var[j] == 0.0:
+                    rejected[j] += 1
+        # onto_unit_disc: p + v_new dt, a point a hair outside pulled onto the rim
+        n0 = p[j, 0] + v_new[j, 0] * dt
+        n1 = p[j, 1] + v_new[j, 1] * dt
+        r = np.hypot(n0, n1)
+        if r > 1.0:
+            n0, n1 = n0 / r, n1 / r
+            v_new[j, 0] = (n0 - p[j, 0]) / dt
+            v_new[j, 1] = (n1 - p[j, 1]) / dt
+        g0, g1 = n0 * radius, n1 * radius
+        goal[j, 0], goal[j, 1] = g0, g1
+        speed[j] = np.hypot((g0 - focal_last[j, 0]) / dt, (g1 - focal_last[j, 1]) / dt)
+
+
+# -- the state as the single path's accessors read it ------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def _wrap_trig(a):
+    """``atan2(sin a, cos a)`` (``Physics``'s yaw wrap)."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@njit(cache=True, nogil=True)
+def observe(q, qd, mocap_pos, mocap_quat, m, rq, lq, lv, fish, lure, robot, fishp, vel, offset, height):
+    """Every simulation's lure, robot and fish poses (x, y, yaw), lure velocity, lure-robot magnet offset and lure
+    height: ``Physics.lure_pose``, ``robot_pose``, ``fish_pose``, ``_offset`` and the rest, for all at once."""
+    for i in range(q.shape[0]):
+        lure[i, 0] = m[8, i] + q[i, lq]
+        lure[i, 1] = m[9, i] + q[i, lq + 1]
+        lure[i, 2] = _wrap_trig(q[i, lq + 3])
+        robot[i, 0] = m[0, i] + q[i, rq]
+        robot[i, 1] = m[1, i] + q[i, rq + 1]
+        robot[i, 2] = _wrap_trig(q[i, rq + 3])
+        fishp[i, 0] = mocap_pos[i, fish, 0]
+        fishp[i, 1] = mocap_pos[i, fish, 1]
+        fishp[i, 2] = _wrap_trig(2.0 * math.atan2(mocap_quat[i, fish, 3], mocap_quat[i, fish, 0]))
+        vel[i, 0] = qd[i, lv]
+        vel[i, 1] = qd[i, lv + 1]
+        height[i] = q[i, lq + 2]
+        c, s = math.cos(q[i, rq + 3]), math.sin(q[i, rq + 3])
+        rx = m[0, i] + q[i, rq] + c * m[3, i] - s * m[4, i]
+        ry = m[1, i] + q[i, rq + 1] + s * m[3, i] + c * m[4, i]
+        c, s = math.cos(q[i, lq + 3]), math.sin(q[i, lq + 3])
+        offset[i, 0] = m[8, i] + q[i, lq] + c * m[11, i] - s * m[12, i] - rx
+        offset[i, 1] = m[9, i] + q[i, lq + 1] + s * m[11, i] + c * m[12, i] - ry
+
+
+# -- host commands and goals -------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def firmware_command_all(left, right, time, s, tripped, cap, db, counts):
+    """``Firmware.command`` for every robot (capped, deadbanded, counted); False, changing nothing, if a value
+    is not finite."""
+    n = left.shape[0]
+    for i in range(n):
+        if not (math.isfinite(left[i]) and math.isfinite(right[i])):
+            return False
+    for i in range(n):
+        lv, rv, c, d = left[i], right[i], cap[i], db[i]
+        counts[0, i] += 1
+        cl = lv > c or lv < -c
+        cr = rv > c or rv < -c
+        if cl:
+            lv = math.copysign(c, lv)
+        if cr:
+            rv = math.copysign(c, rv)
+        if cl or cr:
+            counts[1, i] += 1
+        inl = -d < lv and lv < d
+        inr = -d < rv and rv < d
+        if (lv != 0.0 and inl) or (rv != 0.0 and inr):
+            counts[3, i] += 1
+            if inl:
+                lv = 0.0
+            if inr:
+                rv = 0.0
+        s[TARGET_LEFT, i] = lv
+        s[TARGET_RIGHT, i] = rv
+        s[LAST_COMMAND, i] = time[i]
+        tripped[i] = False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def pid_set_goal(mask, goal, speed, fs, fl):
+    """``GoalPID.set_goal`` for the robots in ``mask``; 1 (a bad speed) or 2 (a bad goal), changing nothing, else 0."""
+    n = mask.shape[0]
+    for i in range(n):
+        if mask[i] and not (math.isfinite(speed[i]) and speed[i] >= 0):
+            return 1
+    for i in range(n):
+        if mask[i] and not (math.isfinite(goal[i, 0]) and math.isfinite(goal[i, 1])):
+            return 2
+    for i in range(n):
+        if mask[i]:
+            fs[i, SPEED] = speed[i]
+            if not fl[i, HAS_GOAL] or goal[i, 0] != fs[i, GOAL] or goal[i, 1] != fs[i, GOAL + 1]:
+                fl[i, GOAL_IS_NEW] = True
+            fs[i, GOAL], fs[i, GOAL + 1] = goal[i, 0], goal[i, 1]
+            fl[i, HAS_GOAL] = True
+    return 0
+
+
+# -- the virtual fish's glide (``VirtualFish.state`` between two kicks) --------------------------------
+
+@njit(cache=True, nogil=True)
+def fish_glide(time, t0, x0, y0, v, tau0, cos, sin, x, y, vx, vy):
+    """Position (m) and velocity (m/s) at ``time`` of each fish gliding from its last kick (cm, s)."""
+    for i in range(time.shape[0]):
+        decay = math.exp(-(time[i] - t0[i]) / tau0[i])
+        s = v[i] * tau0[i] * (1.0 - decay)
+        x[i] = (x0[i] + s * cos[i]) / 100.0
+        y[i] = (y0[i] + s * sin[i]) / 100.0
+        speed = v[i] * decay / 100.0
+        vx[i] = speed * cos[i]
+        vy[i] = speed * sin[i]
