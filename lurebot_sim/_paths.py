@@ -34,3 +34,25 @@ def mjcf_dir() -> Path:
 def weights_dir() -> Path:
     """Shipped trained artefacts (the default DLI weights)."""
     return _PKG / "weights"
+
+
+#: File name of the shipped default weights inside :func:`weights_dir`.
+DEFAULT_WEIGHTS = "dli_default.safetensors"
+#: Shipped weights by name: ``dli_default`` (trained on recorded pairs, what ``default`` loads) and
+#: ``dli_virtual`` (trained on virtual fish pairs of the published burst-and-coast model).
+SHIPPED_WEIGHTS = ("dli_default", "dli_virtual")
+
+
+def default_weights_path() -> Path:
+    return weights_dir() / DEFAULT_WEIGHTS
+
+
+def weights_path(weights: str | Path | None = None) -> Path:
+    """The file of ``weights``: None or ``"default"`` the shipped default, a name of :data:`SHIPPED_WEIGHTS`
+    the shipped file of that name, anything else a path. (Here, not in the DLI package, so that resolving a
+    name does not import torch.)"""
+    if weights is None or weights == "default":
+        return default_weights_path()
+    if isinstance(weights, str) and weights in SHIPPED_WEIGHTS:
+        return weights_dir() / f"{weights}.safetensors"
+    return Path(weights)

@@ -18,34 +18,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from lurebot_sim._paths import weights_dir
+from lurebot_sim._paths import SHIPPED_WEIGHTS, default_weights_path, weights_path  # noqa: F401 (re-exported)
 from lurebot_sim.dli.network import Architecture, DLINet
 
 #: Identifies the layout of the metadata stored in a weights file.
 FORMAT = "lurebot-dli/1"
-#: File name of the shipped weights inside :func:`lurebot_sim._paths.weights_dir`.
-DEFAULT_WEIGHTS = "dli_default.safetensors"
-#: Shipped weights by name: ``dli_default`` (trained on recorded pairs, what ``default`` loads) and
-#: ``dli_virtual`` (trained on virtual fish pairs of the published burst-and-coast model).
-SHIPPED_WEIGHTS = ("dli_default", "dli_virtual")
-
-
 class DLIWeightsError(ValueError):
     """A weights file that cannot be used: unreadable, corrupt, or not matching what was asked for."""
-
-
-def default_weights_path() -> Path:
-    return weights_dir() / DEFAULT_WEIGHTS
-
-
-def weights_path(weights: str | Path | None = None) -> Path:
-    """The file of ``weights``: None or ``"default"`` the shipped default, a name of :data:`SHIPPED_WEIGHTS`
-    the shipped file of that name, anything else a path."""
-    if weights is None or weights == "default":
-        return default_weights_path()
-    if isinstance(weights, str) and weights in SHIPPED_WEIGHTS:
-        return weights_dir() / f"{weights}.safetensors"
-    return Path(weights)
 
 
 @dataclass

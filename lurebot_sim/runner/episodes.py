@@ -86,8 +86,8 @@ class Progress:
 
 
 def check_weights(weights: str) -> None:
-    """Fail early, in the calling process, when the DLI weights a run needs are missing."""
-    from lurebot_sim.dli.model import weights_path
+    """Fail early, in the calling process, when the DLI weights a run needs are missing (without importing torch)."""
+    from lurebot_sim._paths import weights_path
 
     path = weights_path(weights)  # "default", a shipped name (dli_virtual) or a path
     if not Path(path).is_file():
@@ -259,10 +259,12 @@ def run_tasks(tasks: list[Task], execution: dict[str, Any], executor: Executor |
 
 
 def run_condition(exp: Experiment, out_dir: str | Path, executor: Executor | None = None,
-                  progress: bool | None = None, log=print, fresh: bool = False) -> list[Path]:
+                  progress: bool | None = None, log=print, fresh: bool = False, on_done=None) -> list[Path]:
     """Run ``exp``'s condition: every episode written under ``out_dir``; returns the file paths in index order.
 
     A folder of other settings is refused (``ManifestMismatch``) unless ``fresh``.
+    ``on_done(task, summaries)`` sees each block's episode summaries as it finishes (not those of episodes
+    already written).
     """
     out_dir = writable_dir(out_dir)
     cond = CONDITIONS[exp["condition"]["name"]]
@@ -274,7 +276,7 @@ def run_condition(exp: Experiment, out_dir: str | Path, executor: Executor | Non
         log(f"{cond.name}: {n - n_todo} of {n} episodes already written in {out_dir}, {n_todo} to run")
     if tasks and cond.dli:
         check_weights(exp["dli"]["weights"])
-    run_tasks(tasks, exp["execution"], executor, desc=cond.label, progress=progress)
+    run_tasks(tasks, exp["execution"], executor, desc=cond.label, progress=progress, on_done=on_done)
     return paths
 
 
@@ -290,4 +292,8 @@ def run_task(exp_raw: dict[str, Any], indices: list[int], out_dir: str) -> list[
 
 
 def _summary(ep, index):
-    return {"index": index, "sim_seconds": float(ep.n_samples * ep.dt), "counts": dict(ep.metadata.get("counts", {}))}
+    from lurebot_sim.runner.scores import episode_totals
+
+    return {"index": index, "sim_seconds": float(ep.n_samples * ep.dt), "counts": dict(ep.metadata.get("counts", {})),
+            "totals": episode_totals(ep) if "lure_goal_error" in ep.extra else None,
+            "real_time_factor": ep.metadata.get("real_time_factor")}
