@@ -120,17 +120,29 @@ def _episodes(exp, out: Path, fresh: bool = False) -> int:
     from lurebot_sim.runner.episodes import run_condition
     from lurebot_sim.trajectories import read_trajectories
 
-    paths = run_condition(exp, out, fresh=fresh)
+    summaries: dict[int, dict] = {}
+    paths = run_condition(exp, out, fresh=fresh, on_done=lambda task, res: summaries.update(
+        (r["index"], r) for r in res))
     print(f"{len(paths)} episode file(s) in {out}")
     if CONDITIONS[exp["condition"]["name"]].twin:
-        from lurebot_sim.runner.scores import point_scores
+        from lurebot_sim.runner.scores import episode_totals, pooled_totals
 
-        eps = [read_trajectories(p) for p in paths]
-        s = point_scores(eps)
+        # The episodes just run sent their totals back; those written by an earlier run are read.
+        totals, rtf = [], []
+        for i, p in enumerate(paths):
+            got = summaries.get(i)
+            if got is not None and got.get("totals") is not None:
+                totals.append(got["totals"])
+                rtf.append(got.get("real_time_factor"))
+            else:
+                ep = read_trajectories(p)
+                totals.append(episode_totals(ep))
+                rtf.append(ep.metadata.get("real_time_factor"))
+        s = pooled_totals(totals)
         print(f"lure tracking error {s['lure_error_cm']:.3f} cm (mean over samples), "
               f"slip rate {s['slip_rate_per_min']:.3f} /min ({s['slips']} slips, {s['recaptures']} re-captures), "
               f"rejected DLI draws {s['rejected_dli_samples']}, PID saturations {s['pid_saturations']}")
-        rtf = [ep.metadata.get("real_time_factor") for ep in eps if ep.metadata.get("real_time_factor")]
+        rtf = [r for r in rtf if r]
         if rtf:
             print(f"real-time factor per core: median {sorted(rtf)[len(rtf) // 2]:.1f}x over episodes "
                   f"(lockstep groups of {exp['condition']['lockstep']})")

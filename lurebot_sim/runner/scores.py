@@ -30,11 +30,23 @@ def lure_jerk_rms(ep) -> float:
     return float(np.sqrt(np.mean(np.sum(j**2, axis=1)))) if len(j) else math.nan
 
 
+def _counted(ep) -> dict[str, float]:
+    """The episode's minutes and the counts its record carries."""
+    counts = ep.metadata.get("counts", {})
+    return {
+        "minutes": ep.n_samples * ep.dt / 60.0,
+        "slips": int(counts.get("slips", 0)),
+        "recaptures": int(counts.get("recaptures", 0)),
+        "rejected_dli_samples": int(counts.get("policy_dli_rejected_draws", 0)),
+        "pid_saturations": int(sum(v for k, v in counts.items() if k.startswith("policy_") and "satur" in k)),
+    }
+
+
 def episode_diagnostics(ep) -> dict[str, float]:
     """One episode's physics diagnostics in display units (cm, per minute)."""
     err = lure_errors(ep)
-    counts = ep.metadata.get("counts", {})
-    minutes = ep.n_samples * ep.dt / 60.0
+    c = _counted(ep)
+    minutes = c["minutes"]
     coupled = np.asarray(ep.extra.get("coupled", np.array([np.nan])), dtype=float)
     dist = np.asarray(ep.extra.get("lure_robot_distance", np.array([np.nan])), dtype=float)
     return {
@@ -43,13 +55,38 @@ def episode_diagnostics(ep) -> dict[str, float]:
         "lure_error_p95_cm": float(np.percentile(err, 95) * 100) if len(err) else math.nan,
         "lure_robot_offset_cm": float(np.nanmean(dist) * 100),
         "coupled_fraction": float(np.nanmean(coupled)),
-        "slips": int(counts.get("slips", 0)),
-        "recaptures": int(counts.get("recaptures", 0)),
-        "slip_rate_per_min": counts.get("slips", 0) / minutes if minutes > 0 else math.nan,
+        "slips": c["slips"],
+        "recaptures": c["recaptures"],
+        "slip_rate_per_min": c["slips"] / minutes if minutes > 0 else math.nan,
         "lure_jerk_rms": lure_jerk_rms(ep),
-        "rejected_dli_samples": int(counts.get("policy_dli_rejected_draws", 0)),
-        "pid_saturations": int(sum(v for k, v in counts.items() if k.startswith("policy_") and "satur" in k)),
+        "rejected_dli_samples": c["rejected_dli_samples"],
+        "pid_saturations": c["pid_saturations"],
         "minutes": minutes,
+    }
+
+
+def episode_totals(ep) -> dict[str, float]:
+    """What pools over episodes, as sums: the lure error's sum (m) and sample count, minutes, slips,
+    re-captures, rejected DLI draws and PID saturations. Small enough for a worker to send back."""
+    err = lure_errors(ep)
+    return {"lure_error_sum_m": float(err.sum()), "lure_error_samples": int(err.size), **_counted(ep)}
+
+
+def pooled_totals(totals: Sequence[dict]) -> dict[str, Any]:
+    """The pooled scores of :func:`episode_totals` of several episodes: the lure error the mean over all samples
+    with a goal (cm), the slip rate total slips over total minutes, the counts summed."""
+    n = sum(t["lure_error_samples"] for t in totals)
+    minutes = sum(t["minutes"] for t in totals)
+    slips = sum(t["slips"] for t in totals)
+    return {
+        "lure_error_cm": sum(t["lure_error_sum_m"] for t in totals) / n * 100 if n else math.nan,
+        "slip_rate_per_min": slips / minutes if minutes > 0 else math.nan,
+        "slips": slips,
+        "recaptures": sum(t["recaptures"] for t in totals),
+        "rejected_dli_samples": sum(t["rejected_dli_samples"] for t in totals),
+        "pid_saturations": sum(t["pid_saturations"] for t in totals),
+        "episodes": len(totals),
+        "sim_seconds": minutes * 60.0,
     }
 
 
@@ -61,19 +98,15 @@ def point_scores(episodes: Sequence, reference: Sequence | None = None) -> dict[
     mean Hellinger distance (six observables) between these episodes and the
     ``reference`` (DLI-ideal) set, NaN without a reference.
     """
-    diags = [episode_diagnostics(ep) for ep in episodes]
     err = np.concatenate([lure_errors(ep) for ep in episodes]) if episodes else np.zeros(0)
-    minutes = sum(d["minutes"] for d in diags)
+    pooled = pooled_totals([episode_totals(ep) for ep in episodes])
     out = {
+        # the mean of all samples at once, as numpy sums them (not the per-episode sums' quotient)
         "lure_error_cm": float(np.mean(err) * 100) if len(err) else math.nan,
-        "slip_rate_per_min": sum(d["slips"] for d in diags) / minutes if minutes > 0 else math.nan,
-        "lure_jerk_rms": float(np.nanmean([d["lure_jerk_rms"] for d in diags])) if diags else math.nan,
-        "slips": sum(d["slips"] for d in diags),
-        "recaptures": sum(d["recaptures"] for d in diags),
-        "rejected_dli_samples": sum(d["rejected_dli_samples"] for d in diags),
-        "pid_saturations": sum(d["pid_saturations"] for d in diags),
-        "episodes": len(episodes),
-        "sim_seconds": minutes * 60.0,
+        "slip_rate_per_min": pooled["slip_rate_per_min"],
+        "lure_jerk_rms": float(np.nanmean([lure_jerk_rms(ep) for ep in episodes])) if episodes else math.nan,
+        **{k: pooled[k] for k in ("slips", "recaptures", "rejected_dli_samples", "pid_saturations", "episodes",
+                                  "sim_seconds")},
         "physics_gap_h": math.nan,
     }
     if reference:
