@@ -51,3 +51,36 @@ def test_missing_weights_fail_before_any_work(tmp_path, capsys):
     assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
     assert "no DLI weights at" in capsys.readouterr().err
     assert not list((tmp_path / "o").glob("*.parquet"))
+
+
+def test_run_summary_pools_the_workers_totals_and_reads_earlier_episodes(tmp_path, capsys):
+    """The closing summary of a DLI-BP run equals point_scores of every written file, whether the episode was
+    run now (its totals came back from the worker) or by an earlier run (its file is read)."""
+    import re
+
+    from lurebot_sim.runner.scores import point_scores
+    from lurebot_sim.trajectories import read_trajectories
+
+    p = tmp_path / "bp.toml"
+    p.write_text('[experiment]\nkind = "episodes"\nseed = 5\n[condition]\nname = "dli_bp"\nepisodes = 3\n'
+                 'duration = 4.0\n[execution]\nworkers = 1\nprogress = false\n')
+    out = tmp_path / "o"
+
+    def summary():
+        assert main(["run", str(p), "--out", str(out)]) == 0
+        text = capsys.readouterr().out
+        m = re.search(r"lure tracking error ([0-9.]+) cm .*slip rate ([0-9.]+) /min \((\d+) slips, (\d+) re-captures\), "
+                      r"rejected DLI draws (\d+), PID saturations (\d+)", text)
+        assert m, text
+        return [float(m[1]), float(m[2]), int(m[3]), int(m[4]), int(m[5]), int(m[6])]
+
+    def expected():
+        s = point_scores([read_trajectories(f) for f in sorted(out.glob("dli_bp_*.parquet"))])
+        return [round(s["lure_error_cm"], 3), round(s["slip_rate_per_min"], 3), s["slips"], s["recaptures"],
+                s["rejected_dli_samples"], s["pid_saturations"]]
+
+    first = summary()
+    assert first == expected()
+    assert first[4] > 0  # the DLI rejected draws: the counts are read, not defaulted
+    (out / "dli_bp_0001.parquet").unlink()  # one episode to run again, two read from disk
+    assert summary() == first
