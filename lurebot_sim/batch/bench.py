@@ -205,10 +205,8 @@ def _campaign(durations: tuple[float, float]) -> dict:
     """
     from pathlib import Path
 
-    from lurebot_sim.batch.closed_loop import run_batch
     from lurebot_sim.runner.conditions import _dli_bp_block_size
     from lurebot_sim.runner.config import load_experiment
-    from lurebot_sim.runner.lockstep import run_lockstep
     from lurebot_sim.runner.seeds import episode_seeds
 
     path = Path(__file__).resolve().parents[2] / "experiments" / "campaign_11h.toml"
@@ -249,7 +247,7 @@ def _campaign_slices(exp, out, idx, seeds, per, lockstep, durations) -> dict:
                               and np.array_equal(a.yaw, b.yaw)
                               and np.array_equal(a.extra["goal"], b.extra["goal"], equal_nan=True)
                               for a, b in zip(single, batch[:lockstep]))
-    (d1, d2), span = durations, durations[1] - durations[0]
+    d1, span = durations[0], durations[1] - durations[0]
     out["marginal_batch"] = (cpu_b[1] - cpu_b[0]) / (per * span)        # CPU s per simulated s per episode
     out["setup_batch"] = cpu_b[0] - per * d1 * out["marginal_batch"]
     out["start"] = _process_start()

@@ -241,14 +241,12 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
             t_fish = t_now + CONTROL_TIMESTEP
             fx, fy, fvx, fvy = school.advance(t_fish, lure, vel, np.flatnonzero(active),
                                               lambda j: _lure_state(lure[j], vel[j]), fail)
-            ok = active & np.isfinite(fx) & np.isfinite(fy) & np.isfinite(fvx) & np.isfinite(fvy) \
-                & np.isfinite(school.phi)
-            for j in np.flatnonzero(active & ~ok).tolist() if not ok.all() else ():
+            ok, every = physics.pose_fishes(fx, fy, fvx, fvy, school.phi, school.qw, school.qz)
+            for j in np.flatnonzero(active & ~ok).tolist() if not every else ():
                 state = fishes[j].state(float(t_fish[j]))
                 fail(j, ValueError(f"fish state must have finite (2,) position and velocity and a finite heading; "
                                    f"got position={state.position!r}, velocity={state.velocity!r}, "
                                    f"heading={state.heading!r}"))
-            physics.set_fishes(ok, fx, fy, school.qw, school.qz)
             physics.step(n_sub, fw)
             for j in np.flatnonzero(~active & np.array([r is None for r in results])).tolist() \
                     if not active.all() else ():

@@ -540,3 +540,24 @@ def fish_glide(time, t0, x0, y0, v, tau0, cos, sin, x, y, vx, vy):
         speed = v[i] * decay / 100.0
         vx[i] = speed * cos[i]
         vy[i] = speed * sin[i]
+
+
+@njit(cache=True, nogil=True)
+def pose_fishes(active, x, y, vx, vy, phi, qw, qz, fish_z, mocap_pos, mocap_quat, k, ok):
+    """Pose each active fish whose state is finite at its mocap body ``k`` (heading as the half-angle
+    quaternion's w, z); ``ok`` says which were posed. Returns whether all active ones were."""
+    every = True
+    for i in range(active.shape[0]):
+        ok[i] = active[i] and math.isfinite(x[i]) and math.isfinite(y[i]) and math.isfinite(vx[i]) \
+            and math.isfinite(vy[i]) and math.isfinite(phi[i])
+        if ok[i]:
+            mocap_pos[i, k, 0] = x[i]
+            mocap_pos[i, k, 1] = y[i]
+            mocap_pos[i, k, 2] = fish_z[i]
+            mocap_quat[i, k, 0] = qw[i]
+            mocap_quat[i, k, 1] = 0.0
+            mocap_quat[i, k, 2] = 0.0
+            mocap_quat[i, k, 3] = qz[i]
+        elif active[i]:
+            every = False
+    return every

@@ -250,16 +250,14 @@ class BatchPhysics:
         h = 0.5 * heading
         self.mocap_quat[i, k] = (_cos(h), 0.0, 0.0, _sin(h))
 
-    def set_fishes(self, rows: np.ndarray, x: np.ndarray, y: np.ndarray, qw: np.ndarray, qz: np.ndarray) -> None:
-        """:meth:`set_fish` for the simulations where ``rows`` (bool (n,)) holds, the heading as its
-        half-angle quaternion's w = cos(heading / 2), z = sin(heading / 2)."""
-        k = self.fish_mocap
-        self.mocap_pos[rows, k, 0] = x[rows]
-        self.mocap_pos[rows, k, 1] = y[rows]
-        self.mocap_pos[rows, k, 2] = self.fish_z[rows]
-        self.mocap_quat[rows, k] = 0.0
-        self.mocap_quat[rows, k, 0] = qw[rows]
-        self.mocap_quat[rows, k, 3] = qz[rows]
+    def pose_fishes(self, x, y, vx, vy, phi, qw, qz) -> tuple[np.ndarray, bool]:
+        """:meth:`set_fish` for every active simulation whose fish state (position, velocity, heading) is finite,
+        the heading given as its half-angle quaternion's w = cos(heading / 2), z = sin(heading / 2); returns
+        which were posed and whether every active one was."""
+        ok = np.empty(self.n, bool)
+        every = kernels.pose_fishes(self.active, x, y, vx, vy, phi, qw, qz, self.fish_z, self.mocap_pos,
+                                    self.mocap_quat, self.fish_mocap, ok)
+        return ok, every
 
     def get_data(self, i: int):
         """Simulation ``i`` as an ``MjData`` (for rendering or any ``mj_`` function)."""
