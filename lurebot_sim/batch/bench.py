@@ -303,6 +303,7 @@ def run(quick: bool = False) -> list[Row]:
 
     # -- the batch: aggregate rate vs N, against bare mj_step and the single twin, paired ---------
     sizes = SIZES if not quick else (1, 8, 64)
+    _cpu(_batch(1, 10)[1])  # the compiled kernels loaded (or compiled, after an edit) outside the clock
     for n in sizes:
         tb, rb, rr, rs, same = [], [], [], [], True
         for _ in range(2 if quick or n >= 256 else (4 if n >= 64 else 3)):
