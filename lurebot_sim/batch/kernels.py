@@ -12,7 +12,8 @@ fast-math (LLVM then neither reorders nor fuses them), and ``cos``, ``sin`` and
 simulation's trajectory stays the single path's bit for bit (``tests/batch``).
 
 The compiled code is cached beside this file (numba's ``cache=True``): the first
-process compiles it (a few seconds), later ones load it.
+process after an install or an edit compiles it (about 3 s of CPU here), later
+ones load it.
 """
 
 from __future__ import annotations
@@ -136,14 +137,6 @@ def substep(time, active, with_firmware, s, tripped, c, counts, ctrl, inv_r, q, 
             _tick_one(i, time[i], s, tripped, c, counts)
             ctrl[i, 0] = s[LEFT, i] * inv_r[i]
             ctrl[i, 1] = s[RIGHT, i] * inv_r[i]
-        if on[i]:
-            _dipole_one(i, q, xf, m, turns[i], rq, lq, a, b)
-
-
-@njit(cache=True, nogil=True)
-def dipole(q, xf, m, on, turns, rq, lq, a, b):
-    """The dipole force of every simulation whose magnet is on."""
-    for i in range(q.shape[0]):
         if on[i]:
             _dipole_one(i, q, xf, m, turns[i], rq, lq, a, b)
 
