@@ -171,7 +171,9 @@ def rss(key='VmRSS:'):
         if line.startswith(key):
             return int(line.split()[1]) * 1024
 e = lurebot_sim.load(seed=0, time_limit=float('inf')); e.reset()
-bp = BatchPhysics([e.physics], nthread=1); bp.step(10)
+bp = BatchPhysics([e.physics], nthread=1)
+fw = BatchFirmware([FirmwareConfig()]); fw.reset(bp.time.copy()); fw.command(np.zeros(1), np.zeros(1), bp.time.copy())
+bp.step(10, fw)  # every compiled kernel the probe calls is loaded before the baseline
 base = rss()
 import gc
 def twins():
