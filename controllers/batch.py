@@ -452,12 +452,26 @@ class BatchBehaviour:
         accepted = np.zeros(k, bool)
         todo = np.flatnonzero(tries > 0)
         rngs = self.rngs
-        for t in range(int(tries.max(initial=0))):
+        t = 0
+        for t in range(min(int(tries.max(initial=0)), _ROUNDS)):
             todo = todo[tries[todo] > t]
             if todo.size == 0:
                 break
             z = np.concatenate([rngs[i].standard_normal((1, 2)) for i in rows[todo].tolist()])
             todo = kernels.draw_round(todo, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected)
+        else:
+            t += 1
+        # The few robots still trying: each its remaining tries at once. A generator's normals do not
+        # depend on how the calls are cut, so the first n of a block are the next n draws of size 2;
+        # the generator is put back and advanced by exactly the n it used.
+        for j in todo[tries[todo] > t].tolist():
+            rng = rngs[int(rows[j])]
+            state = rng.bit_generator.state
+            z = rng.standard_normal((int(tries[j]) - t, 2))
+            used = kernels.draw_tries(j, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected)
+            if used < z.shape[0]:
+                rng.bit_generator.state = state
+                rng.standard_normal((used, 2))
         goal, speed = np.empty((k, 2)), np.empty(k)
         kernels.draw_finish(accepted, var, mu, v, p, dt, max_step, v_new, rejected, fallback,
                             self.fed[rows, -1], radius, goal, speed)
@@ -470,6 +484,10 @@ class BatchBehaviour:
             pc["dli_fallback_mean"] += int(fallback[j] == FALLBACK_MEAN)
             pc["dli_fallback_clip"] += int(fallback[j] == FALLBACK_CLIP)
         return goal, speed, rejected, fallback
+
+
+#: Try rounds of the DLI's draw made for all robots still trying before each goes on alone.
+_ROUNDS = 2
 
 
 def _push(window: np.ndarray, value: np.ndarray) -> None:

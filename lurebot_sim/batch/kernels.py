@@ -554,3 +554,19 @@ def pose_fishes(active, x, y, vx, vy, phi, qw, qz, fish_z, mocap_pos, mocap_quat
         elif active[i]:
             every = False
     return every
+
+
+@njit(cache=True, nogil=True)
+def draw_tries(j, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
+    """Robot ``j``'s next tries with its normals ``z`` (k, 2), one try per row, until one is accepted; returns
+    the rows used (``draw_round`` for one robot, several rounds at once)."""
+    for k in range(z.shape[0]):
+        c0 = v[j, 0] + (mu[j, 0] + var[j] * sigma[j, 0] * z[k, 0])
+        c1 = v[j, 1] + (mu[j, 1] + var[j] * sigma[j, 1] * z[k, 1])
+        s0, s1 = c0 * dt, c1 * dt
+        if np.hypot(s0, s1) <= max_step[j] and np.hypot(p[j, 0] + s0, p[j, 1] + s1) <= 1.0:
+            v_new[j, 0], v_new[j, 1] = c0, c1
+            accepted[j] = True
+            return k + 1
+        rejected[j] += 1
+    return z.shape[0]
