@@ -210,7 +210,7 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
                 offset = obs["offset"]
                 goal = np.where(behaviour.has_goal[:, None], behaviour.goal, math.nan)
                 rec.pos[k, :, 0], rec.pos[k, :, 1], rec.pos[k, :, 2] = lure[:, :2], robot[:, :2], fishp[:, :2]
-                rec.yaw[k] = np.stack([lure[:, 2], robot[:, 2], fishp[:, 2]], 1)
+                rec.yaw[k, :, 0], rec.yaw[k, :, 1], rec.yaw[k, :, 2] = lure[:, 2], robot[:, 2], fishp[:, 2]
                 e = rec.extra
                 e["goal"][k] = goal
                 e["desired_speed"][k] = np.where(behaviour.has_goal, behaviour.speed, math.nan)
@@ -222,7 +222,7 @@ def run_batch(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence
                 e["coupled"][k] = task_coupled.astype(float)
                 e["slipped"][k] = 0.0
                 e["recaptured"][k] = 0.0
-                e["wheel_cmd"][k] = np.stack([left, right], 1)
+                e["wheel_cmd"][k, :, 0], e["wheel_cmd"][k, :, 1] = left, right
                 e["v_saturated"][k] = out["v_saturated"]
                 e["w_saturated"][k] = out["w_saturated"]
                 e["rotating"][k] = out["rotating"]
