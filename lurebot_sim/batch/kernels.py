@@ -375,20 +375,28 @@ def draw_start(fed, rows, radius, dt, p, v):
 
 
 @njit(cache=True, nogil=True)
+def _try(j, z0, z1, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
+    """One draw of robot ``j`` with the normals (z0, z1): v' = v + mu + var sigma z, kept if its step is at most
+    ``max_step`` and ends inside the unit disc (``sample_step``'s test), else counted as rejected."""
+    c0 = v[j, 0] + (mu[j, 0] + var[j] * sigma[j, 0] * z0)
+    c1 = v[j, 1] + (mu[j, 1] + var[j] * sigma[j, 1] * z1)
+    s0, s1 = c0 * dt, c1 * dt
+    if np.hypot(s0, s1) <= max_step[j] and np.hypot(p[j, 0] + s0, p[j, 1] + s1) <= 1.0:
+        v_new[j, 0], v_new[j, 1] = c0, c1
+        accepted[j] = True
+        return True
+    rejected[j] += 1
+    return False
+
+
+@njit(cache=True, nogil=True)
 def draw_round(todo, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
     """One try of every robot in ``todo`` with its normals ``z`` (len(todo), 2); returns those rejected."""
     keep = np.empty(todo.shape[0], np.int64)
     m = 0
     for k in range(todo.shape[0]):
         j = todo[k]
-        c0 = v[j, 0] + (mu[j, 0] + var[j] * sigma[j, 0] * z[k, 0])
-        c1 = v[j, 1] + (mu[j, 1] + var[j] * sigma[j, 1] * z[k, 1])
-        s0, s1 = c0 * dt, c1 * dt
-        if np.hypot(s0, s1) <= max_step[j] and np.hypot(p[j, 0] + s0, p[j, 1] + s1) <= 1.0:
-            v_new[j, 0], v_new[j, 1] = c0, c1
-            accepted[j] = True
-        else:
-            rejected[j] += 1
+        if not _try(j, z[k, 0], z[k, 1], mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
             keep[m] = j
             m += 1
     return keep[:m]
@@ -561,12 +569,6 @@ def draw_tries(j, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, reject
     """Robot ``j``'s next tries with its normals ``z`` (k, 2), one try per row, until one is accepted; returns
     the rows used (``draw_round`` for one robot, several rounds at once)."""
     for k in range(z.shape[0]):
-        c0 = v[j, 0] + (mu[j, 0] + var[j] * sigma[j, 0] * z[k, 0])
-        c1 = v[j, 1] + (mu[j, 1] + var[j] * sigma[j, 1] * z[k, 1])
-        s0, s1 = c0 * dt, c1 * dt
-        if np.hypot(s0, s1) <= max_step[j] and np.hypot(p[j, 0] + s0, p[j, 1] + s1) <= 1.0:
-            v_new[j, 0], v_new[j, 1] = c0, c1
-            accepted[j] = True
+        if _try(j, z[k, 0], z[k, 1], mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
             return k + 1
-        rejected[j] += 1
     return z.shape[0]
