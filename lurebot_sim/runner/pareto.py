@@ -40,6 +40,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from lurebot_sim.runner.executors import WorkerLost, run_all
+from lurebot_sim.runner.table import param_column
 
 #: Generation of a trial in NSGA-II's bookkeeping (Optuna's GA samplers keep it in a trial system attribute).
 GENERATION_KEY = "NSGAIISampler:generation"
@@ -131,10 +132,6 @@ def optuna_distributions(exp) -> dict[str, Any]:
             for name, spec in exp.sweep_parameters.items()}
 
 
-def _param(name: str) -> str:
-    return "param:" + name   # the sweep table's column of a parameter (runner/sweep.py, param_column)
-
-
 def run_nsga2(exp, exp_dict, table, executor, evaluate: Callable, context, progress: bool, log, retry=(), *,
               point_type, lost_row: Callable, progress_bar: Callable) -> int:
     """Ask NSGA-II for ``[sweep] n_points`` trials, ``executor.workers`` at a time; returns how many ran now.
@@ -154,7 +151,7 @@ def run_nsga2(exp, exp_dict, table, executor, evaluate: Callable, context, progr
     study = optuna.create_study(directions=["minimize"] * len(objectives), sampler=sampler)
 
     def tell_row(row):
-        params = {n: row[_param(n)] for n in dists}
+        params = {n: row[param_column(n)] for n in dists}
         values = [row.get(o) for o in objectives]
         attrs = {GENERATION_KEY: int(row["generation"])} if _finite(row.get("generation")) else {}
         if row["status"] == "ok" and all(_finite(v) for v in values):
@@ -167,7 +164,7 @@ def run_nsga2(exp, exp_dict, table, executor, evaluate: Callable, context, progr
     for row in table.rows:
         tell_row(row)
     if retry:
-        again = [(point_type(r["point_id"], {n: r[_param(n)] for n in dists}), r.get("generation"))
+        again = [(point_type(r["point_id"], {n: r[param_column(n)] for n in dists}), r.get("generation"))
                  for r in retry]
         rows: list[dict[str, Any]] = []
         run_all(executor, evaluate, [(exp_dict, p, context) for p, _ in again],

@@ -34,7 +34,7 @@ from lurebot_sim.runner.closed_loop import Unstable
 from lurebot_sim.runner.config import Experiment, validate
 from lurebot_sim.runner.episodes import check_weights, run_condition, run_episodes
 from lurebot_sim.runner.executors import Executor, WorkerLost, make_executor, run_all, single_thread
-from lurebot_sim.runner.table import ResultsTable
+from lurebot_sim.runner.table import ResultsTable, param_column
 from lurebot_sim.trajectories import read_trajectories
 
 SCORE_COLUMNS = ["lure_error_cm", "slip_rate_per_min", "physics_gap_h", "lure_jerk_rms",
@@ -48,10 +48,6 @@ class Point:
 
     point_id: str
     params: dict[str, Any]
-
-
-def param_column(name: str) -> str:
-    return "param:" + name
 
 
 def table_columns(exp: Experiment) -> list[str]:

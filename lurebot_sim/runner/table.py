@@ -18,6 +18,11 @@ from pathlib import Path
 from typing import Any
 
 
+def param_column(name: str) -> str:
+    """The table's column of sweep parameter ``name``."""
+    return "param:" + name
+
+
 class ResumeMismatch(RuntimeError):
     """The table on disk belongs to a different sweep (another config or other columns)."""
 
