@@ -29,11 +29,13 @@ FIRMWARE_STATE_ROWS = 8
 #: Rows of its constants: tick period (s), ramp step per tick (m/s), deadband (m/s), watchdog timeout + 1e-9 (s).
 TICK, STEP, DEADBAND, TIMEOUT = range(4)
 FIRMWARE_CONST_ROWS = 4
-#: Rows of its counters (the order of ``FIRMWARE_COUNT_KEYS``) that a tick changes.
-C_TICKS, C_DEADBAND_TICKS, C_WATCHDOG = 2, 4, 5
-#: Rows of the magnet's constants per simulation (``BatchPhysics``).
+#: Rows of its counters (the order of ``FIRMWARE_COUNT_KEYS``).
+C_COMMANDS, C_CAPPED, C_TICKS, C_DEADBAND_COMMANDS, C_DEADBAND_TICKS, C_WATCHDOG = range(6)
+#: Rows of the magnet's constants per simulation (``BatchPhysics``'s attributes of these names): the robot's
+#: and the lure's frame origins (ro, lo), magnet sites (rs, ls) and arms (ra, la), and the dipole factor k.
 MAGNET_ROWS = ("rox", "roy", "roz", "rsx", "rsy", "rsz", "rax", "ray",
                "lox", "loy", "loz", "lsx", "lsy", "lsz", "lax", "lay", "k")
+ROX, ROY, ROZ, RSX, RSY, RSZ, RAX, RAY, LOX, LOY, LOZ, LSX, LSY, LSZ, LAX, LAY, K = range(len(MAGNET_ROWS))
 #: The firmware is due when the time reaches its next tick less this slack (as in Physics.step).
 TICK_SLACK = 1e-9
 
@@ -88,25 +90,25 @@ def _dipole_one(i, q, xf, m, turns, rq, lq, a, b):
     if turns:
         cr = math.cos(q[i, rq + 3])
         sr = math.sin(q[i, rq + 3])
-        rx = m[0, i] + q[i, rq] + cr * m[3, i] - sr * m[4, i]
-        ry = m[1, i] + q[i, rq + 1] + sr * m[3, i] + cr * m[4, i]
-        bx = cr * m[6, i] - sr * m[7, i]
-        by = sr * m[6, i] + cr * m[7, i]
+        rx = m[ROX, i] + q[i, rq] + cr * m[RSX, i] - sr * m[RSY, i]
+        ry = m[ROY, i] + q[i, rq + 1] + sr * m[RSX, i] + cr * m[RSY, i]
+        bx = cr * m[RAX, i] - sr * m[RAY, i]
+        by = sr * m[RAX, i] + cr * m[RAY, i]
     else:
-        rx = m[0, i] + q[i, rq]
-        ry = m[1, i] + q[i, rq + 1]
+        rx = m[ROX, i] + q[i, rq]
+        ry = m[ROY, i] + q[i, rq + 1]
         bx = 0.0
         by = 0.0
     cl = math.cos(q[i, lq + 3])
     sl = math.sin(q[i, lq + 3])
-    lsx, lsy = m[11, i], m[12, i]
-    dx = m[8, i] + q[i, lq] + cl * lsx - sl * lsy - rx
-    dy = m[9, i] + q[i, lq + 1] + sl * lsx + cl * lsy - ry
-    dz = m[10, i] + q[i, lq + 2] + m[13, i] - (m[2, i] + q[i, rq + 2] + m[5, i])
+    lsx, lsy = m[LSX, i], m[LSY, i]
+    dx = m[LOX, i] + q[i, lq] + cl * lsx - sl * lsy - rx
+    dy = m[LOY, i] + q[i, lq + 1] + sl * lsx + cl * lsy - ry
+    dz = m[LOZ, i] + q[i, lq + 2] + m[LSZ, i] - (m[ROZ, i] + q[i, rq + 2] + m[RSZ, i])
     r2 = dx * dx + dy * dy + dz * dz
     if r2 > 1e-12:
         inv = 1.0 / r2
-        cc = m[16, i] * inv * inv / math.sqrt(r2)
+        cc = m[K, i] * inv * inv / math.sqrt(r2)
         qq = 5.0 * dz * dz * inv
         lat = cc * (1.0 - qq)
         fx = lat * dx
@@ -116,7 +118,7 @@ def _dipole_one(i, q, xf, m, turns, rq, lq, a, b):
         fx = 0.0
         fy = 0.0
         fz = 0.0
-    lax, lay = m[14, i], m[15, i]
+    lax, lay = m[LAX, i], m[LAY, i]
     xf[i, a] = fx
     xf[i, a + 1] = fy
     xf[i, a + 2] = fz
@@ -161,13 +163,19 @@ PID_FLAG_COLS = 6
 #: Rows of its constants.
 PID_CONSTS = ("kp_v", "ki_v", "kd_v", "kp_w", "ki_w", "kd_w", "feedforward", "v_min", "v_max", "w_max",
               "rotate_enter", "rotate_exit", "deadband", "wheel_base", "period", "max_extrapolation", "kick")
+(KP_V, KI_V, KD_V, KP_W, KI_W, KD_W, FEEDFORWARD, V_MIN, V_MAX, W_MAX, ROTATE_ENTER, ROTATE_EXIT, PID_DEADBAND,
+ WHEEL_BASE, PERIOD, MAX_EXTRAPOLATION, KICK) = range(len(PID_CONSTS))
 #: Rows of its counters (``lurebot_sim.controllers.pid._COUNT_KEYS``, checked at import by BatchPID).
 PID_COUNTS = ("pid_cycles", "pid_no_goal", "pid_new_goal", "pid_deadband_stop", "pid_rotate_in_place",
               "pid_v_saturated_high", "pid_v_saturated_low", "pid_w_saturated", "pid_integrator_held",
               "pid_pose_extrapolated", "pid_pose_missing", "pid_pose_stale_held")
+(N_CYCLES, N_NO_GOAL, N_NEW_GOAL, N_DEADBAND_STOP, N_ROTATE, N_V_SAT_HIGH, N_V_SAT_LOW, N_W_SAT, N_INTEGRATOR_HELD,
+ N_EXTRAPOLATED, N_MISSING, N_STALE_HELD) = range(len(PID_COUNTS))
 #: Rows of a step's outputs: floats, then flags.
 PID_OUT_FLOATS = ("left", "right", "v", "w", "distance_error", "angular_error")
+O_LEFT, O_RIGHT, O_V, O_W, O_DIST, O_ANGLE = range(len(PID_OUT_FLOATS))
 PID_OUT_FLAGS = ("rotating", "in_deadband", "extrapolated", "v_saturated", "w_saturated")
+F_ROTATING, F_DEADBAND, F_EXTRAPOLATED, F_V_SAT, F_W_SAT = range(len(PID_OUT_FLAGS))
 _TWO_PI = 2.0 * math.pi
 
 
@@ -186,14 +194,14 @@ def pid_estimate(pose, fs, fl, age, par, counts, est, tmp):
     """
     for i in range(pose.shape[0]):
         p0, p1, p2 = pose[i, 0], pose[i, 1], pose[i, 2]
-        counts[0, i] += 1
+        counts[N_CYCLES, i] += 1
         missing = not (math.isfinite(p0) and math.isfinite(p1) and math.isfinite(p2))
         stale = missing or (fl[i, HAS_RAW] and p0 == fs[i, RAW] and p1 == fs[i, RAW + 1] and p2 == fs[i, RAW + 2])
         if not missing:
             fs[i, RAW], fs[i, RAW + 1], fs[i, RAW + 2] = p0, p1, p2
             fl[i, HAS_RAW] = True
         fresh = not stale
-        period = par[14, i]
+        period = par[PERIOD, i]
         f0, f1, f2 = fs[i, FRESH], fs[i, FRESH + 1], fs[i, FRESH + 2]
         if fresh and fl[i, HAS_FRESH]:
             span = float(age[i] + 1) * period
@@ -201,7 +209,7 @@ def pid_estimate(pose, fs, fl, age, par, counts, est, tmp):
             fs[i, VELOCITY + 1] = (p1 - f1) / span
             fs[i, VELOCITY + 2] = _wrap(p2 - f2) / span
         if missing:
-            counts[10, i] += 1
+            counts[N_MISSING, i] += 1
         st = stale and fl[i, HAS_FRESH]
         if fresh:
             age[i] = 0
@@ -210,12 +218,12 @@ def pid_estimate(pose, fs, fl, age, par, counts, est, tmp):
         a = float(age[i]) * period
         v0, v1, v2 = fs[i, VELOCITY], fs[i, VELOCITY + 1], fs[i, VELOCITY + 2]
         still = v0 == 0.0 and v1 == 0.0 and v2 == 0.0
-        held = st and not still and a > par[15, i] + 1e-12
+        held = st and not still and a > par[MAX_EXTRAPOLATION, i] + 1e-12
         extra = st and not still and not held
         if held:
-            counts[11, i] += 1
+            counts[N_STALE_HELD, i] += 1
         if extra:
-            counts[9, i] += 1
+            counts[N_EXTRAPOLATED, i] += 1
         if fresh:
             x, y, yaw = p0, p1, p2
             fs[i, FRESH], fs[i, FRESH + 1], fs[i, FRESH + 2] = p0, p1, p2
@@ -228,7 +236,7 @@ def pid_estimate(pose, fs, fl, age, par, counts, est, tmp):
         reset = not known
         nogoal = known and not fl[i, HAS_GOAL]
         if nogoal:
-            counts[1, i] += 1
+            counts[N_NO_GOAL, i] += 1
             fl[i, ROTATING] = False
             reset = True
         est[i, 0], est[i, 1], est[i, 2] = x, y, yaw
@@ -245,11 +253,11 @@ def pid_law(e_dist, fs, fl, par, counts, est, tmp, out, flags):
         known, extra, reset, live = tmp[i, 0], tmp[i, 1], tmp[i, 2], tmp[i, 3]
         for k in range(4):
             out[k, i] = 0.0
-        out[4, i] = nan
-        out[5, i] = nan
+        out[O_DIST, i] = nan
+        out[O_ANGLE, i] = nan
         for k in range(5):
             flags[k, i] = False
-        flags[2, i] = known and extra
+        flags[F_EXTRAPOLATED, i] = known and extra
         if not live:
             if reset:
                 fs[i, INTEGRAL] = 0.0
@@ -259,44 +267,44 @@ def pid_law(e_dist, fs, fl, par, counts, est, tmp, out, flags):
         e_d = e_dist[i]
         e_a = _wrap(math.atan2(est[i, 4], est[i, 3]) - est[i, 2])
         if fl[i, GOAL_IS_NEW]:
-            counts[2, i] += 1
+            counts[N_NEW_GOAL, i] += 1
             fl[i, GOAL_IS_NEW] = False
             fl[i, ROTATING] = False
             fs[i, INTEGRAL] = 0.0
             fs[i, INTEGRAL + 1] = 0.0
             fl[i, HAS_PREV] = False
-        if e_d < par[12, i]:
-            counts[3, i] += 1
+        if e_d < par[PID_DEADBAND, i]:
+            counts[N_DEADBAND_STOP, i] += 1
             fl[i, ROTATING] = False
-            out[4, i] = e_d
-            out[5, i] = e_a
-            flags[1, i] = True
+            out[O_DIST, i] = e_d
+            out[O_ANGLE, i] = e_a
+            flags[F_DEADBAND, i] = True
             fs[i, INTEGRAL] = 0.0          # reset
             fs[i, INTEGRAL + 1] = 0.0
             fl[i, HAS_PREV] = False
             continue
         rotating = fl[i, ROTATING]
-        enter = not rotating and abs(e_a) > par[10, i]
-        leave = rotating and not enter and abs(e_a) <= par[11, i]
+        enter = not rotating and abs(e_a) > par[ROTATE_ENTER, i]
+        leave = rotating and not enter and abs(e_a) <= par[ROTATE_EXIT, i]
         rotating = (rotating or enter) and not leave
         fl[i, ROTATING] = rotating
         if enter or leave:
             fs[i, INTEGRAL] = 0.0
             fs[i, INTEGRAL + 1] = 0.0
         if not fl[i, HAS_PREV]:
-            if par[16, i] != 0.0:
+            if par[KICK, i] != 0.0:
                 fs[i, PREV], fs[i, PREV + 1] = 0.0, 0.0
             else:
                 fs[i, PREV], fs[i, PREV + 1] = e_d, e_a
             fl[i, HAS_PREV] = True
-        T = par[14, i]
+        T = par[PERIOD, i]
         de_d = (e_d - fs[i, PREV]) / T
         de_a = _wrap(e_a - fs[i, PREV + 1]) / T
         i_d = fs[i, INTEGRAL] + e_d * T
         i_a = fs[i, INTEGRAL + 1] + e_a * T
-        v_raw = par[0, i] * e_d + par[1, i] * i_d + par[2, i] * de_d + par[6, i] * fs[i, SPEED]
-        w_raw = par[3, i] * e_a + par[4, i] * i_a + par[5, i] * de_a
-        v_min, v_max, w_max = par[7, i], par[8, i], par[9, i]
+        v_raw = par[KP_V, i] * e_d + par[KI_V, i] * i_d + par[KD_V, i] * de_d + par[FEEDFORWARD, i] * fs[i, SPEED]
+        w_raw = par[KP_W, i] * e_a + par[KI_W, i] * i_a + par[KD_W, i] * de_a
+        v_min, v_max, w_max = par[V_MIN, i], par[V_MAX, i], par[W_MAX, i]
         v = v_min if v_min > v_raw else v_raw        # Python's max(v_raw, v_min), then min(., v_max)
         v = v_max if v_max < v else v
         w = -w_max if -w_max > w_raw else w_raw
@@ -304,34 +312,34 @@ def pid_law(e_dist, fs, fl, par, counts, est, tmp, out, flags):
         v_sat = v != v_raw
         w_sat = w != w_raw
         if v_raw > v_max:
-            counts[5, i] += 1
+            counts[N_V_SAT_HIGH, i] += 1
         elif v_raw < v_min:
-            counts[6, i] += 1
+            counts[N_V_SAT_LOW, i] += 1
         if w_sat:
-            counts[7, i] += 1
-        hold_d = par[1, i] > 0 and v_sat and (v_raw - v) * e_d > 0
-        hold_a = par[4, i] > 0 and w_sat and (w_raw - w) * e_a > 0
+            counts[N_W_SAT, i] += 1
+        hold_d = par[KI_V, i] > 0 and v_sat and (v_raw - v) * e_d > 0
+        hold_a = par[KI_W, i] > 0 and w_sat and (w_raw - w) * e_a > 0
         if hold_d:
             i_d = fs[i, INTEGRAL]
         if hold_a:
             i_a = fs[i, INTEGRAL + 1]
         if hold_d or hold_a:
-            counts[8, i] += 1
+            counts[N_INTEGRATOR_HELD, i] += 1
         fs[i, INTEGRAL], fs[i, INTEGRAL + 1] = i_d, i_a
         fs[i, PREV], fs[i, PREV + 1] = e_d, e_a
         if rotating:
-            counts[4, i] += 1
+            counts[N_ROTATE, i] += 1
             v = 0.0
-        half = 0.5 * w * par[13, i]
-        out[0, i] = v - half
-        out[1, i] = v + half
-        out[2, i] = v
-        out[3, i] = w
-        out[4, i] = e_d
-        out[5, i] = e_a
-        flags[0, i] = rotating
-        flags[3, i] = v_sat
-        flags[4, i] = w_sat
+        half = 0.5 * w * par[WHEEL_BASE, i]
+        out[O_LEFT, i] = v - half
+        out[O_RIGHT, i] = v + half
+        out[O_V, i] = v
+        out[O_W, i] = w
+        out[O_DIST, i] = e_d
+        out[O_ANGLE, i] = e_a
+        flags[F_ROTATING, i] = rotating
+        flags[F_V_SAT, i] = v_sat
+        flags[F_W_SAT, i] = w_sat
         if reset:
             fs[i, INTEGRAL] = 0.0
             fs[i, INTEGRAL + 1] = 0.0
@@ -452,11 +460,11 @@ def observe(q, qd, mocap_pos, mocap_quat, m, rq, lq, lv, fish, lure, robot, fish
     """Every simulation's lure, robot and fish poses (x, y, yaw), lure velocity, lure-robot magnet offset and lure
     height: ``Physics.lure_pose``, ``robot_pose``, ``fish_pose``, ``_offset`` and the rest, for all at once."""
     for i in range(q.shape[0]):
-        lure[i, 0] = m[8, i] + q[i, lq]
-        lure[i, 1] = m[9, i] + q[i, lq + 1]
+        lure[i, 0] = m[LOX, i] + q[i, lq]
+        lure[i, 1] = m[LOY, i] + q[i, lq + 1]
         lure[i, 2] = _wrap_trig(q[i, lq + 3])
-        robot[i, 0] = m[0, i] + q[i, rq]
-        robot[i, 1] = m[1, i] + q[i, rq + 1]
+        robot[i, 0] = m[ROX, i] + q[i, rq]
+        robot[i, 1] = m[ROY, i] + q[i, rq + 1]
         robot[i, 2] = _wrap_trig(q[i, rq + 3])
         fishp[i, 0] = mocap_pos[i, fish, 0]
         fishp[i, 1] = mocap_pos[i, fish, 1]
@@ -465,11 +473,11 @@ def observe(q, qd, mocap_pos, mocap_quat, m, rq, lq, lv, fish, lure, robot, fish
         vel[i, 1] = qd[i, lv + 1]
         height[i] = q[i, lq + 2]
         c, s = math.cos(q[i, rq + 3]), math.sin(q[i, rq + 3])
-        rx = m[0, i] + q[i, rq] + c * m[3, i] - s * m[4, i]
-        ry = m[1, i] + q[i, rq + 1] + s * m[3, i] + c * m[4, i]
+        rx = m[ROX, i] + q[i, rq] + c * m[RSX, i] - s * m[RSY, i]
+        ry = m[ROY, i] + q[i, rq + 1] + s * m[RSX, i] + c * m[RSY, i]
         c, s = math.cos(q[i, lq + 3]), math.sin(q[i, lq + 3])
-        offset[i, 0] = m[8, i] + q[i, lq] + c * m[11, i] - s * m[12, i] - rx
-        offset[i, 1] = m[9, i] + q[i, lq + 1] + s * m[11, i] + c * m[12, i] - ry
+        offset[i, 0] = m[LOX, i] + q[i, lq] + c * m[LSX, i] - s * m[LSY, i] - rx
+        offset[i, 1] = m[LOY, i] + q[i, lq + 1] + s * m[LSX, i] + c * m[LSY, i] - ry
 
 
 # -- host commands and goals -------------------------------------------------------------------------
@@ -484,7 +492,7 @@ def firmware_command_all(left, right, time, s, tripped, cap, db, counts):
             return False
     for i in range(n):
         lv, rv, c, d = left[i], right[i], cap[i], db[i]
-        counts[0, i] += 1
+        counts[C_COMMANDS, i] += 1
         cl = lv > c or lv < -c
         cr = rv > c or rv < -c
         if cl:
@@ -492,11 +500,11 @@ def firmware_command_all(left, right, time, s, tripped, cap, db, counts):
         if cr:
             rv = math.copysign(c, rv)
         if cl or cr:
-            counts[1, i] += 1
+            counts[C_CAPPED, i] += 1
         inl = -d < lv and lv < d
         inr = -d < rv and rv < d
         if (lv != 0.0 and inl) or (rv != 0.0 and inr):
-            counts[3, i] += 1
+            counts[C_DEADBAND_COMMANDS, i] += 1
             if inl:
                 lv = 0.0
             if inr:
