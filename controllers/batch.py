@@ -91,6 +91,7 @@ class BatchFirmware:
         self.count_rows = np.zeros((len(FIRMWARE_COUNT_KEYS), self.n), np.int64)
         self.counts = {k: self.count_rows[i] for i, k in enumerate(FIRMWARE_COUNT_KEYS)}
         self._tripped = np.zeros(self.n, bool)
+        self._all = np.ones(self.n, bool)
         self.reset(np.zeros(self.n))
 
     left = _View("state", kernels.LEFT)
@@ -122,43 +123,20 @@ class BatchFirmware:
         return {k: int(v[i]) for k, v in self.counts.items()}
 
     def command(self, left: np.ndarray, right: np.ndarray, time, mask: np.ndarray | None = None) -> None:
-        """Host commands arrive (m/s) for the robots in ``mask`` (default all): capped, deadbanded, counted."""
-        if mask is None or mask.all():
-            self._command_all(np.asarray(left, float), np.asarray(right, float), time)
-            return
-        m = mask
-        left = np.asarray(left, float).copy()
-        right = np.asarray(right, float).copy()
-        check_finite_command(left, right, m)
-        cap, db = self.cap, self.db
-        cl = (left > cap) | (left < -cap)
-        cr = (right > cap) | (right < -cap)
-        left = np.where(cl, np.copysign(cap, left), left)
-        right = np.where(cr, np.copysign(cap, right), right)
-        c = self.counts
-        c["commands"] += m
-        c["capped_commands"] += m & (cl | cr)
-        inl = (-db < left) & (left < db)
-        inr = (-db < right) & (right < db)
-        band = ((left != 0.0) & inl) | ((right != 0.0) & inr)
-        c["deadband_commands"] += m & band
-        left = np.where(band & inl, 0.0, left)
-        right = np.where(band & inr, 0.0, right)
-        self.target_left = np.where(m, left, self.target_left)
-        self.target_right = np.where(m, right, self.target_right)
-        self.last_command = np.where(m, np.asarray(time, float), self.last_command)
-        self.tripped &= ~m
+        """Host commands arrive (m/s) for the robots in ``mask`` (default all): capped, deadbanded, counted.
 
-    def _command_all(self, left: np.ndarray, right: np.ndarray, time) -> None:
-        """:meth:`command` for every robot (the mask all true)."""
+        A non-finite value for a robot in ``mask`` raises ValueError naming the robots, and changes nothing.
+        """
+        n = self.n
+        left = np.asarray(left, float)
+        right = np.asarray(right, float)
+        mask = self._all if mask is None else np.asarray(mask, bool)
         time = np.asarray(time, float)
-        if time.shape != (self.n,):
-            time = np.full(self.n, float(time))
-        if not kernels.firmware_command_all(left, right, time, self.state, self._tripped, self.cap, self.db,
-                                            self.count_rows):
-            bad = np.flatnonzero(~(np.isfinite(left) & np.isfinite(right)))
-            raise ValueError(f"wheel-speed command must be finite; robot(s) {bad.tolist()} got "
-                             f"left={left[bad].tolist()}, right={right[bad].tolist()}")
+        if time.shape != (n,):
+            time = np.full(n, float(time))
+        if not kernels.firmware_command(mask, left, right, time, self.state, self._tripped, self.cap, self.db,
+                                        self.count_rows):
+            check_finite_command(left, right, mask)
 
     def tick(self, time, due: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One ramp update for the robots in ``due``; returns (left, right) wheel speeds (rows in ``due``).

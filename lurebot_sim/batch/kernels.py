@@ -483,14 +483,16 @@ def observe(q, qd, mocap_pos, mocap_quat, m, rq, lq, lv, fish, lure, robot, fish
 # -- host commands and goals -------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
-def firmware_command_all(left, right, time, s, tripped, cap, db, counts):
-    """``Firmware.command`` for every robot (capped, deadbanded, counted); False, changing nothing, if a value
-    is not finite."""
+def firmware_command(mask, left, right, time, s, tripped, cap, db, counts):
+    """``Firmware.command`` for the robots in ``mask`` (capped, deadbanded, counted); False, changing
+    nothing, if one of their values is not finite."""
     n = left.shape[0]
     for i in range(n):
-        if not (math.isfinite(left[i]) and math.isfinite(right[i])):
+        if mask[i] and not (math.isfinite(left[i]) and math.isfinite(right[i])):
             return False
     for i in range(n):
+        if not mask[i]:
+            continue
         lv, rv, c, d = left[i], right[i], cap[i], db[i]
         counts[C_COMMANDS, i] += 1
         cl = lv > c or lv < -c
