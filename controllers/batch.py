@@ -32,16 +32,8 @@ if tuple(PID_COUNT_KEYS) != kernels.PID_COUNTS:
 
 FIRMWARE_COUNT_KEYS = ("commands", "capped_commands", "ticks", "deadband_commands", "deadband_ticks",
                        "watchdog_stops")
-
-def _columns(arrays, axis: int = 1) -> np.ndarray:
-    """``np.stack(arrays, 1)`` of (n,) arrays, without its generality (a few microseconds a call here)."""
-    if axis != 1:
-        raise ValueError(f"_columns stacks along axis 1; got axis={axis}")
-    out = np.empty((arrays[0].shape[0], len(arrays)), dtype=np.result_type(*arrays))
-    for i, a in enumerate(arrays):
-        out[:, i] = a
-    return out
-
+if len(FIRMWARE_COUNT_KEYS) != kernels.FIRMWARE_COUNT_ROWS:
+    raise ImportError("lurebot_sim.batch.kernels.FIRMWARE_COUNT_ROWS must count the firmware's counters")
 
 class _View:
     """An attribute that is a view of one of the object's state matrices: read as a view, assigned by copy."""
@@ -88,7 +80,7 @@ class BatchFirmware:
         # and assigning to one copies into its row.
         self.state = np.zeros((kernels.FIRMWARE_STATE_ROWS, self.n))
         self.consts = kernels.as_rows([self.tick_s, self.step_size, self.db, self.timeout], self.n)
-        self.count_rows = np.zeros((len(FIRMWARE_COUNT_KEYS), self.n), np.int64)
+        self.count_rows = np.zeros((kernels.FIRMWARE_COUNT_ROWS, self.n), np.int64)
         self.counts = {k: self.count_rows[i] for i, k in enumerate(FIRMWARE_COUNT_KEYS)}
         self._tripped = np.zeros(self.n, bool)
         self._all = np.ones(self.n, bool)
@@ -103,13 +95,7 @@ class BatchFirmware:
     last_command = _View("state", kernels.LAST_COMMAND)
     next_tick = _View("state", kernels.NEXT_TICK)
 
-    @property
-    def tripped(self) -> np.ndarray:
-        return self._tripped
-
-    @tripped.setter
-    def tripped(self, value) -> None:
-        self._tripped[...] = value
+    tripped = _View("_tripped", ...)
 
     def reset(self, time) -> None:
         time = np.broadcast_to(np.asarray(time, float), (self.n,))
@@ -278,6 +264,11 @@ class BatchBehaviour:
         if len(models) != 1 or len(units) != 1:
             raise ValueError(f"the robots of a batch share one DLI network (and its dt and radius); got "
                              f"{len(models)} networks, (dt, radius) {sorted(units)}")
+        from lurebot_sim.dli import rollout
+
+        if (rollout.FALLBACK_NONE, rollout.FALLBACK_MEAN, rollout.FALLBACK_CLIP) != \
+                (kernels.FALLBACK_NONE, kernels.FALLBACK_MEAN, kernels.FALLBACK_CLIP):
+            raise RuntimeError("lurebot_sim.batch.kernels' fallback codes must be lurebot_sim.dli.rollout's")
         self._net = GroupedNet(next(iter(models.values())))
         self.dt_pred, self.radius = units.pop()
         self.var = np.array([float(v) for v in self.var_coef])
@@ -395,8 +386,8 @@ class BatchBehaviour:
         goal, speed, rejected, fallback = self._draw(order, mu, sigma)
         c["dli_calls"][order] += 1
         c["dli_rejected_draws"][order] += rejected
-        c["dli_fallback_mean"][order] += fallback == 1
-        c["dli_fallback_clip"][order] += fallback == 2
+        c["dli_fallback_mean"][order] += fallback == kernels.FALLBACK_MEAN
+        c["dli_fallback_clip"][order] += fallback == kernels.FALLBACK_CLIP
         out["rejected"][order], out["fallback"][order] = rejected, fallback
         inside = np.isfinite(goal).all(1)
         inside[inside] = _hypot(goal[inside, 0], goal[inside, 1]) < self.goal_limit[order[inside]]
@@ -415,8 +406,6 @@ class BatchBehaviour:
         its order), and the rest is element-wise. Returns goal (k, 2), speed,
         rejected, fallback (k,), and adds each robot's counts to its predictor's.
         """
-        from lurebot_sim.dli.rollout import FALLBACK_CLIP, FALLBACK_MEAN
-
         radius, dt = self.radius, self.dt_pred
         k = rows.size
         p, v = np.empty((k, 2)), np.empty((k, 2))
@@ -430,22 +419,20 @@ class BatchBehaviour:
         accepted = np.zeros(k, bool)
         todo = np.flatnonzero(tries > 0)
         rngs = self.rngs
-        t = 0
-        for t in range(min(int(tries.max(initial=0)), _ROUNDS)):
+        rounds = min(int(tries.max(initial=0)), _ROUNDS)
+        for t in range(rounds):
             todo = todo[tries[todo] > t]
             if todo.size == 0:
                 break
             z = np.concatenate([rngs[i].standard_normal((1, 2)) for i in rows[todo].tolist()])
             todo = kernels.draw_round(todo, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected)
-        else:
-            t += 1
         # The few robots still trying: each its remaining tries at once. A generator's normals do not
         # depend on how the calls are cut, so the first n of a block are the next n draws of size 2;
         # the generator is put back and advanced by exactly the n it used.
-        for j in todo[tries[todo] > t].tolist():
+        for j in todo[tries[todo] > rounds].tolist():
             rng = rngs[int(rows[j])]
             state = rng.bit_generator.state
-            z = rng.standard_normal((int(tries[j]) - t, 2))
+            z = rng.standard_normal((int(tries[j]) - rounds, 2))
             used = kernels.draw_tries(j, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected)
             if used < z.shape[0]:
                 rng.bit_generator.state = state
@@ -459,8 +446,8 @@ class BatchBehaviour:
             pc["dli_agent_steps"] += 1
             pc["dli_rejected_draws"] += rj
             pc["dli_steps_with_rejection"] += rj > 0
-            pc["dli_fallback_mean"] += int(fallback[j] == FALLBACK_MEAN)
-            pc["dli_fallback_clip"] += int(fallback[j] == FALLBACK_CLIP)
+            pc["dli_fallback_mean"] += int(fallback[j] == kernels.FALLBACK_MEAN)
+            pc["dli_fallback_clip"] += int(fallback[j] == kernels.FALLBACK_CLIP)
         return goal, speed, rejected, fallback
 
 

@@ -31,6 +31,7 @@ TICK, STEP, DEADBAND, TIMEOUT = range(4)
 FIRMWARE_CONST_ROWS = 4
 #: Rows of its counters (the order of ``FIRMWARE_COUNT_KEYS``).
 C_COMMANDS, C_CAPPED, C_TICKS, C_DEADBAND_COMMANDS, C_DEADBAND_TICKS, C_WATCHDOG = range(6)
+FIRMWARE_COUNT_ROWS = 6
 #: Rows of the magnet's constants per simulation (``BatchPhysics``'s attributes of these names): the robot's
 #: and the lure's frame origins (ro, lo), magnet sites (rs, ls) and arms (ra, la), and the dipole factor k.
 MAGNET_ROWS = ("rox", "roy", "roz", "rsx", "rsy", "rsz", "rax", "ray",
@@ -85,13 +86,26 @@ def firmware_tick(time, due, s, tripped, c, counts):
 
 
 @njit(cache=True, nogil=True)
+def _robot_magnet(i, q, m, rq):
+    """x, y of simulation ``i``'s robot magnet (its site turned with the robot), and cos, sin of the robot's yaw."""
+    c, s = math.cos(q[i, rq + 3]), math.sin(q[i, rq + 3])
+    return (m[ROX, i] + q[i, rq] + c * m[RSX, i] - s * m[RSY, i],
+            m[ROY, i] + q[i, rq + 1] + s * m[RSX, i] + c * m[RSY, i], c, s)
+
+
+@njit(cache=True, nogil=True)
+def _lure_magnet(i, q, m, lq):
+    """x, y of simulation ``i``'s lure magnet, and cos, sin of the lure's yaw."""
+    c, s = math.cos(q[i, lq + 3]), math.sin(q[i, lq + 3])
+    return (m[LOX, i] + q[i, lq] + c * m[LSX, i] - s * m[LSY, i],
+            m[LOY, i] + q[i, lq + 1] + s * m[LSX, i] + c * m[LSY, i], c, s)
+
+
+@njit(cache=True, nogil=True)
 def _dipole_one(i, q, xf, m, turns, rq, lq, a, b):
     """The dipole force and torques of simulation ``i`` into its ``xfrc_applied`` row (``Physics.step``)."""
     if turns:
-        cr = math.cos(q[i, rq + 3])
-        sr = math.sin(q[i, rq + 3])
-        rx = m[ROX, i] + q[i, rq] + cr * m[RSX, i] - sr * m[RSY, i]
-        ry = m[ROY, i] + q[i, rq + 1] + sr * m[RSX, i] + cr * m[RSY, i]
+        rx, ry, cr, sr = _robot_magnet(i, q, m, rq)
         bx = cr * m[RAX, i] - sr * m[RAY, i]
         by = sr * m[RAX, i] + cr * m[RAY, i]
     else:
@@ -99,11 +113,9 @@ def _dipole_one(i, q, xf, m, turns, rq, lq, a, b):
         ry = m[ROY, i] + q[i, rq + 1]
         bx = 0.0
         by = 0.0
-    cl = math.cos(q[i, lq + 3])
-    sl = math.sin(q[i, lq + 3])
-    lsx, lsy = m[LSX, i], m[LSY, i]
-    dx = m[LOX, i] + q[i, lq] + cl * lsx - sl * lsy - rx
-    dy = m[LOY, i] + q[i, lq + 1] + sl * lsx + cl * lsy - ry
+    lx, ly, cl, sl = _lure_magnet(i, q, m, lq)
+    dx = lx - rx
+    dy = ly - ry
     dz = m[LOZ, i] + q[i, lq + 2] + m[LSZ, i] - (m[ROZ, i] + q[i, rq + 2] + m[RSZ, i])
     r2 = dx * dx + dy * dy + dz * dz
     if r2 > 1e-12:
@@ -349,6 +361,9 @@ def pid_law(e_dist, fs, fl, par, counts, est, tmp, out, flags):
 # -- the DLI's draw (``lurebot_sim.dli.rollout.sample_step`` for the robots of one network call) --------
 # numba's hypot is the C library's, which numpy's np.hypot calls too (math.hypot is Python's own).
 
+#: ``lurebot_sim.dli.rollout``'s fallback codes (checked there against these by BatchBehaviour).
+FALLBACK_NONE, FALLBACK_MEAN, FALLBACK_CLIP = 0, 1, 2
+
 @njit(cache=True, nogil=True)
 def _np_minimum(a, b):
     """``np.minimum`` of two floats (NaN propagates)."""
@@ -383,13 +398,18 @@ def draw_start(fed, rows, radius, dt, p, v):
 
 
 @njit(cache=True, nogil=True)
+def _valid(j, s0, s1, p, max_step):
+    """``rollout._valid``: robot ``j``'s step (s0, s1) is at most ``max_step`` and ends inside the unit disc."""
+    return np.hypot(s0, s1) <= max_step[j] and np.hypot(p[j, 0] + s0, p[j, 1] + s1) <= 1.0
+
+
+@njit(cache=True, nogil=True)
 def _try(j, z0, z1, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
     """One draw of robot ``j`` with the normals (z0, z1): v' = v + mu + var sigma z, kept if its step is at most
     ``max_step`` and ends inside the unit disc (``sample_step``'s test), else counted as rejected."""
     c0 = v[j, 0] + (mu[j, 0] + var[j] * sigma[j, 0] * z0)
     c1 = v[j, 1] + (mu[j, 1] + var[j] * sigma[j, 1] * z1)
-    s0, s1 = c0 * dt, c1 * dt
-    if np.hypot(s0, s1) <= max_step[j] and np.hypot(p[j, 0] + s0, p[j, 1] + s1) <= 1.0:
+    if _valid(j, c0 * dt, c1 * dt, p, max_step):
         v_new[j, 0], v_new[j, 1] = c0, c1
         accepted[j] = True
         return True
@@ -418,12 +438,10 @@ def draw_finish(accepted, var, mu, v, p, dt, max_step, v_new, rejected, fallback
             c0 = v[j, 0] + mu[j, 0]
             c1 = v[j, 1] + mu[j, 1]
             s0, s1 = c0 * dt, c1 * dt
-            if np.hypot(s0, s1) <= max_step[j] and np.hypot(p[j, 0] + s0, p[j, 1] + s1) <= 1.0:
+            if _valid(j, s0, s1, p, max_step):
                 v_new[j, 0], v_new[j, 1] = c0, c1
-                fallback[j] = 1 if var[j] > 0.0 else 0
-            else:
-                s0 = (v[j, 0] + mu[j, 0]) * dt
-                s1 = (v[j, 1] + mu[j, 1]) * dt
+                fallback[j] = FALLBACK_MEAN if var[j] > 0.0 else FALLBACK_NONE
+            else:  # the mean's step shortened to max_step, then projected onto the disc
                 f = _np_minimum(1.0, max_step[j] / _np_maximum(np.hypot(s0, s1), 1e-300))
                 s0, s1 = s0 * f, s1 * f
                 q0, q1 = p[j, 0] + s0, p[j, 1] + s1
@@ -431,7 +449,7 @@ def draw_finish(accepted, var, mu, v, p, dt, max_step, v_new, rejected, fallback
                 q0, q1 = q0 * f, q1 * f
                 v_new[j, 0] = (q0 - p[j, 0]) / dt
                 v_new[j, 1] = (q1 - p[j, 1]) / dt
-                fallback[j] = 2
+                fallback[j] = FALLBACK_CLIP
                 if var[j] == 0.0:
                     rejected[j] += 1
         # onto_unit_disc: p + v_new dt, a point a hair outside pulled onto the rim
@@ -472,12 +490,10 @@ def observe(q, qd, mocap_pos, mocap_quat, m, rq, lq, lv, fish, lure, robot, fish
         vel[i, 0] = qd[i, lv]
         vel[i, 1] = qd[i, lv + 1]
         height[i] = q[i, lq + 2]
-        c, s = math.cos(q[i, rq + 3]), math.sin(q[i, rq + 3])
-        rx = m[ROX, i] + q[i, rq] + c * m[RSX, i] - s * m[RSY, i]
-        ry = m[ROY, i] + q[i, rq + 1] + s * m[RSX, i] + c * m[RSY, i]
-        c, s = math.cos(q[i, lq + 3]), math.sin(q[i, lq + 3])
-        offset[i, 0] = m[LOX, i] + q[i, lq] + c * m[LSX, i] - s * m[LSY, i] - rx
-        offset[i, 1] = m[LOY, i] + q[i, lq + 1] + s * m[LSX, i] + c * m[LSY, i] - ry
+        rx, ry, _, _ = _robot_magnet(i, q, m, rq)
+        lx, ly, _, _ = _lure_magnet(i, q, m, lq)
+        offset[i, 0] = lx - rx
+        offset[i, 1] = ly - ry
 
 
 # -- host commands and goals -------------------------------------------------------------------------

@@ -25,6 +25,7 @@ import numpy as np
 from mujoco import batch as mjbatch
 
 from lurebot_sim.batch import kernels
+from lurebot_sim.controllers.batch import BatchFirmware
 
 _cos, _sin, _atan2, _hypot = math.cos, math.sin, math.atan2, math.hypot
 
@@ -126,7 +127,8 @@ class BatchPhysics:
         self.magnet_on = self.k != 0.0
         self._m = kernels.as_rows([getattr(self, name) for name in kernels.MAGNET_ROWS], n)
         self._no_firmware = (np.zeros((kernels.FIRMWARE_STATE_ROWS, 0)), np.zeros(0, bool),
-                             np.zeros((kernels.FIRMWARE_CONST_ROWS, 0)), np.zeros((6, 0), np.int64))
+                             np.zeros((kernels.FIRMWARE_CONST_ROWS, 0)),
+                             np.zeros((kernels.FIRMWARE_COUNT_ROWS, 0), np.int64))
         self.wheel_radius = col("wheel_radius")
         self.inv_r = 1.0 / self.wheel_radius
         self.capture_radius = col("capture_radius")
@@ -156,8 +158,6 @@ class BatchPhysics:
         MuJoCo raises is stopped where it was (``errors`` says why) and drops out
         of :attr:`active`.
         """
-        from lurebot_sim.controllers.batch import BatchFirmware
-
         act = self.active
         ids = None if act.all() else np.flatnonzero(act).astype(np.int32)
         if ids is not None and ids.size == 0:
