@@ -23,6 +23,8 @@ from lurebot_sim.dli.network import Architecture, DLINet
 
 #: Identifies the layout of the metadata stored in a weights file.
 FORMAT = "lurebot-dli/1"
+
+
 class DLIWeightsError(ValueError):
     """A weights file that cannot be used: unreadable, corrupt, or not matching what was asked for."""
 

@@ -68,7 +68,10 @@ def episode_diagnostics(ep) -> dict[str, float]:
 def episode_totals(ep) -> dict[str, float]:
     """What pools over episodes, as sums: the lure error's sum (m) and sample count, minutes, slips,
     re-captures, rejected DLI draws and PID saturations. Small enough for a worker to send back."""
-    err = lure_errors(ep)
+    return _totals(ep, lure_errors(ep))
+
+
+def _totals(ep, err: np.ndarray) -> dict[str, float]:
     return {"lure_error_sum_m": float(err.sum()), "lure_error_samples": int(err.size), **_counted(ep)}
 
 
@@ -98,8 +101,9 @@ def point_scores(episodes: Sequence, reference: Sequence | None = None) -> dict[
     mean Hellinger distance (six observables) between these episodes and the
     ``reference`` (DLI-ideal) set, NaN without a reference.
     """
-    err = np.concatenate([lure_errors(ep) for ep in episodes]) if episodes else np.zeros(0)
-    pooled = pooled_totals([episode_totals(ep) for ep in episodes])
+    errs = [lure_errors(ep) for ep in episodes]
+    err = np.concatenate(errs) if errs else np.zeros(0)
+    pooled = pooled_totals([_totals(ep, e) for ep, e in zip(episodes, errs)])
     out = {
         # the mean of all samples at once, as numpy sums them (not the per-episode sums' quotient)
         "lure_error_cm": float(np.mean(err) * 100) if len(err) else math.nan,
