@@ -410,6 +410,9 @@ class BatchBehaviour:
         k = rows.size
         p, v = np.empty((k, 2)), np.empty((k, 2))
         kernels.draw_start(self.fed, rows, radius, dt, p, v)
+        frame = self._net.model.noise_axes(p)
+        focal = frame is not None
+        axes = np.column_stack(frame) if focal else _NO_AXES
         var = self.var[rows]
         max_step = self.max_step[rows]
         tries = np.where(var > 0.0, self.max_tries[rows], 0)
@@ -425,7 +428,7 @@ class BatchBehaviour:
             if todo.size == 0:
                 break
             z = np.concatenate([rngs[i].standard_normal((1, 2)) for i in rows[todo].tolist()])
-            todo = kernels.draw_round(todo, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected)
+            todo = kernels.draw_round(todo, z, mu, sigma, axes, focal, var, v, p, dt, max_step, v_new, accepted, rejected)
         # The few robots still trying: each its remaining tries at once. A generator's normals do not
         # depend on how the calls are cut, so the first n of a block are the next n draws of size 2;
         # the generator is put back and advanced by exactly the n it used.
@@ -433,7 +436,7 @@ class BatchBehaviour:
             rng = rngs[int(rows[j])]
             state = rng.bit_generator.state
             z = rng.standard_normal((int(tries[j]) - rounds, 2))
-            used = kernels.draw_tries(j, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected)
+            used = kernels.draw_tries(j, z, mu, sigma, axes, focal, var, v, p, dt, max_step, v_new, accepted, rejected)
             if used < z.shape[0]:
                 rng.bit_generator.state = state
                 rng.standard_normal((used, 2))
@@ -453,6 +456,8 @@ class BatchBehaviour:
 
 #: Try rounds of the DLI's draw made for all robots still trying before each goes on alone.
 _ROUNDS = 2
+#: The draw kernels' axes argument for a world-frame network (unread).
+_NO_AXES = np.zeros((0, 2))
 
 
 def _push(window: np.ndarray, value: np.ndarray) -> None:
@@ -499,7 +504,7 @@ class GroupedNet:
         import torch
         from torch.nn import functional as F
 
-        from lurebot_sim.dli.network import soft_clamp
+        from lurebot_sim.dli.network import focal_inputs, from_focal, soft_clamp
 
         net = self.model.net
         if x.ndim != 3 or x.shape[1:] != (net.arch.window, net.arch.n_features):
@@ -508,15 +513,19 @@ class GroupedNet:
         with torch.inference_mode():
             # Each group's input a fresh array, as the single path concatenates it.
             parts = [torch.from_numpy(np.array(x[a:b], dtype=np.float32)) for a, b in spans]
+            axes = None
+            if net.arch.frame == "focal":
+                parts, axes = zip(*(focal_inputs(p) for p in parts))
             for layer in net.layers:
                 if type(layer) is self._lstm_type:
                     parts = self._lstm(layer, parts, spans)
                 else:
                     parts = [layer._act(F.linear(p, layer.linear.weight, layer.linear.bias)) for p in parts]
             mus, sigmas = [], []
-            for p in parts:
+            for g, p in enumerate(parts):
                 out = F.linear(p, net.head.linear.weight, net.head.linear.bias)
-                mus.append(out[:, :2].numpy().astype(float))
+                mu = out[:, :2] if axes is None else from_focal(out[:, :2], *axes[g])
+                mus.append(mu.numpy().astype(float))
                 sigmas.append(np.exp(soft_clamp(out[:, 2:]).numpy().astype(float)))
         return np.concatenate(mus), np.concatenate(sigmas)
 

@@ -404,11 +404,19 @@ def _valid(j, s0, s1, p, max_step):
 
 
 @njit(cache=True, nogil=True)
-def _try(j, z0, z1, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
+def _try(j, z0, z1, mu, sigma, axes, focal, var, v, p, dt, max_step, v_new, accepted, rejected):
     """One draw of robot ``j`` with the normals (z0, z1): v' = v + mu + var sigma z, kept if its step is at most
-    ``max_step`` and ends inside the unit disc (``sample_step``'s test), else counted as rejected."""
-    c0 = v[j, 0] + (mu[j, 0] + var[j] * sigma[j, 0] * z0)
-    c1 = v[j, 1] + (mu[j, 1] + var[j] * sigma[j, 1] * z1)
+    ``max_step`` and ends inside the unit disc (``sample_step``'s test), else counted as rejected. With ``focal``
+    the noise sigma z is along robot ``j``'s ``axes`` (cos, sin) and turned into the tank's, as
+    ``sample_step`` does for a focal-frame network."""
+    if focal:
+        n0 = sigma[j, 0] * z0
+        n1 = sigma[j, 1] * z1
+        c0 = v[j, 0] + (mu[j, 0] + var[j] * (axes[j, 0] * n0 - axes[j, 1] * n1))
+        c1 = v[j, 1] + (mu[j, 1] + var[j] * (axes[j, 1] * n0 + axes[j, 0] * n1))
+    else:
+        c0 = v[j, 0] + (mu[j, 0] + var[j] * sigma[j, 0] * z0)
+        c1 = v[j, 1] + (mu[j, 1] + var[j] * sigma[j, 1] * z1)
     if _valid(j, c0 * dt, c1 * dt, p, max_step):
         v_new[j, 0], v_new[j, 1] = c0, c1
         accepted[j] = True
@@ -418,13 +426,13 @@ def _try(j, z0, z1, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejecte
 
 
 @njit(cache=True, nogil=True)
-def draw_round(todo, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
+def draw_round(todo, z, mu, sigma, axes, focal, var, v, p, dt, max_step, v_new, accepted, rejected):
     """One try of every robot in ``todo`` with its normals ``z`` (len(todo), 2); returns those rejected."""
     keep = np.empty(todo.shape[0], np.int64)
     m = 0
     for k in range(todo.shape[0]):
         j = todo[k]
-        if not _try(j, z[k, 0], z[k, 1], mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
+        if not _try(j, z[k, 0], z[k, 1], mu, sigma, axes, focal, var, v, p, dt, max_step, v_new, accepted, rejected):
             keep[m] = j
             m += 1
     return keep[:m]
@@ -591,10 +599,10 @@ def pose_fishes(active, x, y, vx, vy, phi, qw, qz, fish_z, mocap_pos, mocap_quat
 
 
 @njit(cache=True, nogil=True)
-def draw_tries(j, z, mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
+def draw_tries(j, z, mu, sigma, axes, focal, var, v, p, dt, max_step, v_new, accepted, rejected):
     """Robot ``j``'s next tries with its normals ``z`` (k, 2), one try per row, until one is accepted; returns
     the rows used (``draw_round`` for one robot, several rounds at once)."""
     for k in range(z.shape[0]):
-        if _try(j, z[k, 0], z[k, 1], mu, sigma, var, v, p, dt, max_step, v_new, accepted, rejected):
+        if _try(j, z[k, 0], z[k, 1], mu, sigma, axes, focal, var, v, p, dt, max_step, v_new, accepted, rejected):
             return k + 1
     return z.shape[0]

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from lurebot_sim._paths import SHIPPED_WEIGHTS, default_weights_path, weights_path  # noqa: F401 (re-exported)
-from lurebot_sim.dli.network import Architecture, DLINet
+from lurebot_sim.dli.network import Architecture, DLINet, focal_axes
 
 #: Identifies the layout of the metadata stored in a weights file.
 FORMAT = "lurebot-dli/1"
@@ -51,10 +51,21 @@ class DLIModel:
         return self.net.arch
 
     def predict(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """mu and sigma (B, 2) of the next velocity increment (normalised units per step) for windows x (B, 5, 11)."""
+        """mu and sigma (B, 2) of the next velocity increment (normalised units per step) for windows x (B, 5, 11).
+
+        mu is in the tank's axes; sigma in the network's frame (:attr:`frame`; see :meth:`noise_axes`).
+        """
         with torch.inference_mode():
             mu, log_sigma = self.net(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
             return mu.numpy().astype(float), np.exp(log_sigma.numpy().astype(float))
+
+    @property
+    def frame(self) -> str:
+        return self.arch.frame
+
+    def noise_axes(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The axes (cos, sin) of sigma at normalised focal positions ``p`` (B, 2): None for a world-frame network."""
+        return None if self.arch.frame == "world" else focal_axes(p[:, 0], p[:, 1])
 
     def describe(self) -> dict[str, Any]:
         """A JSON-ready record for episode metadata: which weights produced the behaviour."""

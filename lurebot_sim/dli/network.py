@@ -21,6 +21,11 @@ N_FEATURES = 11
 #: Outputs: [mu_x, mu_y, s_x, s_y], s = unclamped log sigma.
 N_OUTPUTS = 4
 
+#: The frames a network may work in (:attr:`Architecture.frame`).
+FRAMES = ("world", "focal")
+#: Feature columns that hold the two components of a vector: focal position and velocity, neighbour's.
+VECTOR_COLUMNS = ((0, 1), (2, 3), (5, 6), (7, 8))
+
 #: Bounds of log sigma (docs/facts.md, "DLI"): sigma in [e^-10, 1] normalised units per step.
 LOG_SIGMA_MIN = -10.0
 LOG_SIGMA_MAX = 0.0
@@ -60,8 +65,13 @@ class Architecture:
     layers: list[dict[str, Any]] = field(default_factory=_default_layers)
     window: int = WINDOW
     n_features: int = N_FEATURES
+    #: Axes of the inputs and of the Gaussian: ``"world"`` (the tank's x, y, as published) or ``"focal"``
+    #: (radial and tangential at the focal agent's last position; see :func:`focal_axes`).
+    frame: str = "world"
 
     def __post_init__(self):
+        if self.frame not in FRAMES:
+            raise ValueError(f"frame must be one of {list(FRAMES)}; got {self.frame!r}")
         if self.window < 1:
             raise ValueError(f"window must be >= 1 timestep; got {self.window}")
         if self.n_features < 1:
@@ -94,20 +104,22 @@ class Architecture:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Architecture:
-        unknown = set(d) - {"layers", "window", "n_features"}
+        unknown = set(d) - {"layers", "window", "n_features", "frame"}
         if unknown:
             raise ValueError(f"unknown architecture fields {sorted(unknown)}")
-        return cls(layers=[dict(x) for x in d["layers"]], window=int(d["window"]), n_features=int(d["n_features"]))
+        # Files written before the frame was a field are world-frame networks.
+        return cls(layers=[dict(x) for x in d["layers"]], window=int(d["window"]), n_features=int(d["n_features"]),
+                   frame=str(d.get("frame", "world")))
 
     @classmethod
-    def with_activations(cls, activations: list[str]) -> Architecture:
+    def with_activations(cls, activations: list[str], frame: str = "world") -> Architecture:
         """The published widths with the given activations (one per hidden layer, 6 names)."""
         layers = _default_layers()
         if len(activations) != len(layers):
             raise ValueError(f"need {len(layers)} activations, one per hidden layer; got {len(activations)}: {activations}")
         for layer, act in zip(layers, activations):
             layer["activation"] = act
-        return cls(layers=layers)
+        return cls(layers=layers, frame=frame)
 
 
 class ActLSTM(nn.Module):
@@ -202,15 +214,73 @@ class DLINet(nn.Module):
         self.head = Dense(n, N_OUTPUTS, "linear")
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """mu in the tank's axes and log sigma in the network's own (:attr:`Architecture.frame`)."""
+        mu, log_sigma, axes = self.forward_local(x)
+        if axes is not None:
+            mu = from_focal(mu, *axes)
+        return mu, log_sigma
+
+    def forward_local(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None]:
+        """mu and log sigma both in the network's frame, with the frame's axes (None for the world frame)."""
         if x.ndim != 3 or x.shape[1:] != (self.arch.window, self.arch.n_features):
             raise ValueError(f"DLI input must have shape (B, {self.arch.window}, {self.arch.n_features}); got {tuple(x.shape)}")
+        axes = None
+        if self.arch.frame == "focal":
+            x, axes = focal_inputs(x)
         for layer in self.layers:
             x = layer(x)
         out = self.head(x)
-        return out[:, :2], soft_clamp(out[:, 2:])
+        return out[:, :2], soft_clamp(out[:, 2:]), axes
+
+    def nll(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """The training loss of windows ``x`` and velocity increments ``target`` (tank axes), in the network's frame."""
+        mu, log_sigma, axes = self.forward_local(x)
+        if axes is not None:
+            target = to_focal(target, *axes)
+        return gaussian_nll(target, mu, log_sigma)
 
     def n_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+def focal_axes(px, py):
+    """Unit radial axis (cos, sin) at each focal position (normalised units; any array type torch or numpy).
+
+    The focal frame's first axis points from the tank centre to the focal agent, its second along the
+    wall, counter-clockwise. At the centre itself (no direction) it is the tank's x axis. In the tank's
+    axes a diagonal Gaussian cannot be narrow across the wall and wide along it at every point of the
+    rim; in these axes it can.
+    """
+    lib = torch if isinstance(px, torch.Tensor) else __import__("numpy")
+    r = lib.hypot(px, py)
+    inside = r > 0
+    safe = lib.where(inside, r, 1.0)
+    return lib.where(inside, px / safe, 1.0), lib.where(inside, py / safe, 0.0)
+
+
+def focal_inputs(x: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+    """Windows (B, T, 11) in the tank's axes turned into the focal frame of each window's last focal position,
+    with those axes; distances (rw, d) do not change."""
+    axes = focal_axes(x[:, -1, 0], x[:, -1, 1])
+    x = x.clone()
+    c, s = axes[0][:, None], axes[1][:, None]
+    for i, j in VECTOR_COLUMNS:
+        a, b = x[:, :, i].clone(), x[:, :, j].clone()
+        x[:, :, i] = c * a + s * b
+        x[:, :, j] = c * b - s * a
+    return x, axes
+
+
+def to_focal(v, c, s):
+    """Vectors v (B, 2) from the tank's axes into the focal frame of axes (c, s)."""
+    lib = torch if isinstance(v, torch.Tensor) else __import__("numpy")
+    return lib.stack([c * v[:, 0] + s * v[:, 1], c * v[:, 1] - s * v[:, 0]], 1)
+
+
+def from_focal(v, c, s):
+    """Vectors v (B, 2) from the focal frame of axes (c, s) into the tank's axes."""
+    lib = torch if isinstance(v, torch.Tensor) else __import__("numpy")
+    return lib.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], 1)
 
 
 def gaussian_nll(target: torch.Tensor, mu: torch.Tensor, log_sigma: torch.Tensor) -> torch.Tensor:

@@ -19,7 +19,7 @@ import numpy as np
 from lurebot_sim.agents import AgentState, FishDriver
 from lurebot_sim.dli.dataset import window_features
 from lurebot_sim.dli.model import DLIModel, load_weights
-from lurebot_sim.dli.network import WINDOW
+from lurebot_sim.dli.network import WINDOW, from_focal
 from lurebot_sim.trajectories import Trajectories
 
 #: Longest accepted step, in tank radii (docs/facts.md, "DLI").
@@ -48,7 +48,8 @@ def _valid(p_new: np.ndarray, step: np.ndarray, max_step: float) -> np.ndarray:
 
 
 def sample_step(p: np.ndarray, v: np.ndarray, mu: np.ndarray, sigma: np.ndarray, dt: float, var_coef: float,
-                rng: np.random.Generator, max_tries: int = MAX_TRIES, max_step: float = MAX_STEP) -> StepResult:
+                rng: np.random.Generator, max_tries: int = MAX_TRIES, max_step: float = MAX_STEP,
+                axes: tuple[np.ndarray, np.ndarray] | None = None) -> StepResult:
     """Draw v' = v + g, g ~ N(mu, (var_coef sigma)^2), p' = p + v' dt, rejecting invalid steps (normalised units).
 
     ``var_coef`` scales the standard deviation: 0 gives the mean prediction, 1
@@ -56,6 +57,9 @@ def sample_step(p: np.ndarray, v: np.ndarray, mu: np.ndarray, sigma: np.ndarray,
     and |p'| <= 1. After ``max_tries`` draws the mean is tried; if the mean is
     invalid too, its step is shortened to ``max_step`` and projected onto the
     tank (a projection onto the disc never lengthens a step from inside it).
+    ``mu`` is in the tank's axes; ``sigma`` is along ``axes`` (cos, sin) (B,) of
+    each agent's frame when given (a focal-frame network,
+    :meth:`DLIModel.noise_axes`), else along the tank's.
     """
     if not 0.0 <= var_coef <= 1.0:
         raise ValueError(f"var_coef must be in [0, 1]; got {var_coef}")
@@ -74,7 +78,11 @@ def sample_step(p: np.ndarray, v: np.ndarray, mu: np.ndarray, sigma: np.ndarray,
     tries = max_tries if var_coef > 0.0 else 0
     todo = np.arange(b)
     for _ in range(tries):
-        g = mu[todo] + var_coef * sigma[todo] * rng.standard_normal((todo.size, 2))
+        if axes is None:
+            g = mu[todo] + var_coef * sigma[todo] * rng.standard_normal((todo.size, 2))
+        else:
+            g = mu[todo] + var_coef * from_focal(sigma[todo] * rng.standard_normal((todo.size, 2)),
+                                                 axes[0][todo], axes[1][todo])
         cand = v[todo] + g
         ok = _valid(p[todo] + cand * dt, cand * dt, max_step)
         v_new[todo[ok]] = cand[ok]
@@ -207,7 +215,8 @@ class DLIPredictor:
         # A history starting outside the tank (a tracking error) would make every draw invalid.
         r = np.hypot(p[:, 0], p[:, 1])
         p = np.where((r > 1.0)[:, None], p / np.maximum(r, 1e-300)[:, None], p)
-        st = sample_step(p, v, mu, sigma, self.dt, var_coef, rng or self.rng, self.max_tries, self.max_step)
+        st = sample_step(p, v, mu, sigma, self.dt, var_coef, rng or self.rng, self.max_tries, self.max_step,
+                         self.model.noise_axes(p))
         for k, n in _counts(st.rejected, st.fallback).items():
             self.counts[k] += n
         goal = st.position * self.radius
@@ -297,7 +306,7 @@ def simulate_dli_pairs(model: DLIModel | str | None = None, n_episodes: int = 1,
         mu, sigma = model.predict(x)
         p = focal[:, -1] / radius
         v = (focal[:, -1] - focal[:, -2]) / (radius * dt)
-        st = sample_step(p, v, mu, sigma, dt, var_coef, rng, max_tries, max_step)
+        st = sample_step(p, v, mu, sigma, dt, var_coef, rng, max_tries, max_step, model.noise_axes(p))
         pos[t] = (st.position * radius).reshape(e, 2, 2)
         rej[t] = st.rejected.reshape(e, 2)
         fb[t] = st.fallback.reshape(e, 2)
@@ -370,7 +379,7 @@ def simulate_dli_with_fish(make_fish: Callable[[], FishDriver], model: DLIModel 
         mu, sigma = model.predict(x)
         p = focal[:, -1] / radius
         v = (focal[:, -1] - focal[:, -2]) / (radius * dt)
-        st = sample_step(p, v, mu, sigma, dt, var_coef, rng, max_tries, max_step)
+        st = sample_step(p, v, mu, sigma, dt, var_coef, rng, max_tries, max_step, model.noise_axes(p))
         lure[t] = st.position * radius
         vel = st.velocity * radius
         rej[t], fb[t] = st.rejected, st.fallback

@@ -29,7 +29,7 @@ import torch
 
 from lurebot_sim import constants
 from lurebot_sim.dli.dataset import DLIDataset, WindowSet, rotate_batch
-from lurebot_sim.dli.network import Architecture, DLINet, gaussian_nll
+from lurebot_sim.dli.network import Architecture, DLINet
 
 
 @dataclass
@@ -95,8 +95,7 @@ def evaluate(net: DLINet, data: WindowSet, batch: int = 8192) -> float:
         for s in range(0, len(data), batch):
             idx = np.arange(s, min(s + batch, len(data)))
             x, y = data.batch(idx)
-            mu, ls = net(torch.from_numpy(x))
-            total += float(gaussian_nll(torch.from_numpy(y), mu, ls)) * idx.size
+            total += float(net.nll(torch.from_numpy(x), torch.from_numpy(y))) * idx.size
     return total / len(data)
 
 
@@ -211,8 +210,7 @@ def train(dataset: DLIDataset, arch: Architecture | None = None, config: TrainCo
                 x, y = dataset.train.batch(idx)
                 if config.augment:
                     x, y = rotate_batch(x, y, rng.uniform(0, 2 * np.pi, idx.size), rng.uniform(size=idx.size) < 0.5)
-                mu, ls = net(torch.from_numpy(x))
-                loss = gaussian_nll(torch.from_numpy(y), mu, ls)
+                loss = net.nll(torch.from_numpy(x), torch.from_numpy(y))
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 if config.grad_clip:

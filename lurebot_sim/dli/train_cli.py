@@ -34,6 +34,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--windows-per-epoch", type=int, default=None, help="random subset of windows per epoch")
     parser.add_argument("--activations", nargs=6, default=None, metavar="ACT",
                         help="activations of the six hidden layers (default: relu relu tanh relu relu tanh)")
+    parser.add_argument("--frame", choices=("world", "focal"), default="world",
+                        help="axes of the inputs and of the predicted Gaussian: the tank's (published) or the focal "
+                             "agent's radial and tangential axes (docs/dli.md)")
     parser.add_argument("--select", choices=("val-loss", "rollout"), default="val-loss",
                         help="keep the epoch with the lowest validation NLL, or the lowest rollout score (mean Hellinger "
                              "of DLI-SP against the validation stretches of the data)")
@@ -217,7 +220,8 @@ def run(args: argparse.Namespace) -> int:
     data = build_dataset(eps, val_fraction=args.val_fraction, validation=val_eps)
     print(f"data: {record['episodes']} episodes, {record['hours']:.2f} h, {data.counts} "
           f"({time.perf_counter() - t0:.1f} s)", flush=True)
-    arch = Architecture.with_activations(args.activations) if args.activations else Architecture()
+    arch = (Architecture.with_activations(args.activations, frame=args.frame) if args.activations
+            else Architecture(frame=args.frame))
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
                          seed=args.seed, threads=args.threads, augment=not args.no_augment,
                          windows_per_epoch=args.windows_per_epoch)

@@ -35,6 +35,9 @@ def _windows(rng, b, spread=1.0):
     (Architecture(layers=[{"kind": "lstm", "units": 48, "activation": "relu", "return_sequences": False}]), False),
     (Architecture(layers=[{"kind": "lstm", "units": 32, "activation": "elu", "return_sequences": False},
                           {"kind": "dense", "units": 7, "activation": "tanh"}]), True),
+    (Architecture(frame="focal"), True),                                # the published shape in the focal frame
+    (Architecture(layers=[{"kind": "lstm", "units": 48, "activation": "relu", "return_sequences": False}],
+                  frame="focal"), False),
 ])
 def test_grouped_network_call_gives_each_group_its_own_calls_bits(arch, fused):
     """One call for several groups = one DLIModel.predict per group (the single path's lockstep groups)."""
@@ -54,9 +57,10 @@ def test_grouped_network_call_gives_each_group_its_own_calls_bits(arch, fused):
                 at += s
 
 
-def test_vectorised_draw_is_each_robots_sample_step():
+@pytest.mark.parametrize("frame", ["world", "focal"])
+def test_vectorised_draw_is_each_robots_sample_step(frame):
     """Rejections, the mean fallback and the clipped fallback, per robot settings: each row is sample_step's."""
-    model = _model()
+    model = _model(Architecture(frame=frame))
     rng = np.random.default_rng(9)
     k = 9
     var = [1.0, 0.5, 0.0, 1.0, 1.0, 0.0, 1.0, 0.3, 1.0]
@@ -88,7 +92,8 @@ def test_vectorised_draw_is_each_robots_sample_step():
             v = (f[:, -1] - f[:, -2]) / (radius * dt)
             rr = np.hypot(q[:, 0], q[:, 1])
             q = np.where((rr > 1.0)[:, None], q / np.maximum(rr, 1e-300)[:, None], q)
-            st = sample_step(q, v, mu[i:i + 1], sigma[i:i + 1], dt, var[i], own[i], p.max_tries, p.max_step)
+            st = sample_step(q, v, mu[i:i + 1], sigma[i:i + 1], dt, var[i], own[i], p.max_tries, p.max_step,
+                             model.noise_axes(q))
             g = st.position * radius
             vel = (g - f[:, -1]) / dt
             np.testing.assert_array_equal(goal[j], g[0])
