@@ -107,3 +107,32 @@ def test_the_frame_is_saved_with_the_weights_and_old_files_are_world(tmp_path):
     assert load_weights("dli_virtual").frame == "world"
     with pytest.raises(ValueError, match="frame must be one of"):
         Architecture(frame="heading")
+
+
+def test_the_axes_tool_recovers_known_spreads_across_and_along_the_wall():
+    """Increments drawn with SD 0.05 across and 0.3 along the wall, at random points of the rim: both recovered;
+    the world-frame sigma seen in those axes is the per-axis mix, sqrt((c sx)^2 + (s sy)^2)."""
+    from lurebot_sim.dli.axes import model_by_band, spread_by_band
+
+    rng = np.random.default_rng(5)
+    n = 30000
+    a = rng.uniform(-np.pi, np.pi, n)
+    r = rng.uniform(0.9, 0.99, n)
+    x = np.zeros((n, 5, 11), np.float32)
+    x[:, -1, 0], x[:, -1, 1] = r * np.cos(a), r * np.sin(a)
+    local = np.column_stack([rng.normal(0, 0.05, n), rng.normal(0, 0.3, n)])
+    y = from_focal(local, np.cos(a), np.sin(a)).astype(np.float32)
+    wall = spread_by_band(x, y)[0]
+    assert wall["windows"] == n
+    np.testing.assert_allclose([wall["sd_radial"], wall["sd_tangential"]], [0.05, 0.3], rtol=0.03)
+
+    class Fixed:  # a world-frame "network" predicting mu 0 and sigma (0.1, 0.2) everywhere
+        frame = "world"
+
+        def predict(self, xb):
+            return np.zeros((len(xb), 2)), np.tile([0.1, 0.2], (len(xb), 1))
+
+    row = model_by_band(Fixed(), x, y)[0]
+    c, s = np.cos(a), np.sin(a)
+    np.testing.assert_allclose(row["sigma_radial"], np.sqrt((c * 0.1) ** 2 + (s * 0.2) ** 2).mean(), rtol=1e-6)
+    np.testing.assert_allclose([row["residual_radial"], row["residual_tangential"]], [0.05, 0.3], rtol=0.03)

@@ -1,0 +1,112 @@
+"""``python -m lurebot_sim.dli.axes``: how the velocity increments of recorded pairs spread across and along the wall.
+
+The DLI predicts each step's velocity increment as a Gaussian with one standard
+deviation per axis. This tool measures, on recordings, the spread of the
+increments along the radial axis (across the wall) and the tangential one (along
+it), by distance from the wall, and, for each weights file given, the network's
+own sigma and its residuals on the same windows in those axes. A network in the
+tank's axes (``frame = "world"``) has one sigma for x and one for y, so at most
+points of the rim it cannot be narrow across the wall and wide along it; a
+focal-frame network can (docs/dli.md, "The focal frame").
+
+    python -m lurebot_sim.dli.axes ../shared/data/rummy_pairs --fps 30 --weights dli_default dli_virtual
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+#: Bands of distance from the centre, in tank radii: at the wall, near it, the middle.
+BANDS = ((0.88, 1.0), (0.6, 0.88), (0.0, 0.6))
+
+
+def spread_by_band(x: np.ndarray, y: np.ndarray) -> list[dict]:
+    """SD of the increments ``y`` (B, 2) along the radial and tangential axes of each window's focal position."""
+    from lurebot_sim.dli.network import focal_axes, to_focal
+
+    p = x[:, -1, 0:2].astype(float)
+    r = np.hypot(p[:, 0], p[:, 1])
+    local = to_focal(y.astype(float), *focal_axes(p[:, 0], p[:, 1]))
+    out = []
+    for lo, hi in BANDS:
+        m = (r >= lo) & ((r < hi) if hi < 1.0 else np.ones_like(r, bool))
+        out.append({"band": (lo, hi), "windows": int(m.sum()),
+                    "sd_radial": float(local[m, 0].std()) if m.any() else float("nan"),
+                    "sd_tangential": float(local[m, 1].std()) if m.any() else float("nan")})
+    return out
+
+
+def model_by_band(model, x: np.ndarray, y: np.ndarray, batch: int = 8192) -> list[dict]:
+    """A network's mean sigma and its residuals' SD, both along the radial and tangential axes, per band."""
+    from lurebot_sim.dli.network import focal_axes, to_focal
+
+    mus, sigmas = zip(*(model.predict(x[i:i + batch]) for i in range(0, len(x), batch)))
+    mu, sigma = np.concatenate(mus), np.concatenate(sigmas)
+    p = x[:, -1, 0:2].astype(float)
+    c, s = focal_axes(p[:, 0], p[:, 1])
+    if model.frame == "world":  # per-axis sigma of the tank's x and y, seen along the focal axes
+        sr = np.sqrt((c * sigma[:, 0]) ** 2 + (s * sigma[:, 1]) ** 2)
+        st = np.sqrt((s * sigma[:, 0]) ** 2 + (c * sigma[:, 1]) ** 2)
+    else:
+        sr, st = sigma[:, 0], sigma[:, 1]
+    res = to_focal(y.astype(float) - mu, c, s)
+    r = np.hypot(p[:, 0], p[:, 1])
+    out = []
+    for lo, hi in BANDS:
+        m = (r >= lo) & ((r < hi) if hi < 1.0 else np.ones_like(r, bool))
+        if not m.any():
+            out.append({"band": (lo, hi), **dict.fromkeys(("sigma_radial", "sigma_tangential", "residual_radial",
+                                                           "residual_tangential"), float("nan"))})
+            continue
+        out.append({"band": (lo, hi), "sigma_radial": float(sr[m].mean()), "sigma_tangential": float(st[m].mean()),
+                    "residual_radial": float(res[m, 0].std()), "residual_tangential": float(res[m, 1].std())})
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lurebot_sim.dli.axes", description=__doc__.splitlines()[0])
+    ap.add_argument("data", nargs="+", help="recorded experiments: files or folders (one experiment per file)")
+    ap.add_argument("--fps", type=float, default=None, help="frame rate of raw tracker files that do not record it")
+    ap.add_argument("--experiments", nargs="+", default=None, metavar="NAME",
+                    help="only these experiments (default: all)")
+    ap.add_argument("--weights", nargs="*", default=[], help="weights files or shipped names to measure too")
+    args = ap.parse_args(argv)
+
+    from lurebot_sim.dli.dataset import build_dataset
+    from lurebot_sim.dli.model import load_weights
+    from lurebot_sim.fish.calibrate import load_experiments
+
+    experiments = load_experiments(args.data, fps=args.fps)
+    if args.experiments:
+        unknown = sorted(set(args.experiments) - {e.name for e in experiments})
+        if unknown:
+            print(f"--experiments: no experiment named {unknown}; the experiments are "
+                  f"{[e.name for e in experiments]}", file=sys.stderr)
+            return 2
+        experiments = [e for e in experiments if e.name in args.experiments]
+    episodes = [ep for e in experiments for ep in e.episodes]
+    data = build_dataset(episodes, validation=episodes[:1])  # every window of every episode in .train
+    x, y = data.train.all()
+    print(f"{len(x)} windows of {', '.join(e.name for e in experiments)}; velocity increments in normalised "
+          "units per step, along the radial and the tangential axis of the focal agent's last position")
+    print(f"  {'distance from the centre':<26} {'windows':>8} {'SD radial':>10} {'SD tangential':>14}")
+    for row in spread_by_band(x, y):
+        lo, hi = row["band"]
+        print(f"  {f'{lo:.2f}-{hi:.2f} R':<26} {row['windows']:>8} {row['sd_radial']:>10.4f} {row['sd_tangential']:>14.4f}")
+    for w in args.weights:
+        model = load_weights(w)
+        print(f"\n{w} ({model.frame} frame, sha256 {model.sha256[:12]}): mean sigma and residual SD")
+        print(f"  {'distance from the centre':<26} {'sigma radial':>13} {'sigma tang.':>12} {'resid. radial':>14} "
+              f"{'resid. tang.':>13}")
+        for row in model_by_band(model, x, y):
+            lo, hi = row["band"]
+            print(f"  {f'{lo:.2f}-{hi:.2f} R':<26} {row['sigma_radial']:>13.4f} {row['sigma_tangential']:>12.4f} "
+                  f"{row['residual_radial']:>14.4f} {row['residual_tangential']:>13.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
