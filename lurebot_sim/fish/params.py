@@ -107,35 +107,35 @@ class BurstCoastParams:
     """
 
     radius: float = 25.0
-    tau0: float = 0.9120519813579077
+    tau0: float = 0.8052084503834175
     tau_min: float = 0.2
-    tau_mean: float = 0.3688971204285587
-    tau_shape: float = 1.2946741013766672
+    tau_mean: float = 0.4092369637152645
+    tau_shape: float = 1.0576338222006643
     v_min: float = 1.0
-    v_scale: float = 41.80605877899882
-    v_shape: float = 3.791546484251258
-    v_max: float = 39.613148421622284
-    p_neighbour_speed: float = 0.4148202467849863
-    p_own_speed: float = 0.15426582156905938
-    kick_margin: float = 0.20787302969614269
+    v_scale: float = 36.443899339546235
+    v_shape: float = 4.8106478111563264
+    v_max: float = 41.627782373935986
+    p_neighbour_speed: float = 0.41286581976492415
+    p_own_speed: float = 0.12332051695621984
+    kick_margin: float = 0.17480133159128675
 
-    gamma_wall: float = 0.07496419648382621
-    wall_range: float = 4.38752506073415
+    gamma_wall: float = 0.053293914545032066
+    wall_range: float = 5.212318054001578
     wall_cos2: float = 0.7
-    wall_uturn: float = 0.17800620948935825
-    wall_uturn_follow: float = 0.9329321406662752
-    wall_uturn_front: float = 0.3747116385682038
-    gamma_att: float = 0.22767278747153685
-    att_d0: float = 5.883722564526902
+    wall_uturn: float = 0.16951142202225603
+    wall_uturn_follow: float = 0.8784856266652128
+    wall_uturn_front: float = 0.2173494128045872
+    gamma_att: float = 0.21662318316400112
+    att_d0: float = 6.657165605197717
     att_scale: float = 3.0
     att_range: float = 20.0
     att_cos: float = 0.33
-    gamma_ali: float = 0.3450120053550995
+    gamma_ali: float = 0.39368253973618206
     ali_range: float = 20.0
     ali_cos2: float = 0.3
     ali_psi_cos: float = 0.6
     ali_psi_cos2: float = 0.32
-    gamma_noise: float = 0.15755152811021025
+    gamma_noise: float = 0.14290392378385744
     noise_wall_reduction: float = 0.0
     n_perceived: int = 1
 
