@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -202,7 +203,9 @@ def permutation_floor(sa: ObservableSet, sb: ObservableSet, keys: Sequence[str],
     wb = 1.0 - wa
     null = {k: _reweighted_h(wa, pool[k], wb, pool[k]) for k in keys}
     observed = {k: float(hellinger(ua.hist[k].sum(axis=0), ub.hist[k].sum(axis=0))) for k in keys}
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        # a partition where every observable's H is undefined gives NaN, dropped below
+        warnings.simplefilter("ignore", RuntimeWarning)
         null["mean"] = np.nanmean(np.stack([null[k] for k in keys]), axis=0) if keys else np.empty(0)
     observed["mean"] = float(np.mean([observed[k] for k in keys])) if keys else float("nan")
     mean, p95, p = {}, {}, {}
