@@ -11,6 +11,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -251,7 +252,7 @@ def focal_axes(px, py):
     axes a diagonal Gaussian cannot be narrow across the wall and wide along it at every point of the
     rim; in these axes it can.
     """
-    lib = torch if isinstance(px, torch.Tensor) else __import__("numpy")
+    lib = torch if isinstance(px, torch.Tensor) else np
     r = lib.hypot(px, py)
     inside = r > 0
     safe = lib.where(inside, r, 1.0)
@@ -273,13 +274,13 @@ def focal_inputs(x: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, tor
 
 def to_focal(v, c, s):
     """Vectors v (B, 2) from the tank's axes into the focal frame of axes (c, s)."""
-    lib = torch if isinstance(v, torch.Tensor) else __import__("numpy")
+    lib = torch if isinstance(v, torch.Tensor) else np
     return lib.stack([c * v[:, 0] + s * v[:, 1], c * v[:, 1] - s * v[:, 0]], 1)
 
 
 def from_focal(v, c, s):
     """Vectors v (B, 2) from the focal frame of axes (c, s) into the tank's axes."""
-    lib = torch if isinstance(v, torch.Tensor) else __import__("numpy")
+    lib = torch if isinstance(v, torch.Tensor) else np
     return lib.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], 1)
 
 

@@ -155,7 +155,7 @@ class Prediction:
     speed: np.ndarray  # (B,) m/s: |goal - current| / dt
     velocity: np.ndarray  # (B, 2) m/s: (goal - current) / dt
     mu: np.ndarray  # (B, 2) predicted mean velocity increment, normalised units
-    sigma: np.ndarray  # (B, 2) predicted standard deviation, normalised units
+    sigma: np.ndarray  # (B, 2) predicted standard deviation, normalised units, in the network's frame
     rejected: np.ndarray  # (B,) rejected draws
     fallback: np.ndarray  # (B,) FALLBACK_* codes
 
