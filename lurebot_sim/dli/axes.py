@@ -23,47 +23,51 @@ import numpy as np
 BANDS = ((0.88, 1.0), (0.6, 0.88), (0.0, 0.6))
 
 
-def spread_by_band(x: np.ndarray, y: np.ndarray) -> list[dict]:
-    """SD of the increments ``y`` (B, 2) along the radial and tangential axes of each window's focal position."""
-    from lurebot_sim.dli.network import focal_axes, to_focal
+def _bands(x: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], list[np.ndarray]]:
+    """The focal axes (cos, sin) of each window's last focal position and one mask per band of :data:`BANDS`
+    (the band at the wall is closed above: it takes a position a hair outside the rim too)."""
+    from lurebot_sim.dli.network import focal_axes
 
     p = x[:, -1, 0:2].astype(float)
     r = np.hypot(p[:, 0], p[:, 1])
-    local = to_focal(y.astype(float), *focal_axes(p[:, 0], p[:, 1]))
-    out = []
-    for lo, hi in BANDS:
-        m = (r >= lo) & ((r < hi) if hi < 1.0 else np.ones_like(r, bool))
-        out.append({"band": (lo, hi), "windows": int(m.sum()),
-                    "sd_radial": float(local[m, 0].std()) if m.any() else float("nan"),
-                    "sd_tangential": float(local[m, 1].std()) if m.any() else float("nan")})
-    return out
+    masks = [(r >= lo) & ((r < hi) if hi < 1.0 else True) for lo, hi in BANDS]
+    return focal_axes(p[:, 0], p[:, 1]), masks
+
+
+def _sd(a: np.ndarray) -> float:
+    return float(a.std()) if a.size else float("nan")
+
+
+def _mean(a: np.ndarray) -> float:
+    return float(a.mean()) if a.size else float("nan")
+
+
+def spread_by_band(x: np.ndarray, y: np.ndarray) -> list[dict]:
+    """SD of the increments ``y`` (B, 2) along the radial and tangential axes of each window's focal position."""
+    from lurebot_sim.dli.network import to_focal
+
+    axes, masks = _bands(x)
+    local = to_focal(y.astype(float), *axes)
+    return [{"band": band, "windows": int(m.sum()), "sd_radial": _sd(local[m, 0]), "sd_tangential": _sd(local[m, 1])}
+            for band, m in zip(BANDS, masks)]
 
 
 def model_by_band(model, x: np.ndarray, y: np.ndarray, batch: int = 8192) -> list[dict]:
     """A network's mean sigma and its residuals' SD, both along the radial and tangential axes, per band."""
-    from lurebot_sim.dli.network import focal_axes, to_focal
+    from lurebot_sim.dli.network import to_focal
 
     mus, sigmas = zip(*(model.predict(x[i:i + batch]) for i in range(0, len(x), batch)))
     mu, sigma = np.concatenate(mus), np.concatenate(sigmas)
-    p = x[:, -1, 0:2].astype(float)
-    c, s = focal_axes(p[:, 0], p[:, 1])
+    (c, s), masks = _bands(x)
     if model.frame == "world":  # per-axis sigma of the tank's x and y, seen along the focal axes
         sr = np.sqrt((c * sigma[:, 0]) ** 2 + (s * sigma[:, 1]) ** 2)
         st = np.sqrt((s * sigma[:, 0]) ** 2 + (c * sigma[:, 1]) ** 2)
     else:
         sr, st = sigma[:, 0], sigma[:, 1]
     res = to_focal(y.astype(float) - mu, c, s)
-    r = np.hypot(p[:, 0], p[:, 1])
-    out = []
-    for lo, hi in BANDS:
-        m = (r >= lo) & ((r < hi) if hi < 1.0 else np.ones_like(r, bool))
-        if not m.any():
-            out.append({"band": (lo, hi), **dict.fromkeys(("sigma_radial", "sigma_tangential", "residual_radial",
-                                                           "residual_tangential"), float("nan"))})
-            continue
-        out.append({"band": (lo, hi), "sigma_radial": float(sr[m].mean()), "sigma_tangential": float(st[m].mean()),
-                    "residual_radial": float(res[m, 0].std()), "residual_tangential": float(res[m, 1].std())})
-    return out
+    return [{"band": band, "sigma_radial": _mean(sr[m]), "sigma_tangential": _mean(st[m]),
+             "residual_radial": _sd(res[m, 0]), "residual_tangential": _sd(res[m, 1])}
+            for band, m in zip(BANDS, masks)]
 
 
 def main(argv=None) -> int:

@@ -78,7 +78,7 @@ def sample_step(p: np.ndarray, v: np.ndarray, mu: np.ndarray, sigma: np.ndarray,
     tries = max_tries if var_coef > 0.0 else 0
     todo = np.arange(b)
     for _ in range(tries):
-        if axes is None:
+        if axes is None:  # the published draw, its products in their order (a turn by 0 would reorder them)
             g = mu[todo] + var_coef * sigma[todo] * rng.standard_normal((todo.size, 2))
         else:
             g = mu[todo] + var_coef * from_focal(sigma[todo] * rng.standard_normal((todo.size, 2)),
