@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from lurebot_sim.runner.closed_loop import STOP, load_network, run_closed_loop
+from lurebot_sim.runner.executors import single_thread
 
 
 class BatchedModel:
@@ -145,6 +146,9 @@ def run_lockstep(exp, indices: list[int], seeds: list[int], paths: list, diverge
 
     def one(j):
         try:
+            # torch's thread count is per OS thread under OpenMP: a new thread starts at one per core
+            # unless told, and the network's matrix products then split (and round) differently.
+            single_thread()
             batch.start(j)
             meta = {**(metadata[j] if metadata else {}), "lockstep": k}
             results[j] = run_closed_loop(exp, indices[j], seeds[j], path=paths[j], diverge_radius=diverge_radius,
