@@ -7,6 +7,9 @@ import math
 import numpy as np
 import pytest
 
+#: Two paths that must give the same bits: checked natively and under an older CPU dispatch (tests/test_cpu_dispatch.py).
+pytestmark = pytest.mark.bitwise
+
 pytest.importorskip("torch")
 
 from lurebot_sim.batch.closed_loop import run_batch  # noqa: E402

@@ -5,6 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+#: Two paths that must give the same bits: checked natively and under an older CPU dispatch (tests/test_cpu_dispatch.py).
+pytestmark = pytest.mark.bitwise
+
 torch = pytest.importorskip("torch")
 
 from lurebot_sim.constants import ANALYSIS_DT, TANK_RADIUS  # noqa: E402

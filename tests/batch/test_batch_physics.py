@@ -7,6 +7,9 @@ import math
 import numpy as np
 import pytest
 
+#: Two paths that must give the same bits: checked natively and under an older CPU dispatch (tests/test_cpu_dispatch.py).
+pytestmark = pytest.mark.bitwise
+
 import lurebot_sim
 from lurebot_sim.batch.physics import BatchPhysics
 from lurebot_sim.controllers.batch import BatchFirmware, BatchPID

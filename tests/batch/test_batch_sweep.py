@@ -6,6 +6,9 @@ import math
 
 import pytest
 
+#: Two paths that must give the same bits: checked natively and under an older CPU dispatch (tests/test_cpu_dispatch.py).
+pytestmark = pytest.mark.bitwise
+
 pytest.importorskip("torch")
 
 from lurebot_sim.physics import parameter_values  # noqa: E402

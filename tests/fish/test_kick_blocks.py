@@ -5,6 +5,9 @@ import math
 import numpy as np
 import pytest
 
+#: Two paths that must give the same bits: checked natively and under an older CPU dispatch (tests/test_cpu_dispatch.py).
+pytestmark = pytest.mark.bitwise
+
 from lurebot_sim.fish import BurstCoastParams, model
 from lurebot_sim.fish.model import KickRule, Neighbour
 

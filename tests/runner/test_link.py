@@ -136,6 +136,7 @@ def test_a_pose_latency_of_k_cycles_shifts_the_controllers_input_by_k_cycles(mon
     assert np.abs(np.diff(lure, axis=0)).max() > 0
 
 
+@pytest.mark.bitwise
 def test_the_batch_path_is_the_single_path_with_a_link_and_a_latency(tmp_path):
     pytest.importorskip("torch")
     from lurebot_sim.batch.closed_loop import run_batch
