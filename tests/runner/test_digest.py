@@ -7,21 +7,27 @@ hashed bit for bit, and the episode's counters are kept in clear. The stored
 digest is ``digest.json`` beside this file. A refactoring must leave it unchanged.
 
 A change of behaviour made on purpose (new default DLI weights, a new fish model
-in the renders, a new firmware constant...) regenerates it, and the commit says
-why::
+in the renders, a new firmware constant, new library versions in
+``constraints.txt``...) regenerates it, and the commit says why::
 
     python tests/runner/test_digest.py --write
 
-The digest is bit-exact: it holds on the machine and library versions it was
-written with (MuJoCo, torch and the CPU's floating point); ``versions`` in the
-JSON records them, and the test skips with that reason where they differ.
+What it guarantees, and where: the bits of an episode depend on the library
+versions (MuJoCo, torch, NumPy, numba, OpenCV: ``versions`` in the JSON, the pins
+of ``constraints.txt``) and on the kernels each library picks for the CPU. The
+digest is therefore computed in a process under the ``avx2`` dispatch profile
+(:mod:`lurebot_sim.dispatch`), which every x86-64 CPU with AVX2 runs alike, with
+or without AVX-512. Elsewhere (aarch64, another version) it does not apply: the
+test skips saying why, except under ``CI=true``, where it fails instead, so that
+CI never passes without having compared the digest.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import platform
+import os
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -69,12 +75,16 @@ def episode_digest(ep) -> dict:
             "arrays": arrays, "counts": counts}
 
 
-def versions() -> dict:
-    import mujoco
-    import torch
+#: The dispatch profile the digest is computed under (lurebot_sim.dispatch).
+PROFILE = "avx2"
+#: The libraries whose versions the digest's bits depend on (distribution names, as in constraints.txt).
+LIBRARIES = ("mujoco", "torch", "numpy", "numba", "opencv-python-headless")
 
-    return {"mujoco": mujoco.__version__, "torch": torch.__version__, "numpy": np.__version__,
-            "machine": platform.machine()}
+
+def versions() -> dict:
+    from importlib.metadata import version
+
+    return {"profile": PROFILE, **{name: version(name) for name in LIBRARIES}}
 
 
 def compute(conditions=None) -> dict:
@@ -108,6 +118,36 @@ def _differences(stored: dict, now: dict) -> list[str]:
     return lines
 
 
+def compute_under_profile(conditions=None) -> dict:
+    """:func:`compute` in a new process under the digest's dispatch profile (set before NumPy and torch load)."""
+    from lurebot_sim import dispatch
+
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "digest.json"
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--compute", str(out), *(conditions or [])]
+        r = subprocess.run(cmd, env=dispatch.environment(PROFILE), capture_output=True, text=True, timeout=900)
+        if r.returncode != 0:
+            raise RuntimeError(f"computing the digest failed (exit {r.returncode}):\n{r.stderr[-3000:]}")
+        return json.loads(out.read_text())
+
+
+def _not_comparable(stored: dict) -> str | None:
+    """Why the stored digest cannot be compared here (None: it can)."""
+    from lurebot_sim import dispatch
+
+    reason = dispatch.applicable(PROFILE)
+    if reason:
+        return f"{reason}: the stored digest holds on x86-64 with AVX2"
+    now = versions()
+    if stored["versions"] != now:
+        diff = {k: (stored["versions"].get(k), now.get(k)) for k in sorted(set(now) | set(stored["versions"]))
+                if stored["versions"].get(k) != now.get(k)}
+        return (f"the digest was written with other library versions ({', '.join(f'{k}: stored {a}, here {b}' for k, (a, b) in diff.items())}); "
+                f"install the pins of constraints.txt to compare it, or regenerate it here with `{REGENERATE}` "
+                "(and update constraints.txt) saying why")
+    return None
+
+
 def test_every_condition_reproduces_its_stored_digest():
     import pytest
 
@@ -116,10 +156,12 @@ def test_every_condition_reproduces_its_stored_digest():
     # The weights ship with the package: missing weights are a broken install, not a reason to skip.
     assert default_weights_path().is_file(), f"the shipped DLI weights are missing: {default_weights_path()}"
     stored = json.loads(DIGEST.read_text())
-    if stored["versions"] != versions():
-        pytest.skip(f"the digest was written with {stored['versions']}, this is {versions()}: "
-                    f"a bit-exact digest holds only there (regenerate here with `{REGENERATE}`)")
-    now = compute(list(stored["conditions"]))
+    reason = _not_comparable(stored)
+    if reason:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(f"CI must compare the digest, and cannot here: {reason}")
+        pytest.skip(reason)
+    now = compute_under_profile(list(stored["conditions"]))
     diff = _differences(stored["conditions"], now)
     assert not diff, ("the episodes differ from the stored digest (tests/runner/digest.json):\n  "
                       + "\n  ".join(diff[:30])
@@ -128,14 +170,19 @@ def test_every_condition_reproduces_its_stored_digest():
 
 
 def main(argv) -> int:
+    if argv[1:2] == ["--compute"]:  # the child process of compute_under_profile
+        import lurebot_sim  # noqa: F401  (sets the GL backend before MuJoCo loads)
+
+        Path(argv[2]).write_text(json.dumps(compute(argv[3:] or None)))
+        return 0
     if argv[1:] != ["--write"]:
         print(f"usage: {REGENERATE}", file=sys.stderr)
         return 2
-    import lurebot_sim  # noqa: F401  (sets the GL backend before MuJoCo loads)
+    import lurebot_sim  # noqa: F401
 
     DIGEST.write_text(json.dumps({"regenerate": REGENERATE, "versions": versions(), "runs": {
-        k: {"episodes": n, "seconds": s, **e} for k, (n, s, e) in RUNS.items()}, "conditions": compute()},
-        indent=1) + "\n")
+        k: {"episodes": n, "seconds": s, **e} for k, (n, s, e) in RUNS.items()},
+        "conditions": compute_under_profile()}, indent=1) + "\n")
     print(f"wrote {DIGEST}")
     return 0
 
