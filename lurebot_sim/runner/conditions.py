@@ -3,9 +3,10 @@
 A :class:`Condition` names a kind of episode and says everything the runner
 needs to know about it: how a block of its episodes runs (:attr:`Condition.run`),
 how many episodes run together (:attr:`Condition.block_size`: a batched DLI
-rollout, a lockstep group, else one), what an episode costs (:attr:`Condition.cost`,
-wall seconds per simulated second, relative; the gap job starts the longest
-tasks first), what it records about itself (:meth:`Condition.record`), its rung
+rollout, a lockstep group, else one), what an episode costs (:attr:`Condition.cpu_cost`,
+CPU seconds per simulated second; the gap job starts the longest tasks first and
+predicts its wall time; :mod:`lurebot_sim.runner.budget` refuses a run this machine
+cannot finish or hold), what it records about itself (:meth:`Condition.record`), its rung
 on the gap ladder and its tags. :data:`CONDITIONS` is the registry (in the
 manner of dm_control's ``suite`` task registry); experiment files, ``run``, the
 sweeps and the gap job all look conditions up there, so adding one is one
@@ -60,7 +61,11 @@ class Condition:
     block_size : ``block_size(exp) -> int``, episodes simulated together; blocks are fixed
         by the episode index (episode ``i`` is in block ``i // size``), so that an
         episode's numbers never depend on how many workers run them.
-    cost : wall seconds per simulated second, relative to the others (orders the gap job's tasks).
+    cpu_cost : CPU seconds per simulated second of one episode, measured (the predicted wall times, the
+        gap job's order, the size check before a run).
+    held_bytes : bytes of memory per simulated second of each episode of a block that the condition holds
+        whole until the block ends (kinematic rollouts); 0 for conditions that stream to their files.
+    file_bytes : bytes of episode file per simulated second (uncompressed columns: an upper bound).
     rung : its place on the gap ladder (None: not a rung).
     twin : it steps the MuJoCo twin (a robot, a lure and the physics diagnostics; a sweep may run it).
     dli : it needs the DLI weights (checked before any work).
@@ -71,7 +76,9 @@ class Condition:
     label: str
     run: Callable[..., list]
     block_size: Callable[[Any], int] = _one
-    cost: float = 1.0
+    cpu_cost: float = 0.065
+    held_bytes: float = 0.0
+    file_bytes: float = 9.0e3
     rung: int | None = None
     twin: bool = False
     dli: bool = True
@@ -220,18 +227,25 @@ def run_dli_bp_tracked(exp, block: Block) -> list:
 #: The registry of conditions.
 CONDITIONS = Registry()
 
+# CPU seconds per simulated second: ``task_seconds_per_condition`` of a small ladder's ``gap.json`` divided
+# by its simulated seconds, measured on the 2-core development machine while it was shared (load average
+# 6-16; docs/analysis.md, "Floors and sizes"); on a quiet machine the same ladder ran about 3.5 times faster.
+# Memory and file sizes per simulated second: peak RSS of a 10-hour virtual fish pair over its samples (about
+# 370 bytes a sample at 0.12 s), and the episode files' columns (30 Hz twin records, about 40 floats a sample).
+_KINEMATIC = dict(held_bytes=370 / 0.12, file_bytes=1.0e3)
+
 CONDITIONS.add(Condition(
-    "fish_pairs", "1 fish pairs", run_fish_pairs, cost=0.01, rung=1, dli=False, tags=("kinematic",),
+    "fish_pairs", "1 fish pairs", run_fish_pairs, cpu_cost=1.0e-4, rung=1, dli=False, tags=("kinematic",), **_KINEMATIC,
     description="pairs of burst-and-coast virtual fish, the stand-in for real fish pairs"))
 CONDITIONS.add(Condition(
-    "dli_sp", "2 DLI-SP", run_dli_sp, block_size=lambda exp: exp["dli"]["batch"], cost=0.05, rung=2,
-    tags=("kinematic",), description="DLI simulated pairs: two DLI agents"))
+    "dli_sp", "2 DLI-SP", run_dli_sp, block_size=lambda exp: exp["dli"]["batch"], cpu_cost=0.010, rung=2,
+    tags=("kinematic",), **_KINEMATIC, description="DLI simulated pairs: two DLI agents"))
 CONDITIONS.add(Condition(
-    "dli_ideal", "3 DLI-ideal", run_dli_ideal, block_size=lambda exp: exp["dli"]["batch"], cost=0.2, rung=3,
-    tags=("kinematic",), description="a DLI agent placed exactly where it says, and a virtual fish"))
+    "dli_ideal", "3 DLI-ideal", run_dli_ideal, block_size=lambda exp: exp["dli"]["batch"], cpu_cost=0.024, rung=3,
+    tags=("kinematic",), **_KINEMATIC, description="a DLI agent placed exactly where it says, and a virtual fish"))
 CONDITIONS.add(Condition(
-    "dli_bp", "4 DLI-BP", run_dli_bp, block_size=_dli_bp_block_size, cost=1.0, rung=4,
+    "dli_bp", "4 DLI-BP", run_dli_bp, block_size=_dli_bp_block_size, cpu_cost=0.065, rung=4,
     twin=True, description="the DLI drives PID, firmware, wheels and magnet in the twin; the fish sees the lure"))
 CONDITIONS.add(Condition(
-    "dli_bp_tracked", "5 DLI-BP-tracked", run_dli_bp_tracked, cost=20.0, rung=5, twin=True, tags=("rendered",),
+    "dli_bp_tracked", "5 DLI-BP-tracked", run_dli_bp_tracked, cpu_cost=0.95, rung=5, twin=True, tags=("rendered",),
     description="as DLI-BP, seen through the rendered cameras and the tracker"))

@@ -11,12 +11,14 @@ rerun skips the episodes whose files are already complete.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from lurebot_sim.runner import budget
 from lurebot_sim.runner.closed_loop import Unstable
 from lurebot_sim.runner.conditions import CONDITIONS, Block
 from lurebot_sim.runner.config import Experiment, validate
@@ -25,7 +27,7 @@ from lurebot_sim.runner.executors import Executor, WorkerLost, make_executor, ru
 from lurebot_sim.runner.manifest import prepare_episode_folder, remove_partials
 from lurebot_sim.runner.seeds import episode_seed, episode_seeds
 
-__all__ = ["Progress", "Task", "Unstable", "block_indices", "check_weights", "episode_path", "episode_seeds",
+__all__ = ["Progress", "Task", "Unstable", "block_indices", "check_size", "check_weights", "episode_path", "episode_seeds",
            "plan_tasks", "progress_path", "run_block", "run_condition", "run_episode", "run_episodes", "run_task",
            "run_tasks"]
 
@@ -215,7 +217,7 @@ def run_tasks(tasks: list[Task], execution: dict[str, Any], executor: Executor |
     if not tasks:
         return
     if longest_first:
-        tasks = sorted(tasks, key=lambda t: -CONDITIONS[t.condition].cost * t.seconds)
+        tasks = sorted(tasks, key=lambda t: -CONDITIONS[t.condition].cpu_cost * t.seconds)
     progress = execution["progress"] if progress is None else progress
     own = executor is None
     if own:
@@ -258,14 +260,26 @@ def run_tasks(tasks: list[Task], execution: dict[str, Any], executor: Executor |
         raise WorkerLost("; ".join(lost) + "; the other episodes are written, rerun the same command to retry these")
 
 
+def check_size(exps: list[Experiment], out_dir: str | Path | None, what: str) -> dict[str, float]:
+    """The time, memory and disk of every episode of ``exps`` (:mod:`lurebot_sim.runner.budget`); raises
+    :class:`~lurebot_sim.runner.budget.TooLarge` before any work when this machine cannot hold or finish them."""
+    work = [budget.Work(e["condition"]["name"], len(b) * e["condition"]["duration"])
+            for e in exps for b in block_indices(e, list(range(e["condition"]["episodes"])))]
+    workers = exps[0]["execution"]["workers"] or os.cpu_count() or 1
+    return budget.check(work, workers, out_dir, what)
+
+
 def run_condition(exp: Experiment, out_dir: str | Path, executor: Executor | None = None,
                   progress: bool | None = None, log=print, fresh: bool = False, on_done=None) -> list[Path]:
     """Run ``exp``'s condition: every episode written under ``out_dir``; returns the file paths in index order.
 
-    A folder of other settings is refused (``ManifestMismatch``) unless ``fresh``.
+    A folder of other settings is refused (``ManifestMismatch``) unless ``fresh``, and a run this machine
+    cannot hold or finish (:func:`check_size`) before anything is written.
     ``on_done(task, summaries)`` sees each block's episode summaries as it finishes (not those of episodes
     already written).
     """
+    check_size([exp], out_dir, f"{exp.source}: {exp['condition']['episodes']} {exp['condition']['name']} "
+                               f"episode(s) of {exp['condition']['duration']:g} s")
     out_dir = writable_dir(out_dir)
     cond = CONDITIONS[exp["condition"]["name"]]
     n = exp["condition"]["episodes"]

@@ -30,7 +30,7 @@ from lurebot_sim import analysis
 from lurebot_sim.analysis import floors
 from lurebot_sim.runner.conditions import CONDITIONS
 from lurebot_sim.runner.config import Experiment, validate
-from lurebot_sim.runner.episodes import check_weights, plan_tasks, run_tasks
+from lurebot_sim.runner.episodes import check_size, check_weights, plan_tasks, run_tasks
 from lurebot_sim.outdirs import writable_dir
 from lurebot_sim.runner import manifest
 from lurebot_sim.runner.executors import make_executor
@@ -67,11 +67,9 @@ DEFAULT_GAP: dict[str, Any] = {
     "dli": {"var_coef": 1.0, "always_current_pos": False},
 }
 
-#: CPU seconds per simulated second of each condition, for the wall time predicted before a run:
-#: ``task_seconds_per_condition`` of a small ladder's ``gap.json`` divided by its simulated seconds,
-#: measured on the 2-core development machine while it was shared (load average 6–16; docs/analysis.md,
-#: "Floors and sizes"). On a quiet machine the same ladder ran about 3.5 times faster.
-CPU_COST = {"fish_pairs": 1.0e-4, "dli_sp": 0.010, "dli_ideal": 0.024, "dli_bp": 0.065, "dli_bp_tracked": 0.95}
+#: CPU seconds per simulated second of each rung's condition (:attr:`Condition.cpu_cost`), for the wall
+#: time predicted before a run.
+CPU_COST = {name: CONDITIONS[name].cpu_cost for name in CONDITIONS.ladder()}
 
 
 def gap_rungs(present: Sequence[str], reference: str = "fish_pairs") -> list[tuple[str, str, str]]:
@@ -227,12 +225,13 @@ def run_gap(exp: Experiment | None = None, out_dir: str | Path = "gap-report", q
     differences listed) unless ``fresh``, which deletes them.
     """
     exp = exp or default_gap_experiment()
+    rungs = ladder_experiments(exp, quick)
+    check_size(list(rungs.values()), out_dir, f"{exp.source}: the gap ladder")
     out_dir = writable_dir(out_dir)
     t_start = time.perf_counter()
     real, real_info = None, None
     if reference is not None:
         real, real_info = read_reference(reference, log=log, **(reference_options or {}))
-    rungs = ladder_experiments(exp, quick)
     skipped: dict[str, str] = {}
     g = gap_sizes(exp, quick)
     if quick:

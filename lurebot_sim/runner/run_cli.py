@@ -82,6 +82,7 @@ def guarded(work, out: Path) -> int:
     """Run ``work()`` the way every runner command does: exit 2 for a refused folder or missing input, a clean
     stop on Ctrl-C or SIGTERM (finished files kept, partial ones removed), no traceback for a lost worker."""
     from lurebot_sim.outdirs import OutputError
+    from lurebot_sim.runner.budget import TooLarge
     from lurebot_sim.runner.executors import Interrupted, WorkerLost, stop_on_signals
     from lurebot_sim.runner.manifest import ManifestMismatch
     from lurebot_sim.runner.table import ResumeMismatch
@@ -89,7 +90,7 @@ def guarded(work, out: Path) -> int:
     try:
         with stop_on_signals():
             return int(work() or 0)
-    except (FileNotFoundError, ManifestMismatch, ResumeMismatch, OutputError) as exc:
+    except (FileNotFoundError, ManifestMismatch, ResumeMismatch, OutputError, TooLarge) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except WorkerLost as exc:

@@ -29,7 +29,7 @@ import numpy as np
 from concurrent.futures.process import BrokenProcessPool
 
 from lurebot_sim.outdirs import writable_dir
-from lurebot_sim.runner import manifest, scores
+from lurebot_sim.runner import budget, manifest, scores
 from lurebot_sim.runner.closed_loop import Unstable
 from lurebot_sim.runner.config import Experiment, validate
 from lurebot_sim.runner.episodes import check_weights, run_condition, run_episodes
@@ -161,20 +161,25 @@ def run_sweep(exp: Experiment, out_dir: str | Path, executor: Executor | None = 
     executor's workers, so it must be importable there. The folder's manifest
     must match ``exp`` (else :class:`~lurebot_sim.runner.manifest.ManifestMismatch`;
     ``fresh`` starts over). ``retry_errors``: the points recorded with status
-    ``error`` (an exception, a worker that died) run again.
+    ``error`` (an exception, a worker that died) run again. A sweep this machine cannot finish is refused
+    before any work (:class:`~lurebot_sim.runner.budget.TooLarge`).
     """
+    sweep = exp["sweep"]
+    points = [] if sweep["method"] in ("optuna", "nsga2") else (grid_points(exp) if sweep["method"] == "grid"
+                                                                else random_points(exp))
+    cond = exp["condition"]
+    budget.check([budget.Work(cond["name"], cond["episodes"] * cond["duration"])] * (len(points) or sweep["n_points"]),
+                 exp["execution"]["workers"] or os.cpu_count() or 1, out_dir,
+                 f"{exp.source}: a sweep of {len(points) or sweep['n_points']} point(s)")
     out_dir = writable_dir(out_dir)
     table_path = out_dir / "sweep.csv"
     previous = check_sweep_folder(exp, out_dir, fresh, log)
     evaluate = evaluate or evaluate_point
-    sweep = exp["sweep"]
     progress = exp["execution"]["progress"] if progress is None else progress
     if evaluate is evaluate_point:
         check_weights(exp["dli"]["weights"])
     table = ResultsTable(table_path, table_columns(exp), exp.fingerprint()).open()
     settings = sweep_settings(exp)
-    points = [] if sweep["method"] in ("optuna", "nsga2") else (grid_points(exp) if sweep["method"] == "grid"
-                                                                else random_points(exp))
     manifest.write(out_dir, "sweep", settings, exp.seed, previous, fingerprint=exp.fingerprint(),
                    points={p.point_id: point_digest(settings, p) for p in points})
     if table.dropped_partial_lines:

@@ -28,7 +28,7 @@ def run_still_pairs(exp, block):
 @pytest.fixture
 def toy():
     cond = CONDITIONS.add(Condition("still_pairs", "9 still pairs", run_still_pairs,
-                                    block_size=lambda exp: 2, cost=0.001, dli=False))
+                                    block_size=lambda exp: 2, cpu_cost=0.001, dli=False))
     yield cond
     CONDITIONS.remove("still_pairs")
 
