@@ -135,6 +135,26 @@ def _save_checkpoint(path: Path, net: DLINet, best: dict, opt: torch.optim.Adam,
     tmp.replace(path)
 
 
+def check_checkpoint(path: Path) -> dict:
+    """The metadata of the checkpoint ``path``; FileNotFoundError if there is none, ValueError naming the file if it
+    is not a whole checkpoint (a cut or foreign file)."""
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path} (a run writes it after each epoch; "
+                                "start without --resume)")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise ValueError(f"{path} is not a readable checkpoint: {exc}") from None
+    missing = [k for k in ("architecture", "rng", "state") if k not in meta]
+    if missing:
+        raise ValueError(f"{path} is not a training checkpoint: its metadata lacks {missing}")
+    return meta
+
+
 def _load_checkpoint(path: Path, net: DLINet, opt: torch.optim.Adam, rng: np.random.Generator) -> tuple[dict, dict]:
     from safetensors import safe_open
 

@@ -211,6 +211,14 @@ def run(args: argparse.Namespace) -> int:
     except OutputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.resume:
+        from lurebot_sim.dli.train import check_checkpoint
+
+        try:  # before the data are read (tens of seconds): a resume with nothing to resume from is a typo
+            check_checkpoint(Path(args.checkpoint) if args.checkpoint else out.with_suffix(".ckpt"))
+        except (FileNotFoundError, ValueError) as exc:
+            print(f"error: --resume: {exc}", file=sys.stderr)
+            return 2
     t0 = time.perf_counter()
     try:
         eps, val_eps, test_eps, record = load_split(args)

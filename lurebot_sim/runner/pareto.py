@@ -294,12 +294,11 @@ def compare_designs(designs: Sequence[tuple[str, str, dict[str, Any]]], out: str
     """
     from lurebot_sim.analysis import compare
     from lurebot_sim.runner.config import load_experiment
-    from lurebot_sim.runner.episodes import run_condition
+    from lurebot_sim.outdirs import writable_dir
+    from lurebot_sim.runner.episodes import check_size, run_condition
     from lurebot_sim.runner.scores import point_scores
     from lurebot_sim.trajectories import read_trajectories
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     common = {"condition.episodes": episodes, "condition.duration": float(duration), "execution.workers": workers,
               "execution.progress": False}
     if seed is not None:
@@ -310,6 +309,14 @@ def compare_designs(designs: Sequence[tuple[str, str, dict[str, Any]]], out: str
         exps.append((name, e.with_overrides({**common, **overrides})))
     first = exps[0][1]
     ref_exp = first.with_overrides({"condition.name": "dli_ideal"})
+    # Every file read and every size checked before the folder is made: a bad design leaves nothing behind.
+    sized = [ref_exp] + [e for _, e in exps]
+    for name, e in exps:
+        if tracked and name in tracked:
+            sized.append(e.with_overrides({"condition.name": "dli_bp_tracked", "condition.episodes": tracked[name][0],
+                                           "condition.duration": float(tracked[name][1])}))
+    check_size(sized, out, f"comparing {len(exps)} design(s)")
+    out = writable_dir(out)
     log(f"reference: DLI-ideal, {episodes} × {duration:g} s")
     ref = [read_trajectories(f) for f in run_condition(ref_exp, out / "dli_ideal", fresh=fresh, log=log)]
     rows = []
@@ -386,6 +393,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from lurebot_sim.outdirs import OutputError
     from lurebot_sim.runner.config import ConfigError
 
     try:
@@ -402,7 +410,7 @@ def run(args: argparse.Namespace) -> int:
             tracked[name] = (int(n), float(secs))
         compare_designs(designs, args.out, episodes=args.episodes, duration=args.duration, seed=args.seed,
                         tracked=tracked, n_boot=args.bootstrap, workers=args.workers, fresh=args.fresh)
-    except (ConfigError, ValueError) as exc:
+    except (ConfigError, ValueError, FileNotFoundError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(Path(args.out, "comparison.md").read_text())
