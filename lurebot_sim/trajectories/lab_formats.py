@@ -401,7 +401,7 @@ def _read_trex(path, fmt: str, *, fps, arena, scale, center, flip_y, tank_radius
                position) -> Trajectories:
     path = Path(path)
     files = trex_group(path)
-    per = []
+    per, centroids = [], []
     for f in files:
         if fmt == "trex-npz":
             try:
@@ -416,9 +416,17 @@ def _read_trex(path, fmt: str, *, fps, arena, scale, center, flip_y, tank_radius
                 raise ValueError(f"{f}: {arr.shape[1]} columns under a header of {len(header)}")
             cols = {h: arr[:, i] for i, h in enumerate(header)}
         per.append((f, *_trex_columns(cols, f, position)))
+        if position == "head" and "X#wcentroid" in cols:
+            centroids.append(_trex_columns(cols, f, "centroid")[1:3])
     fmin = int(min(np.nanmin(p[1]) for p in per))
     fmax = int(max(np.nanmax(p[1]) for p in per))
     T = fmax - fmin + 1
+    if arena is None and scale is None and center is None and len(centroids) == len(per):
+        # The tank does not move with the body point: the heads are placed in the arena of the centroids (a fit
+        # to the heads alone would shift the arena by the head's offset and take it out again).
+        from lurebot_sim.trajectories.arena import fit_arena
+
+        arena = fit_arena(np.concatenate([np.column_stack(c) for c in centroids]), source="body centroids")
     px = np.full((T, len(per), 2), np.nan)
     slopes = []
     t_first = None
