@@ -29,13 +29,14 @@ draws in DLI-BP").
 from __future__ import annotations
 
 import math
-from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+from numba import njit
 
 from lurebot_sim import constants
+from lurebot_sim.dli.draw import FALLBACK_CLIP, FALLBACK_MEAN, Draw
 from lurebot_sim.tables import Bound, TableError, read_table
 
 #: Positions the predictor needs per agent (five velocities between six samples).
@@ -170,164 +171,318 @@ TABLE_BOUNDS = {
 }
 
 
-@dataclass(frozen=True)
-class BehaviourStep:
-    """One DLI sample: whether a goal was predicted and sent, and how it was obtained."""
-
-    time: float
-    goal: np.ndarray | None   # (2,) m, the goal sent (None when nothing was sent)
-    desired_speed: float      # m/s, |goal - focal position| / dt (NaN when nothing was sent)
-    predicted: bool           # the network was asked
-    sent: bool                # the goal was inside the tank and sent
-    rejected: int             # draws rejected by the predictor
-    fallback: int             # predictor's fallback code (0 none, 1 mean, 2 clip)
-    rescuing: bool
-
-
 class DLIBehaviour:
-    """Turns tracked lure and fish positions, one camera frame at a time, into goals at the DLI's rate."""
+    """The DLI behaviour of ``n`` robots: tracked lure and fish positions, one camera frame at a time, into goals.
 
-    def __init__(self, predictor: StepPredictor, config: BehaviourConfig | None = None,
-                 rng: np.random.Generator | None = None):
-        self.predictor = predictor
-        self.config = config if config is not None else BehaviourConfig()
-        if not isinstance(self.config, BehaviourConfig):
-            raise TypeError(f"config must be a BehaviourConfig; got {type(self.config).__name__}")
-        self.rng = rng if rng is not None else np.random.default_rng()
-        self.counts: Counter = Counter({k: 0 for k in _COUNT_KEYS})
+    All robots see camera frames at the same times and share the sample timing
+    (``dt``, ``frames_per_call``, ``frame_period``); the rest of each
+    :class:`BehaviourConfig` is per robot. When a DLI sample falls due, the
+    windows of all robots are built at once and the network is called once for
+    all: robots with the same ``groups[i]`` form one group, their rows in robot
+    order, each group's outputs the bits of a call of its own
+    (:meth:`~lurebot_sim.dli.model.DLIModel.predict_groups`); so a robot's goals
+    depend on its group, never on what else shares the call. The draw that
+    follows is :mod:`lurebot_sim.dli.rollout`'s, each robot with its own generator.
+
+    predictors : one :class:`~lurebot_sim.dli.rollout.DLIPredictor` (or one per robot, all of one network): its
+        ``dt``, ``radius``, draw limits and counters; or any :class:`StepPredictor`, asked robot by robot.
+    configs : one :class:`BehaviourConfig`, or one per robot (default: one robot's default).
+    rngs : one generator, or one per robot (default: fresh ones).
+    groups : which robots share a network call (the same value); default all robots, one group.
+    """
+
+    def __init__(self, predictors, configs=None, rngs=None, groups=None):
+        configs = [configs] if isinstance(configs, BehaviourConfig) or configs is None else list(configs)
+        configs = [c if c is not None else BehaviourConfig() for c in configs]
+        if not all(isinstance(c, BehaviourConfig) for c in configs):
+            raise TypeError("DLIBehaviour needs a BehaviourConfig per robot")
+        predictors = list(predictors) if isinstance(predictors, (list, tuple)) else [predictors] * len(configs)
+        if len(configs) == 1 and len(predictors) > 1:
+            configs = configs * len(predictors)
+        n = self.n = len(configs)
+        rngs = list(rngs) if isinstance(rngs, (list, tuple)) else (
+            [rngs] if rngs is not None else [np.random.default_rng() for _ in range(n)])
+        if len(predictors) != n or len(rngs) != n:
+            raise ValueError(f"DLIBehaviour needs one predictor and one generator per robot; got {n} configs, "
+                             f"{len(predictors)} predictors, {len(rngs)} generators")
+        for name in ("dt", "frames_per_call", "frame_period"):
+            values = {getattr(c, name) for c in configs}
+            if len(values) != 1:
+                raise ValueError(f"the robots share the DLI timing; BehaviourConfig.{name} differs: "
+                                 f"{sorted(values, key=str)}")
+        c0 = configs[0]
+        self.dt, self.frames_per_call = c0.dt, c0.frames_per_call
+        self.configs, self.predictors, self.rngs = configs, predictors, rngs
+        self.groups = [0] * n if groups is None else list(groups)
+        if len(self.groups) != n:
+            raise ValueError(f"groups: {len(self.groups)} values for {n} robots")
+        self.acp = np.array([c.always_current_pos for c in configs])
+        self.goal_limit = np.array([c.tank_radius - c.goal_margin for c in configs])
+        self.rescue_distance = np.array([float(c.rescue_distance) for c in configs])
+        self.rescue_after = np.array([c.rescue_after for c in configs])
+        self.measured = np.array([c.rescue_history == "measured" for c in configs])
+        # A DLI predictor (its network, draw limits and counters) is run for all robots at once: one call of the
+        # network, the draw of lurebot_sim.dli.draw. Any other predictor (StepPredictor) is asked robot by robot.
+        self.vectorised = all(hasattr(p, "model") and hasattr(p, "max_tries") for p in predictors)
+        self.var = np.array([float(c.var_coef) for c in configs])
+        self.dt_pred = float(predictors[0].dt)
+        self.model = None
+        if self.vectorised:
+            models = {id(p.model): p.model for p in predictors}
+            units = {(float(p.dt), float(p.radius)) for p in predictors}
+            if len(models) != 1 or len(units) != 1:
+                raise ValueError(f"the robots share one DLI network (and its dt and radius); got "
+                                 f"{len(models)} networks, (dt, radius) {sorted(units)}")
+            self.model = next(iter(models.values()))
+            self.dt_pred, self.radius = units.pop()
+            self.max_tries = np.array([int(p.max_tries) for p in predictors])
+            self.max_step = np.array([float(p.max_step) for p in predictors])
+            if (self.max_tries < 1).any() or not (self.max_step > 0).all():
+                raise ValueError(f"max_tries must be >= 1 and max_step > 0; got {self.max_tries.tolist()}, "
+                                 f"{self.max_step.tolist()}")
+        self.counts = {k: np.zeros(n, np.int64) for k in _COUNT_KEYS}
+        #: Network calls made and their group sizes (one list per call).
+        self.calls: list[list[int]] = []
         self.reset()
 
-    def reset(self, rng: np.random.Generator | None = None) -> None:
+    @property
+    def config(self) -> BehaviourConfig:
+        """Robot 0's configuration."""
+        return self.configs[0]
+
+    @property
+    def predictor(self):
+        return self.predictors[0]
+
+    def reset(self, rngs=None) -> None:
         """Start a new episode (counters are kept; see :meth:`reset_counts`)."""
-        if rng is not None:
-            self.rng = rng
-        self._frames = 0
-        self._prev_frame: tuple[float, np.ndarray, np.ndarray] | None = None
-        self._next_due: float | None = None
-        self._focal_fed: list[np.ndarray] = []
-        self._focal_seen: list[np.ndarray] = []
-        self._neighbour: list[np.ndarray] = []
-        self._goal: np.ndarray | None = None
-        self._speed = math.nan
-        self._lost = 0
-        self._rescuing = False
+        if rngs is not None:
+            self.rngs = list(rngs) if isinstance(rngs, (list, tuple)) else [rngs]
+        n = self.n
+        self.frames = 0
+        self.prev: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.next_due: float | None = None
+        self.samples = 0  # entries in the windows (at most HISTORY), the same for every robot
+        self.seen = np.zeros((n, HISTORY, 2))
+        self.fed = np.zeros((n, HISTORY, 2))
+        self.neighbour = np.zeros((n, HISTORY, 2))
+        self.has_goal = np.zeros(n, bool)
+        self.goal = np.zeros((n, 2))
+        self.speed = np.full(n, math.nan)
+        self.lost = np.zeros(n, np.int64)
+        self.rescuing = np.zeros(n, bool)
+        #: Time of the last DLI sample.
+        self.sample_time = math.nan
 
     def reset_counts(self) -> None:
-        for k in self.counts:
-            self.counts[k] = 0
+        for c in self.counts.values():
+            c[:] = 0
 
-    @property
-    def goal(self) -> np.ndarray | None:
-        """The last goal sent, m."""
-        return None if self._goal is None else self._goal.copy()
+    def counts_of(self, i: int) -> dict[str, int]:
+        return {k: int(v[i]) for k, v in self.counts.items()}
 
-    @property
-    def desired_speed(self) -> float:
-        return self._speed
-
-    @property
-    def rescuing(self) -> bool:
-        """Whether the measured lure is being fed instead of the previous goal (lure rescue)."""
-        return self._rescuing
-
-    def describe(self) -> dict[str, Any]:
-        """A JSON-ready record of how the DLI was run, for episode metadata."""
-        c = self.config
-        return {"dli_interval_s": c.interval, "dli_timing": "grid" if c.frames_per_call is None else f"1 in {c.frames_per_call} frames",
-                "model_dt_s": float(getattr(self.predictor, "dt", math.nan)), "always_current_pos": c.always_current_pos,
-                "var_coef": c.var_coef, "goal_margin_m": c.goal_margin, "rescue_distance_m": c.rescue_distance,
-                "rescue_after_samples": c.rescue_after,
+    def describe(self, i: int = 0) -> dict[str, Any]:
+        """A JSON-ready record of how robot ``i``'s DLI was run, for episode metadata."""
+        c = self.configs[i]
+        return {"dli_interval_s": c.interval, "dli_timing": "grid" if c.frames_per_call is None else
+                f"1 in {c.frames_per_call} frames", "model_dt_s": float(self.dt_pred),
+                "always_current_pos": c.always_current_pos, "var_coef": c.var_coef, "goal_margin_m": c.goal_margin,
+                "rescue_distance_m": c.rescue_distance, "rescue_after_samples": c.rescue_after,
                 "rescue_history": c.rescue_history}
 
     # -- per camera frame ------------------------------------------------------
-    def update(self, time: float, focal, neighbour) -> BehaviourStep | None:
-        """Give one camera frame's tracked positions (m; NaN when not seen); returns the DLI sample if one fell due.
+    def update(self, time: float, focal, neighbour, active=None) -> dict[str, np.ndarray]:
+        """One camera frame of every robot: the lure's (focal) and the fish's (neighbour) tracked positions
+        (n, 2) m, NaN when not seen. Returns (n,) arrays ``sample`` (a DLI sample fell due), ``sent`` (a goal was
+        sent), ``rejected``, ``fallback`` (the draw's); the goals are :attr:`goal`, :attr:`speed`, :attr:`has_goal`.
 
-        ``time`` must increase from frame to frame. In grid timing several DLI
-        samples may fall between two frames only if ``dt`` is shorter than the
-        frame period; then the last one is returned.
+        ``time`` must increase from frame to frame. In grid timing several DLI samples may fall between two
+        frames only if ``dt`` is shorter than the frame period; then the last one is returned.
         """
-        f = np.asarray(focal, dtype=float).reshape(-1)[:2]
-        n = np.asarray(neighbour, dtype=float).reshape(-1)[:2]
-        if f.shape != (2,) or n.shape != (2,):
-            raise ValueError(f"focal and neighbour must be (x, y) positions; got {focal!r}, {neighbour!r}")
-        prev = self._prev_frame
+        n = self.n
+        f = np.array(focal, dtype=float).reshape(n, -1)[:, :2]
+        nb = np.array(neighbour, dtype=float).reshape(n, -1)[:, :2]
+        active = np.ones(n, bool) if active is None else np.asarray(active, bool)
+        prev = self.prev
         if prev is not None and not time > prev[0]:
             raise ValueError(f"frame times must increase; got {time!r} after {prev[0]!r}")
-        c = self.config
-        out = None
-        if c.frames_per_call is not None:
-            if self._frames % c.frames_per_call == 0:
-                out = self._sample(time, f, n)
+        out = {"sample": np.zeros(n, bool), "sent": np.zeros(n, bool), "rejected": np.zeros(n, np.int64),
+               "fallback": np.zeros(n, np.int64)}
+        if self.frames_per_call is not None:
+            if self.frames % self.frames_per_call == 0:
+                self._sample(float(time), f, nb, active, out)
         else:
-            if self._next_due is None:
-                self._next_due = time
+            if self.next_due is None:
+                self.next_due = time
             # Half a microsecond of slack absorbs the rounding of frame times.
-            while self._next_due <= time + 5e-7:
-                td = self._next_due
+            while self.next_due <= time + 5e-7:
+                td = self.next_due
                 if prev is None or td >= time:
-                    fs, ns = f, n
-                else:
+                    fs, ns = f, nb
+                else:  # interpolated onto the DLI's grid; a missing end makes the sample missing (NaN)
                     a = (td - prev[0]) / (time - prev[0])
-                    fs = _lerp(prev[1], f, a)
-                    ns = _lerp(prev[2], n, a)
-                out = self._sample(td, fs, ns)
-                self._next_due = td + c.dt
-        self._prev_frame = (float(time), f, n)
-        self._frames += 1
+                    fs = prev[1] + a * (f - prev[1])
+                    ns = prev[2] + a * (nb - prev[2])
+                self._sample(td, fs, ns, active, out)
+                self.next_due = td + self.dt
+        self.prev = (float(time), f, nb)
+        self.frames += 1
         return out
 
-    def _sample(self, time: float, focal: np.ndarray, neighbour: np.ndarray) -> BehaviourStep:
-        c = self.config
-        self.counts["dli_samples"] += 1
-        fed = focal
-        self._focal_seen = (self._focal_seen + [np.array(focal, dtype=float)])[-HISTORY:]
-        if not c.always_current_pos and self._goal is not None:
-            if np.all(np.isfinite(focal)):   # an unseen lure neither confirms nor refutes the goal
-                if math.dist(focal, self._goal) > c.rescue_distance:
-                    self._lost += 1
-                else:
-                    self._lost = 0
-                    self._rescuing = False
-            if self._lost > c.rescue_after:
-                self._rescuing = True
-            if self._rescuing:
-                self.counts["dli_rescue_samples"] += 1
-                if c.rescue_history == "measured":
-                    # The whole window from the measurements: the previous goals ran away from
-                    # the lure, and one measured sample after them is a jump no fish makes.
-                    self._focal_fed = self._focal_seen[:-1]
-            else:
-                fed = self._goal
-        self._focal_fed = (self._focal_fed + [np.array(fed, dtype=float)])[-HISTORY:]
-        self._neighbour = (self._neighbour + [np.array(neighbour, dtype=float)])[-HISTORY:]
-        idle = dict(time=time, goal=None, desired_speed=math.nan, rejected=0, fallback=0, rescuing=self._rescuing)
-        if len(self._focal_fed) < HISTORY:
-            return BehaviourStep(predicted=False, sent=False, **idle)
-        fh, nh = np.stack(self._focal_fed), np.stack(self._neighbour)
-        if not (np.isfinite(fh).all() and np.isfinite(nh).all()):
-            # A lost track leaves a gap the network cannot read; keep the last goal.
-            self.counts["dli_skipped_missing"] += 1
-            return BehaviourStep(predicted=False, sent=False, **idle)
-        pred = self.predictor.predict(fh, nh, var_coef=c.var_coef, rng=self.rng)
-        self.counts["dli_calls"] += 1
-        goal = np.asarray(pred.goal, dtype=float).reshape(-1, 2)[0]
-        speed = float(np.asarray(pred.speed, dtype=float).reshape(-1)[0])
-        rejected = int(np.asarray(pred.rejected).reshape(-1)[0])
-        fallback = int(np.asarray(pred.fallback).reshape(-1)[0])
-        self.counts["dli_rejected_draws"] += rejected
-        self.counts["dli_fallback_mean"] += fallback == 1
-        self.counts["dli_fallback_clip"] += fallback == 2
-        if not (np.all(np.isfinite(goal)) and math.hypot(*goal) < c.tank_radius - c.goal_margin):
-            self.counts["dli_goal_outside_tank"] += 1
-            return BehaviourStep(time=time, goal=None, desired_speed=math.nan, predicted=True, sent=False,
-                                 rejected=rejected, fallback=fallback, rescuing=self._rescuing)
-        self.counts["dli_goals_sent"] += 1
-        self._goal, self._speed = goal.copy(), speed
-        return BehaviourStep(time=time, goal=goal.copy(), desired_speed=speed, predicted=True, sent=True,
-                             rejected=rejected, fallback=fallback, rescuing=self._rescuing)
+    def _sample(self, time, focal, neighbour, active, out) -> None:
+        from lurebot_sim.dli.dataset import window_features
+
+        c = self.counts
+        n = self.n
+        for k in out:
+            out[k][:] = 0
+        out["sample"][:] = True
+        self.sample_time = time
+        c["dli_samples"] += 1
+        _push(self.seen, focal)
+        fed = focal.copy()
+        whole = np.zeros(n, bool)  # rows whose fed window becomes the measured one (a "measured" rescue)
+        judge = ~self.acp & self.has_goal
+        if judge.any():
+            # An unseen lure neither confirms nor refutes the goal.
+            seen_ok = judge & np.isfinite(focal).all(1)
+            idx = np.flatnonzero(seen_ok)
+            far = np.zeros(n, bool)
+            far[idx] = [math.dist(focal[i], self.goal[i]) > self.rescue_distance[i] for i in idx.tolist()]
+            near = seen_ok & ~far
+            self.lost = np.where(far, self.lost + 1, np.where(near, 0, self.lost))
+            self.rescuing &= ~near
+            self.rescuing |= judge & (self.lost > self.rescue_after)
+            resc = judge & self.rescuing
+            c["dli_rescue_samples"] += resc
+            # A rescue feeds the whole window from the measurements: the previous goals ran away from the lure,
+            # and one measured sample after them is a jump no fish makes ("measured"; BOBI splices one in).
+            whole = resc & self.measured
+            fed = np.where((judge & ~self.rescuing)[:, None], self.goal, fed)
+        _push(self.fed, fed)
+        if whole.any():
+            self.fed[whole] = self.seen[whole]
+        _push(self.neighbour, neighbour)
+        self.samples = min(self.samples + 1, HISTORY)
+        if self.samples < HISTORY:
+            return
+        # A lost track leaves a gap the network cannot read: keep the last goal.
+        ready = active & np.isfinite(self.fed).all((1, 2)) & np.isfinite(self.neighbour).all((1, 2))
+        c["dli_skipped_missing"] += active & ~ready
+        rows: dict[int, list[int]] = {}
+        for i in np.flatnonzero(ready).tolist():
+            rows.setdefault(self.groups[i], []).append(i)
+        if not rows:
+            return
+        members = [np.array(m) for m in rows.values()]
+        order = np.concatenate(members)
+        if self.vectorised:
+            x = window_features(self.fed[order], self.neighbour[order], self.dt_pred, self.radius)
+            sizes = [m.size for m in members]
+            mu, sigma = self.model.predict_groups(x, sizes)
+            self.calls.append(sizes)
+            goal, speed, rejected, fallback = self._draw(order, mu, sigma)
+        else:
+            goal, speed, rejected, fallback = self._ask(order)
+        c["dli_calls"][order] += 1
+        c["dli_rejected_draws"][order] += rejected
+        c["dli_fallback_mean"][order] += fallback == FALLBACK_MEAN
+        c["dli_fallback_clip"][order] += fallback == FALLBACK_CLIP
+        out["rejected"][order], out["fallback"][order] = rejected, fallback
+        inside = np.isfinite(goal).all(1)
+        inside[inside] = _hypot(goal[inside, 0], goal[inside, 1]) < self.goal_limit[order[inside]]
+        c["dli_goal_outside_tank"][order[~inside]] += 1  # a goal outside the tank is not sent
+        sent = order[inside]
+        c["dli_goals_sent"][sent] += 1
+        self.goal[sent], self.speed[sent], self.has_goal[sent] = goal[inside], speed[inside], True
+        out["sent"][sent] = True
+
+    def _ask(self, rows: np.ndarray):
+        """Each robot's own predictor (a :class:`StepPredictor`) for its next goal, robot by robot."""
+        goal, speed = np.empty((rows.size, 2)), np.empty(rows.size)
+        rejected, fallback = np.zeros(rows.size, np.int64), np.zeros(rows.size, np.int64)
+        for j, i in enumerate(rows.tolist()):
+            pred = self.predictors[i].predict(self.fed[i].copy(), self.neighbour[i].copy(), var_coef=self.var[i],
+                                              rng=self.rngs[i])
+            goal[j] = np.asarray(pred.goal, dtype=float).reshape(-1, 2)[0]
+            speed[j] = float(np.asarray(pred.speed, dtype=float).reshape(-1)[0])
+            rejected[j] = int(np.asarray(pred.rejected).reshape(-1)[0])
+            fallback[j] = int(np.asarray(pred.fallback).reshape(-1)[0])
+        return goal, speed, rejected, fallback
+
+    def _draw(self, rows: np.ndarray, mu: np.ndarray, sigma: np.ndarray):
+        """The DLI's draw for the robots ``rows``, each with its own generator (:mod:`lurebot_sim.dli.rollout`).
+
+        Every try round draws, for each robot still trying, its two normals from its own generator; after
+        :data:`_ROUNDS` rounds a robot still trying takes its remaining tries from one block of its generator
+        (a generator's normals do not depend on how the calls are cut, so the first k of a block are its next k
+        draws of size 2; the generator is put back and advanced by exactly the draws it used). Returns goal
+        (k, 2) m, speed (k,) m/s, rejected, fallback (k,), and adds each robot's counts to its predictor's.
+        """
+        radius, dt = self.radius, self.dt_pred
+        k = rows.size
+        p, v = np.empty((k, 2)), np.empty((k, 2))
+        _draw_start(self.fed, rows, radius, dt, p, v)
+        d = Draw(p, v, mu, sigma, dt, self.var[rows], self.max_step[rows], self.model.noise_axes(p))
+        tries = np.where(d.var > 0.0, self.max_tries[rows], 0)
+        todo = np.flatnonzero(tries > 0)
+        rngs = self.rngs
+        rounds = min(int(tries.max(initial=0)), _ROUNDS)
+        for t in range(rounds):
+            todo = todo[tries[todo] > t]
+            if todo.size == 0:
+                break
+            todo = d.round(todo, np.concatenate([rngs[i].standard_normal((1, 2)) for i in rows[todo].tolist()]))
+        for j in todo[tries[todo] > rounds].tolist():
+            rng = rngs[int(rows[j])]
+            state = rng.bit_generator.state
+            z = rng.standard_normal((int(tries[j]) - rounds, 2))
+            used = d.tries(j, z)
+            if used < z.shape[0]:
+                rng.bit_generator.state = state
+                rng.standard_normal((used, 2))
+        st = d.finish()
+        goal = st.position * radius
+        last = self.fed[rows, -1]
+        speed = np.hypot((goal[:, 0] - last[:, 0]) / dt, (goal[:, 1] - last[:, 1]) / dt)
+        for j, i in enumerate(rows.tolist()):
+            pc = self.predictors[i].counts
+            rj = int(st.rejected[j])
+            pc["dli_agent_steps"] += 1
+            pc["dli_rejected_draws"] += rj
+            pc["dli_steps_with_rejection"] += rj > 0
+            pc["dli_fallback_mean"] += int(st.fallback[j] == FALLBACK_MEAN)
+            pc["dli_fallback_clip"] += int(st.fallback[j] == FALLBACK_CLIP)
+        return goal, speed, st.rejected, st.fallback
 
 
-def _lerp(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
-    # A missing end makes the interpolated sample missing as well (NaN propagates).
-    return a + w * (b - a)
+#: Try rounds of the DLI's draw made for all robots still trying before each goes on alone.
+_ROUNDS = 2
+
+
+@njit(cache=True, nogil=True)
+def _draw_start(fed, rows, radius, dt, p, v):
+    """Each robot's normalised position (pulled onto the disc: a tracking error outside the tank would make every
+    draw invalid) and velocity from its fed window."""
+    w = fed.shape[1]
+    for j in range(rows.shape[0]):
+        i = rows[j]
+        p0 = fed[i, w - 1, 0] / radius
+        p1 = fed[i, w - 1, 1] / radius
+        v[j, 0] = (fed[i, w - 1, 0] - fed[i, w - 2, 0]) / (radius * dt)
+        v[j, 1] = (fed[i, w - 1, 1] - fed[i, w - 2, 1]) / (radius * dt)
+        r = np.hypot(p0, p1)
+        if r > 1.0:
+            s = r if r > 1e-300 else 1e-300
+            p0, p1 = p0 / s, p1 / s
+        p[j, 0], p[j, 1] = p0, p1
+
+
+def _push(window: np.ndarray, value: np.ndarray) -> None:
+    window[:, :-1] = window[:, 1:]
+    window[:, -1] = value
+
+
+def _hypot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``math.hypot`` per element (numpy's and the C library's round otherwise in the last bit for some arguments)."""
+    return np.fromiter(map(math.hypot, x.tolist(), y.tolist()), float, x.size)

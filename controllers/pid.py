@@ -31,13 +31,13 @@ derivation.
 from __future__ import annotations
 
 import math
-from collections import Counter
 from dataclasses import dataclass, field, fields, replace
+from typing import Sequence
 
 import numpy as np
+from numba import njit
 
 from lurebot_sim import constants
-from lurebot_sim.angles import wrap_angle
 from lurebot_sim.tables import Bound, TableError, read_table
 
 #: BOBI's controller rate (Hz); its gains are expressed per cycle at this rate.
@@ -238,222 +238,353 @@ TABLE_BOUNDS = {
 }
 
 
-@dataclass(slots=True)
-class PIDStep:
-    """What one control cycle saw and did (SI units)."""
+#: Columns of the PID's float state, per robot: goal (2), desired speed, integral (2), previous errors (2), last
+#: raw pose (3), last fresh pose (3), velocity estimate (3).
+GOAL, SPEED, INTEGRAL, PREV, RAW, FRESH, VELOCITY = 0, 2, 3, 5, 7, 10, 13
+FLOAT_COLS = 16
+#: Columns of its flags.
+HAS_GOAL, GOAL_IS_NEW, ROTATING, HAS_PREV, HAS_RAW, HAS_FRESH = range(6)
+FLAG_COLS = 6
+#: Rows of its constants (:class:`PIDConfig`'s fields and gains, ``kick`` = derivative_kick).
+CONSTS = ("kp_v", "ki_v", "kd_v", "kp_w", "ki_w", "kd_w", "feedforward", "v_min", "v_max", "w_max",
+          "rotate_enter", "rotate_exit", "deadband", "wheel_base", "period", "max_extrapolation", "kick")
+(KP_V, KI_V, KD_V, KP_W, KI_W, KD_W, FEEDFORWARD, V_MIN, V_MAX, W_MAX, ROTATE_ENTER, ROTATE_EXIT, DEADBAND,
+ WHEEL_BASE_ROW, PERIOD, MAX_EXTRAPOLATION, KICK) = range(len(CONSTS))
+(N_CYCLES, N_NO_GOAL, N_NEW_GOAL, N_DEADBAND_STOP, N_ROTATE, N_V_SAT_HIGH, N_V_SAT_LOW, N_W_SAT, N_INTEGRATOR_HELD,
+ N_EXTRAPOLATED, N_MISSING, N_STALE_HELD) = range(len(_COUNT_KEYS))
+#: A cycle's outputs: floats, then flags (the fields of :class:`PIDStep`).
+OUT_FLOATS = ("left", "right", "v", "w", "distance_error", "angular_error")
+O_LEFT, O_RIGHT, O_V, O_W, O_DIST, O_ANGLE = range(len(OUT_FLOATS))
+OUT_FLAGS = ("rotating", "in_deadband", "extrapolated", "v_saturated", "w_saturated")
+F_ROTATING, F_DEADBAND, F_EXTRAPOLATED, F_V_SAT, F_W_SAT = range(len(OUT_FLAGS))
+_TWO_PI = 2.0 * math.pi
 
-    left: float
-    right: float
-    v: float
-    w: float
-    distance_error: float
-    angular_error: float
-    rotating: bool
-    in_deadband: bool
-    extrapolated: bool
-    v_saturated: bool
-    w_saturated: bool
+
+@njit(cache=True, nogil=True)
+def _wrap(a):
+    """``lurebot_sim.angles.wrap_angle`` (Python's float ``%``, which numba's follows)."""
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+@njit(cache=True, nogil=True)
+def _estimate(pose, fs, fl, age, par, counts, est, tmp):
+    """The pose to control on for every robot, extrapolating a stale or missing measurement, and the goal offset.
+
+    Writes the estimate into ``est`` (n, 5: x, y, yaw, goal dx, goal dy) and the flags the law needs into ``tmp``
+    (n, 4: known, extrapolated, reset, live). A measurement equal to the last one is stale (the tracker did not
+    update); the last fresh pose is moved on by its velocity for up to ``max_extrapolation`` seconds, then held.
+    """
+    for i in range(pose.shape[0]):
+        p0, p1, p2 = pose[i, 0], pose[i, 1], pose[i, 2]
+        counts[N_CYCLES, i] += 1
+        missing = not (math.isfinite(p0) and math.isfinite(p1) and math.isfinite(p2))
+        stale = missing or (fl[i, HAS_RAW] and p0 == fs[i, RAW] and p1 == fs[i, RAW + 1] and p2 == fs[i, RAW + 2])
+        if not missing:
+            fs[i, RAW], fs[i, RAW + 1], fs[i, RAW + 2] = p0, p1, p2
+            fl[i, HAS_RAW] = True
+        fresh = not stale
+        period = par[PERIOD, i]
+        f0, f1, f2 = fs[i, FRESH], fs[i, FRESH + 1], fs[i, FRESH + 2]
+        if fresh and fl[i, HAS_FRESH]:
+            span = float(age[i] + 1) * period
+            fs[i, VELOCITY] = (p0 - f0) / span
+            fs[i, VELOCITY + 1] = (p1 - f1) / span
+            fs[i, VELOCITY + 2] = _wrap(p2 - f2) / span
+        if missing:
+            counts[N_MISSING, i] += 1
+        st = stale and fl[i, HAS_FRESH]
+        if fresh:
+            age[i] = 0
+        elif st:
+            age[i] += 1
+        a = float(age[i]) * period
+        v0, v1, v2 = fs[i, VELOCITY], fs[i, VELOCITY + 1], fs[i, VELOCITY + 2]
+        still = v0 == 0.0 and v1 == 0.0 and v2 == 0.0
+        # Beyond the horizon a straight-line guess is worse than the last fix.
+        held = st and not still and a > par[MAX_EXTRAPOLATION, i] + 1e-12
+        extra = st and not still and not held
+        if held:
+            counts[N_STALE_HELD, i] += 1
+        if extra:
+            counts[N_EXTRAPOLATED, i] += 1
+        if fresh:
+            x, y, yaw = p0, p1, p2
+            fs[i, FRESH], fs[i, FRESH + 1], fs[i, FRESH + 2] = p0, p1, p2
+        elif extra:
+            x, y, yaw = f0 + v0 * a, f1 + v1 * a, _wrap(f2 + v2 * a)
+        else:
+            x, y, yaw = f0, f1, f2
+        known = fresh or fl[i, HAS_FRESH]  # no fix yet (a tracker still locking on): nothing to act on
+        fl[i, HAS_FRESH] = fl[i, HAS_FRESH] or fresh
+        reset = not known
+        nogoal = known and not fl[i, HAS_GOAL]
+        if nogoal:
+            counts[N_NO_GOAL, i] += 1
+            fl[i, ROTATING] = False
+            reset = True
+        est[i, 0], est[i, 1], est[i, 2] = x, y, yaw
+        est[i, 3] = fs[i, GOAL] - x
+        est[i, 4] = fs[i, GOAL + 1] - y
+        tmp[i, 0], tmp[i, 1], tmp[i, 2], tmp[i, 3] = known, extra, reset, known and fl[i, HAS_GOAL]
+
+
+@njit(cache=True, nogil=True)
+def _law(e_dist, fs, fl, par, counts, est, tmp, out, flags):
+    """The control law of every robot (the module's docstring), from the distance errors ``e_dist``."""
+    nan = math.nan
+    for i in range(e_dist.shape[0]):
+        known, extra, reset, live = tmp[i, 0], tmp[i, 1], tmp[i, 2], tmp[i, 3]
+        for k in range(4):
+            out[k, i] = 0.0
+        out[O_DIST, i] = nan
+        out[O_ANGLE, i] = nan
+        for k in range(5):
+            flags[k, i] = False
+        flags[F_EXTRAPOLATED, i] = known and extra
+        if not live:
+            if reset:
+                fs[i, INTEGRAL] = 0.0
+                fs[i, INTEGRAL + 1] = 0.0
+                fl[i, HAS_PREV] = False
+            continue
+        e_d = e_dist[i]
+        e_a = _wrap(math.atan2(est[i, 4], est[i, 3]) - est[i, 2])
+        if fl[i, GOAL_IS_NEW]:
+            counts[N_NEW_GOAL, i] += 1
+            fl[i, GOAL_IS_NEW] = False
+            fl[i, ROTATING] = False
+            fs[i, INTEGRAL] = 0.0
+            fs[i, INTEGRAL + 1] = 0.0
+            fl[i, HAS_PREV] = False
+        if e_d < par[DEADBAND, i]:
+            counts[N_DEADBAND_STOP, i] += 1
+            fl[i, ROTATING] = False
+            out[O_DIST, i] = e_d
+            out[O_ANGLE, i] = e_a
+            flags[F_DEADBAND, i] = True
+            fs[i, INTEGRAL] = 0.0
+            fs[i, INTEGRAL + 1] = 0.0
+            fl[i, HAS_PREV] = False
+            continue
+        # Hysteresis, so the robot does not chatter between turning and driving; the integrals restart on each
+        # switch because the regime changes.
+        rotating = fl[i, ROTATING]
+        enter = not rotating and abs(e_a) > par[ROTATE_ENTER, i]
+        leave = rotating and not enter and abs(e_a) <= par[ROTATE_EXIT, i]
+        rotating = (rotating or enter) and not leave
+        fl[i, ROTATING] = rotating
+        if enter or leave:
+            fs[i, INTEGRAL] = 0.0
+            fs[i, INTEGRAL + 1] = 0.0
+        if not fl[i, HAS_PREV]:
+            if par[KICK, i] != 0.0:
+                fs[i, PREV], fs[i, PREV + 1] = 0.0, 0.0
+            else:
+                fs[i, PREV], fs[i, PREV + 1] = e_d, e_a
+            fl[i, HAS_PREV] = True
+        T = par[PERIOD, i]
+        de_d = (e_d - fs[i, PREV]) / T
+        de_a = _wrap(e_a - fs[i, PREV + 1]) / T
+        i_d = fs[i, INTEGRAL] + e_d * T
+        i_a = fs[i, INTEGRAL + 1] + e_a * T
+        v_raw = par[KP_V, i] * e_d + par[KI_V, i] * i_d + par[KD_V, i] * de_d + par[FEEDFORWARD, i] * fs[i, SPEED]
+        w_raw = par[KP_W, i] * e_a + par[KI_W, i] * i_a + par[KD_W, i] * de_a
+        v_min, v_max, w_max = par[V_MIN, i], par[V_MAX, i], par[W_MAX, i]
+        v = v_min if v_min > v_raw else v_raw        # Python's max(v_raw, v_min), then min(., v_max)
+        v = v_max if v_max < v else v
+        w = -w_max if -w_max > w_raw else w_raw
+        w = w_max if w_max < w else w
+        v_sat = v != v_raw
+        w_sat = w != w_raw
+        if v_raw > v_max:
+            counts[N_V_SAT_HIGH, i] += 1
+        elif v_raw < v_min:
+            counts[N_V_SAT_LOW, i] += 1
+        if w_sat:
+            counts[N_W_SAT, i] += 1
+        # Conditional integration (anti-windup): an integral that would push a saturated output further into its
+        # limit is not accumulated.
+        hold_d = par[KI_V, i] > 0 and v_sat and (v_raw - v) * e_d > 0
+        hold_a = par[KI_W, i] > 0 and w_sat and (w_raw - w) * e_a > 0
+        if hold_d:
+            i_d = fs[i, INTEGRAL]
+        if hold_a:
+            i_a = fs[i, INTEGRAL + 1]
+        if hold_d or hold_a:
+            counts[N_INTEGRATOR_HELD, i] += 1
+        fs[i, INTEGRAL], fs[i, INTEGRAL + 1] = i_d, i_a
+        fs[i, PREV], fs[i, PREV + 1] = e_d, e_a
+        if rotating:
+            counts[N_ROTATE, i] += 1
+            v = 0.0
+        half = 0.5 * w * par[WHEEL_BASE_ROW, i]
+        out[O_LEFT, i] = v - half
+        out[O_RIGHT, i] = v + half
+        out[O_V, i] = v
+        out[O_W, i] = w
+        out[O_DIST, i] = e_d
+        out[O_ANGLE, i] = e_a
+        flags[F_ROTATING, i] = rotating
+        flags[F_V_SAT, i] = v_sat
+        flags[F_W_SAT, i] = w_sat
+        if reset:
+            fs[i, INTEGRAL] = 0.0
+            fs[i, INTEGRAL + 1] = 0.0
+            fl[i, HAS_PREV] = False
+
+
+@njit(cache=True, nogil=True)
+def _set_goal(mask, goal, speed, fs, fl):
+    """The goals of the robots in ``mask``; 1 (a bad speed) or 2 (a bad goal), changing nothing, else 0."""
+    n = mask.shape[0]
+    for i in range(n):
+        if mask[i] and not (math.isfinite(speed[i]) and speed[i] >= 0):
+            return 1
+    for i in range(n):
+        if mask[i] and not (math.isfinite(goal[i, 0]) and math.isfinite(goal[i, 1])):
+            return 2
+    for i in range(n):
+        if mask[i]:
+            fs[i, SPEED] = speed[i]
+            # A goal that differs from the current one resets the integral and the previous error next cycle.
+            if not fl[i, HAS_GOAL] or goal[i, 0] != fs[i, GOAL] or goal[i, 1] != fs[i, GOAL + 1]:
+                fl[i, GOAL_IS_NEW] = True
+            fs[i, GOAL], fs[i, GOAL + 1] = goal[i, 0], goal[i, 1]
+            fl[i, HAS_GOAL] = True
+    return 0
+
+
+@dataclass(frozen=True)
+class PIDStep:
+    """What one control cycle of every robot saw and did, (n,) arrays (SI units)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    distance_error: np.ndarray
+    angular_error: np.ndarray
+    rotating: np.ndarray
+    in_deadband: np.ndarray
+    extrapolated: np.ndarray
+    v_saturated: np.ndarray
+    w_saturated: np.ndarray
 
     @property
     def action(self) -> np.ndarray:
-        return np.array([self.left, self.right])
-
-
-_STOP = dict(left=0.0, right=0.0, v=0.0, w=0.0, rotating=False, extrapolated=False,
-             v_saturated=False, w_saturated=False)
+        """(n, 2) wheel commands, left and right."""
+        return np.stack([self.left, self.right], axis=1)
 
 
 class GoalPID:
-    """Drives a differential-drive robot to a goal point (BOBI's position / a-priori law).
+    """Drives differential-drive robots to goal points (BOBI's position / a-priori law), one row per robot.
+
+    ``configs``: one :class:`PIDConfig`, or one per robot (a sweep may vary them).
+    The law runs compiled on a state held in two matrices per robot; the counters
+    are (n,) arrays, by name in :attr:`counts`.
 
     >>> pid = GoalPID(PIDConfig.position())
     >>> pid.set_goal((0.1, 0.0))
     >>> out = pid.step((0.0, 0.0, 0.0))
-    >>> round(out.v, 6), round(out.w, 6)    # Kp_v * 0.1 m, facing the goal
+    >>> round(float(out.v[0]), 6), round(float(out.w[0]), 6)    # Kp_v * 0.1 m, facing the goal
     (0.096, 0.0)
     """
 
-    def __init__(self, config: PIDConfig | None = None):
-        self.config = config if config is not None else PIDConfig()
-        if not isinstance(self.config, PIDConfig):
-            raise TypeError(f"config must be a PIDConfig; got {type(self.config).__name__}")
-        self.counts: Counter = Counter({k: 0 for k in _COUNT_KEYS})
+    def __init__(self, configs: PIDConfig | Sequence[PIDConfig] | None = None, n: int | None = None):
+        if configs is None or isinstance(configs, PIDConfig):
+            configs = [configs if configs is not None else PIDConfig()] * (1 if n is None else n)
+        configs = list(configs)
+        if not configs or not all(isinstance(c, PIDConfig) for c in configs):
+            raise TypeError(f"GoalPID needs a PIDConfig per robot; got {[type(c).__name__ for c in configs]}")
+        self.configs = configs
+        self.n = n = len(configs)
+        self.consts = np.empty((len(CONSTS), n))
+        for k, name in enumerate(CONSTS):
+            for i, c in enumerate(configs):
+                self.consts[k, i] = (float(c.derivative_kick) if name == "kick" else
+                                     float(getattr(c.gains, name)) if hasattr(c.gains, name) else float(getattr(c, name)))
+        self.count_rows = np.zeros((len(_COUNT_KEYS), n), np.int64)
+        self.fstate = np.zeros((n, FLOAT_COLS))
+        self.flags = np.zeros((n, FLAG_COLS), bool)
+        self.fresh_age = np.zeros(n, np.int64)
+        self._est = np.zeros((n, 5))
+        self._tmp = np.zeros((n, 4), bool)
+        self._all = np.ones(n, bool)
         self.reset()
 
-    # -- state ---------------------------------------------------------------
+    @property
+    def config(self) -> PIDConfig:
+        """Robot 0's configuration."""
+        return self.configs[0]
+
+    @property
+    def counts(self) -> dict[str, np.ndarray]:
+        return dict(zip(_COUNT_KEYS, self.count_rows))
+
+    def counts_of(self, i: int) -> dict[str, int]:
+        return {k: int(v[i]) for k, v in zip(_COUNT_KEYS, self.count_rows)}
+
     def reset(self) -> None:
-        """Forget the goal, the pose history and the PID state (not the counters)."""
-        self._goal: tuple[float, float] | None = None
-        self._desired_speed = 0.0
-        self._goal_is_new = False
-        self._rotating = False
-        self._reset_terms()
-        self._raw_pose: tuple[float, float, float] | None = None   # last measurement as received
-        self._fresh_pose: tuple[float, float, float] | None = None  # last measurement that changed
-        self._fresh_age = 0                                        # cycles since it changed
-        self._velocity = (0.0, 0.0, 0.0)                           # of the fresh poses, per second
+        """Forget the goals, the pose histories and the PID states (not the counters)."""
+        self.fstate[:] = 0.0
+        self.flags[:] = False
+        self.fresh_age[:] = 0
 
     def reset_counts(self) -> None:
-        for k in self.counts:
-            self.counts[k] = 0
-
-    def _reset_terms(self) -> None:
-        self._integral = [0.0, 0.0]
-        self._prev_error: list[float] | None = None
+        self.count_rows[:] = 0
 
     @property
-    def goal(self) -> np.ndarray | None:
-        return None if self._goal is None else np.array(self._goal)
+    def goal(self) -> np.ndarray:
+        """(n, 2) each robot's goal, m (NaN where none)."""
+        return np.where(self.flags[:, HAS_GOAL, None], self.fstate[:, GOAL:GOAL + 2], math.nan)
 
     @property
-    def desired_speed(self) -> float:
-        return self._desired_speed
+    def desired_speed(self) -> np.ndarray:
+        return self.fstate[:, SPEED].copy()
 
     @property
-    def rotating(self) -> bool:
-        return self._rotating
+    def rotating(self) -> np.ndarray:
+        return self.flags[:, ROTATING].copy()
 
-    def set_goal(self, goal, desired_speed: float = 0.0) -> None:
-        """Set the goal point (m) and the behaviour's desired speed (m/s, used by the feed-forward).
+    def set_goal(self, goal, desired_speed=0.0, mask=None) -> None:
+        """The goal points (n, 2) m and the behaviour's desired speeds (n,) m/s of the robots in ``mask``.
 
-        A goal that differs from the current one resets the integral and the
-        previous error on the next cycle; ``None`` clears the goal (the robot stops).
+        A goal that differs from a robot's current one resets its integral and previous error on the next
+        cycle. A non-finite goal or a speed that is not a finite value >= 0 raises ValueError, changing nothing.
         """
-        if not (math.isfinite(desired_speed) and desired_speed >= 0):
-            raise ValueError(f"desired_speed must be a finite speed >= 0 m/s; got {desired_speed!r}")
-        self._desired_speed = float(desired_speed)
-        if goal is None:
-            self._goal = None
-            return
-        # Plain floats: this runs every control cycle of campaign-length episodes.
-        try:
-            if len(goal) != 2:
-                raise TypeError
-            gx, gy = float(goal[0]), float(goal[1])
-        except (TypeError, ValueError):
-            raise ValueError(f"goal must be a finite (x, y) point in metres; got {goal!r}") from None
-        if not (math.isfinite(gx) and math.isfinite(gy)):
-            raise ValueError(f"goal must be a finite (x, y) point in metres; got {goal!r}")
-        if self._goal is None or gx != self._goal[0] or gy != self._goal[1]:
-            self._goal_is_new = True
-        self._goal = (gx, gy)
+        n = self.n
+        mask = self._all if mask is None else np.asarray(mask, bool)
+        g = np.asarray(goal, float)
+        if g.shape == (2,):
+            g = np.broadcast_to(g, (n, 2))
+        if g.shape != (n, 2):
+            raise ValueError(f"goal must be a finite (x, y) point in metres per robot, shape ({n}, 2); got {goal!r}")
+        speed = np.broadcast_to(np.asarray(desired_speed, float), (n,))
+        bad = _set_goal(mask, np.ascontiguousarray(g), np.ascontiguousarray(speed), self.fstate, self.flags)
+        if bad == 1:
+            raise ValueError(f"desired_speed must be a finite speed >= 0 m/s; got {speed[mask].tolist()}")
+        if bad == 2:
+            raise ValueError(f"goal must be a finite (x, y) point in metres; got {g[mask].tolist()}")
 
-    # -- one cycle -------------------------------------------------------------
-    def _estimate_pose(self, pose) -> tuple[tuple[float, float, float] | None, bool]:
-        """The pose to control on, extrapolating a stale or missing measurement (None: never seen yet)."""
-        cfg = self.config
-        try:
-            p = (float(pose[0]), float(pose[1]), float(pose[2]))
-        except (TypeError, ValueError, IndexError):
-            raise ValueError(f"pose must be (x, y, yaw); got {pose!r}") from None
-        missing = not all(math.isfinite(c) for c in p)
-        stale = missing or (self._raw_pose is not None and p == self._raw_pose)
-        if not missing:
-            self._raw_pose = p
-        if not stale:
-            if self._fresh_pose is not None:
-                span = (self._fresh_age + 1) * cfg.period
-                fx, fy, fyaw = self._fresh_pose
-                self._velocity = ((p[0] - fx) / span, (p[1] - fy) / span, wrap_angle(p[2] - fyaw) / span)
-            self._fresh_pose, self._fresh_age = p, 0
-            return p, False
-        if missing:
-            self.counts["pid_pose_missing"] += 1
-        if self._fresh_pose is None:
-            # No fix yet (a tracker still locking on): nothing to extrapolate from.
-            return None, False
-        self._fresh_age += 1
-        age = self._fresh_age * cfg.period
-        vx, vy, vyaw = self._velocity
-        if vx == 0.0 and vy == 0.0 and vyaw == 0.0:
-            return self._fresh_pose, False
-        if age > cfg.max_extrapolation + 1e-12:
-            # Beyond the horizon a straight-line guess is worse than the last fix.
-            self.counts["pid_pose_stale_held"] += 1
-            return self._fresh_pose, False
-        self.counts["pid_pose_extrapolated"] += 1
-        fx, fy, fyaw = self._fresh_pose
-        return (fx + vx * age, fy + vy * age, wrap_angle(fyaw + vyaw * age)), True
+    def clear_goal(self, mask=None) -> None:
+        """The robots in ``mask`` (default all) have no goal any more: they stop."""
+        mask = self._all if mask is None else np.asarray(mask, bool)
+        self.flags[mask, HAS_GOAL] = False
 
     def step(self, pose) -> PIDStep:
-        """One control cycle from the measured robot pose (x, y, yaw) in m, m, rad."""
-        cfg, k = self.config, self.config.gains
-        self.counts["pid_cycles"] += 1
-        estimate, extrapolated = self._estimate_pose(pose)
-        if estimate is None:
-            self._reset_terms()
-            return PIDStep(**_STOP, distance_error=math.nan, angular_error=math.nan, in_deadband=False)
-        x, y, yaw = estimate
-
-        if self._goal is None:
-            self.counts["pid_no_goal"] += 1
-            self._rotating = False
-            self._reset_terms()
-            return PIDStep(**{**_STOP, "extrapolated": extrapolated},
-                           distance_error=math.nan, angular_error=math.nan, in_deadband=False)
-
-        dx, dy = self._goal[0] - x, self._goal[1] - y
-        e_d = math.hypot(dx, dy)
-        e_a = wrap_angle(math.atan2(dy, dx) - yaw)
-
-        if self._goal_is_new:
-            self.counts["pid_new_goal"] += 1
-            self._goal_is_new = False
-            self._rotating = False
-            self._reset_terms()
-
-        if e_d < cfg.deadband:
-            self.counts["pid_deadband_stop"] += 1
-            self._rotating = False
-            self._reset_terms()
-            return PIDStep(**{**_STOP, "extrapolated": extrapolated},
-                           distance_error=e_d, angular_error=e_a, in_deadband=True)
-
-        # Hysteresis, so the robot does not chatter between turning and driving;
-        # the integrals restart on each switch because the regime changes.
-        if not self._rotating and abs(e_a) > cfg.rotate_enter:
-            self._rotating = True
-            self._integral = [0.0, 0.0]
-        elif self._rotating and abs(e_a) <= cfg.rotate_exit:
-            self._rotating = False
-            self._integral = [0.0, 0.0]
-
-        if self._prev_error is None:
-            self._prev_error = [0.0, 0.0] if cfg.derivative_kick else [e_d, e_a]
-        T = cfg.period
-        de_d = (e_d - self._prev_error[0]) / T
-        de_a = wrap_angle(e_a - self._prev_error[1]) / T
-        i_d = self._integral[0] + e_d * T
-        i_a = self._integral[1] + e_a * T
-
-        v_raw = k.kp_v * e_d + k.ki_v * i_d + k.kd_v * de_d + cfg.feedforward * self._desired_speed
-        w_raw = k.kp_w * e_a + k.ki_w * i_a + k.kd_w * de_a
-        v = min(max(v_raw, cfg.v_min), cfg.v_max)
-        w = min(max(w_raw, -cfg.w_max), cfg.w_max)
-        v_sat, w_sat = v != v_raw, w != w_raw
-        if v_raw > cfg.v_max:
-            self.counts["pid_v_saturated_high"] += 1
-        elif v_raw < cfg.v_min:
-            self.counts["pid_v_saturated_low"] += 1
-        if w_sat:
-            self.counts["pid_w_saturated"] += 1
-
-        # Conditional integration (anti-windup): an integral that would push a
-        # saturated output further into its limit is not accumulated.
-        held = False
-        if k.ki_v > 0 and v_sat and (v_raw - v) * e_d > 0:
-            i_d, held = self._integral[0], True
-        if k.ki_w > 0 and w_sat and (w_raw - w) * e_a > 0:
-            i_a, held = self._integral[1], True
-        if held:
-            self.counts["pid_integrator_held"] += 1
-        self._integral = [i_d, i_a]
-        self._prev_error = [e_d, e_a]
-
-        if self._rotating:
-            self.counts["pid_rotate_in_place"] += 1
-            v = 0.0
-        half = 0.5 * w * cfg.wheel_base
-        return PIDStep(left=v - half, right=v + half, v=v, w=w, distance_error=e_d, angular_error=e_a,
-                       rotating=self._rotating, in_deadband=False, extrapolated=extrapolated,
-                       v_saturated=v_sat, w_saturated=w_sat)
+        """One control cycle of every robot from its measured pose (n, 3): x, y, yaw in m, m, rad (NaN: not seen)."""
+        pose = np.asarray(pose, dtype=float)
+        if pose.shape == (3,) and self.n == 1:
+            pose = pose[None]
+        pose = np.ascontiguousarray(pose)
+        if pose.shape != (self.n, 3):
+            raise ValueError(f"poses must have shape ({self.n}, 3); got {pose.shape}")
+        est, tmp = self._est, self._tmp
+        _estimate(pose, self.fstate, self.flags, self.fresh_age, self.consts, self.count_rows, est, tmp)
+        # The distance error by Python's math.hypot: its own algorithm, which the episodes' numbers follow (no
+        # compiled hypot matches it in every last bit).
+        e_d = np.fromiter(map(math.hypot, est[:, 3].tolist(), est[:, 4].tolist()), float, self.n)
+        out = np.empty((len(OUT_FLOATS), self.n))
+        flags = np.empty((len(OUT_FLAGS), self.n), bool)
+        _law(e_d, self.fstate, self.flags, self.consts, self.count_rows, est, tmp, out, flags)
+        return PIDStep(*out, *flags)

@@ -4,16 +4,18 @@
 LureBot; :class:`GoalPolicy` drives the PID to a fixed goal or along a path (for
 tests and step-response measurements). Anything else with the same call — a
 hand-written law, an RL agent — can take their place; the twin only sees the
-action. Each policy keeps, for the episode record, what it saw and did on the
-last step (:attr:`Policy.record`), cumulative fallback/saturation counts
-(:attr:`Policy.counts`) and a description of its settings (:meth:`Policy.describe`).
+action. A policy drives ``n`` robots (the twin's, or every robot of a batch of
+twins: :meth:`DLIPolicy.act`); it keeps, for the episode record, what it saw and
+did on the last step (:attr:`Policy.record`, one value per robot), cumulative
+fallback/saturation counts (:attr:`Policy.counts`) and a description of its
+settings (:meth:`Policy.describe`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -32,19 +34,21 @@ RECORD_FIELDS = (
 
 
 def observed_pose(obs: Mapping[str, np.ndarray], key: str, n: int) -> np.ndarray:
-    """The first ``n`` numbers of observation ``key``; errors name a missing key or a short value."""
+    """Observation ``key`` as one row per agent of its first ``n`` numbers; errors name a missing key or a short
+    value."""
     try:
-        value = np.asarray(obs[key], dtype=float).reshape(-1)
+        value = np.asarray(obs[key], dtype=float)
     except KeyError:
         raise KeyError(f"observation has no {key!r}; it has {sorted(obs)}") from None
-    if value.size < n:
-        raise ValueError(f"observation {key!r} must hold at least {n} numbers; got {value!r}")
-    return value[:n]
+    value = value.reshape(1, -1) if value.ndim < 2 else value
+    if value.shape[-1] < n:
+        raise ValueError(f"observation {key!r} must hold at least {n} numbers per agent; got {value!r}")
+    return value[:, :n]
 
 
 @dataclass(frozen=True)
 class ObservationKeys:
-    """Where a policy finds each pose in the observation dict; each is (x, y[, yaw]) in m, rad."""
+    """Where a policy finds each pose in the observation dict; each is one row (x, y[, yaw]) per agent, m, rad."""
 
     robot: str = "robot_pose"
     focal: str = "lure_pose"
@@ -52,13 +56,17 @@ class ObservationKeys:
 
 
 class Policy:
-    """Common machinery: step clock, episode reset on the first step, per-step record."""
+    """Common machinery of the policies of ``n`` robots: step clock, episode reset on the first step, record.
 
-    def __init__(self, pid: PIDConfig, keys: ObservationKeys):
-        self.pid = GoalPID(pid)
+    :attr:`record` holds what the last step saw and did, one (n,) array per name of :data:`RECORD_FIELDS`.
+    """
+
+    def __init__(self, pid: PIDConfig | Sequence[PIDConfig], keys: ObservationKeys, n: int = 1):
+        self.pid = GoalPID(pid, n=None if not isinstance(pid, PIDConfig) else n)
+        self.n = self.pid.n
         self.keys = keys
         self._step = 0
-        self.record: dict[str, float] = {k: math.nan for k in RECORD_FIELDS}
+        self.record: dict[str, np.ndarray] = {k: np.full(self.n, math.nan) for k in RECORD_FIELDS}
 
     @property
     def period(self) -> float:
@@ -75,40 +83,41 @@ class Policy:
 
     @property
     def counts(self) -> dict[str, int]:
-        return dict(self.pid.counts)
+        """Counters summed over the robots."""
+        return {k: int(v.sum()) for k, v in self.pid.counts.items()}
+
+    def counts_of(self, i: int) -> dict[str, int]:
+        return self.pid.counts_of(i)
 
     def reset_counts(self) -> None:
         self.pid.reset_counts()
 
-    def describe(self) -> dict[str, Any]:
-        cfg = self.pid.config
+    def describe(self, i: int = 0) -> dict[str, Any]:
+        cfg = self.pid.configs[i]
         d = asdict(cfg)
         d["gains_bobi_at_30Hz"] = cfg.gains.to_bobi(BOBI_RATE)
         return {"policy": type(self).__name__, "pid": d}
-
-    def _pose(self, obs: Mapping[str, np.ndarray], key: str, n: int) -> np.ndarray:
-        return observed_pose(obs, key, n)
 
     def _begin(self, time_step) -> Mapping[str, np.ndarray]:
         if time_step.first():
             self.reset()
         return time_step.observation
 
-    def _finish(self, out: PIDStep, goal, speed: float) -> np.ndarray:
+    def _finish(self, out: PIDStep, goal: np.ndarray, speed: np.ndarray) -> np.ndarray:
         r = self.record
-        r["goal_x"], r["goal_y"] = (math.nan, math.nan) if goal is None else (float(goal[0]), float(goal[1]))
+        r["goal_x"], r["goal_y"] = goal[:, 0], goal[:, 1]
         r["desired_speed"] = speed
         r["v_cmd"], r["w_cmd"], r["left_cmd"], r["right_cmd"] = out.v, out.w, out.left, out.right
         r["distance_error"], r["angular_error"] = out.distance_error, out.angular_error
-        r["rotating"], r["in_deadband"] = float(out.rotating), float(out.in_deadband)
-        r["pose_extrapolated"] = float(out.extrapolated)
-        r["v_saturated"], r["w_saturated"] = float(out.v_saturated), float(out.w_saturated)
+        r["rotating"], r["in_deadband"] = out.rotating.astype(float), out.in_deadband.astype(float)
+        r["pose_extrapolated"] = out.extrapolated.astype(float)
+        r["v_saturated"], r["w_saturated"] = out.v_saturated.astype(float), out.w_saturated.astype(float)
         self._step += 1
         return out.action
 
 
 class GoalPolicy(Policy):
-    """PID to a fixed goal, or along a path ``t -> (goal, desired speed)``.
+    """PID to a fixed goal, or along a path ``t -> (goal, desired speed)`` (every robot the same).
 
     goal_period : seconds between goal updates along a path (None: every step).
         The real goals come at the DLI's rate, and each new goal resets the PID,
@@ -116,12 +125,12 @@ class GoalPolicy(Policy):
     """
 
     def __init__(self, goal=None, path: Path | None = None, pid: PIDConfig | None = None,
-                 goal_period: float | None = None, keys: ObservationKeys = ObservationKeys()):
+                 goal_period: float | None = None, keys: ObservationKeys = ObservationKeys(), n: int = 1):
         if (goal is None) == (path is None):
             raise ValueError("give exactly one of goal (a fixed point) or path (t -> (goal, speed))")
         if goal_period is not None and not (math.isfinite(goal_period) and goal_period > 0):
             raise ValueError(f"goal_period must be a positive number of seconds; got {goal_period!r}")
-        super().__init__(pid if pid is not None else PIDConfig.position(), keys)
+        super().__init__(pid if pid is not None else PIDConfig.position(), keys, n)
         self._goal = None if goal is None else np.asarray(goal, dtype=float).reshape(2)
         self._path = path
         self.goal_period = goal_period
@@ -143,71 +152,102 @@ class GoalPolicy(Policy):
                 self._next_goal_time += self.goal_period
         goal, speed = self._current
         self.pid.set_goal(goal, speed)
-        out = self.pid.step(self._pose(obs, self.keys.robot, 3))
+        out = self.pid.step(observed_pose(obs, self.keys.robot, 3))
         r = self.record
-        r["dli_sample"] = r["dli_goal_sent"] = r["dli_rejected"] = r["dli_fallback"] = r["dli_rescuing"] = 0.0
-        return self._finish(out, goal, speed)
+        for k in ("dli_sample", "dli_goal_sent", "dli_rejected", "dli_fallback", "dli_rescuing"):
+            r[k] = np.zeros(self.n)
+        return self._finish(out, np.broadcast_to(goal, (self.n, 2)), np.full(self.n, speed))
 
-    def describe(self) -> dict[str, Any]:
-        d = super().describe()
+    def describe(self, i: int = 0) -> dict[str, Any]:
+        d = super().describe(i)
         d["goal"] = None if self._goal is None else self._goal.tolist()
         d["goal_period_s"] = self.goal_period
         return d
 
 
 class DLIPolicy(Policy):
-    """The LureBot's brain: the DLI behaviour picks where the lure should go, the a-priori PID drives the robot there.
+    """The LureBots' brain: the DLI behaviour picks where each lure should go, the a-priori PID drives its robot there.
 
-    The behaviour reads the lure (``keys.focal``) and the fish (``keys.neighbour``)
-    as the top camera sees them; the PID reads the robot (``keys.robot``) as the
-    bottom camera sees it. Before the DLI has six samples (0.6 s at 0.12 s) there
-    is no goal and the robot stands still.
+    The behaviour reads each lure (``keys.focal``) and its neighbour, the fish
+    (``keys.neighbour``), as the top camera sees them; the PID reads each robot
+    (``keys.robot``) as the bottom camera sees it. Before the DLI has six samples
+    (0.6 s at 0.12 s) there is no goal and the robots stand still.
+
+    predictor : one :class:`~lurebot_sim.dli.rollout.DLIPredictor`, or one per robot (one network).
+    pid, behaviour : one configuration, or one per robot.
+    seed : seeds the behaviour's draws (one robot), or ``rngs``: one generator per robot.
+    groups : which robots share a network call (:class:`DLIBehaviour`).
     """
 
-    def __init__(self, predictor: StepPredictor, pid: PIDConfig | None = None,
-                 behaviour: BehaviourConfig | None = None, seed: int | None = None,
-                 keys: ObservationKeys = ObservationKeys()):
-        super().__init__(pid if pid is not None else PIDConfig.apriori(), keys)
-        self.behaviour = DLIBehaviour(predictor, behaviour, np.random.default_rng(seed))
-        if not math.isclose(self.behaviour.config.frame_period, self.period, rel_tol=1e-9):
-            raise ValueError(f"the behaviour's frame_period ({self.behaviour.config.frame_period} s) must equal "
-                             f"the PID period ({self.period} s): both run on camera frames")
+    def __init__(self, predictor: StepPredictor | Sequence[StepPredictor], pid=None, behaviour=None,
+                 seed: int | None = None, keys: ObservationKeys = ObservationKeys(), rngs=None, groups=None,
+                 n: int | None = None):
+        n = n or (len(predictor) if isinstance(predictor, (list, tuple)) else
+                  len(pid) if isinstance(pid, (list, tuple)) else
+                  len(behaviour) if isinstance(behaviour, (list, tuple)) else 1)
+        pid = pid if pid is not None else PIDConfig.apriori()
+        super().__init__(pid if isinstance(pid, PIDConfig) else list(pid), keys, n)
+        behaviour = behaviour if isinstance(behaviour, (list, tuple)) else [behaviour or BehaviourConfig()] * n
+        rngs = rngs if rngs is not None else [np.random.default_rng(seed) for _ in range(n)]
+        self.behaviour = DLIBehaviour(predictor, behaviour, rngs, groups=groups)
+        for c in self.behaviour.configs:
+            if not math.isclose(c.frame_period, self.period, rel_tol=1e-9):
+                raise ValueError(f"the behaviour's frame_period ({c.frame_period} s) must equal the PID period "
+                                 f"({self.period} s): both run on camera frames")
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
-        self.behaviour.reset(None if seed is None else np.random.default_rng(seed))
+        self.behaviour.reset(None if seed is None else [np.random.default_rng(seed)])
 
     @property
     def counts(self) -> dict[str, int]:
-        return {**self.pid.counts, **self.behaviour.counts}
+        return {**super().counts, **{k: int(v.sum()) for k, v in self.behaviour.counts.items()}}
+
+    def counts_of(self, i: int) -> dict[str, int]:
+        return {**self.pid.counts_of(i), **self.behaviour.counts_of(i)}
 
     def reset_counts(self) -> None:
         super().reset_counts()
         self.behaviour.reset_counts()
 
-    def describe(self) -> dict[str, Any]:
-        d = super().describe()
-        d["behaviour"] = self.behaviour.describe()
-        model = getattr(self.behaviour.predictor, "model", None)
-        if model is not None and hasattr(model, "describe"):
+    def describe(self, i: int = 0) -> dict[str, Any]:
+        d = super().describe(i)
+        d["behaviour"] = self.behaviour.describe(i)
+        model = self.behaviour.model
+        if hasattr(model, "describe"):
             d["dli"] = model.describe()
         return d
 
+    def act(self, focal, neighbour, robot, active=None) -> np.ndarray:
+        """One camera frame: the lures' and the fish's positions (n, 2) and the robots' poses (n, 3) as tracked
+        (NaN: not seen); returns the (n, 2) wheel commands. ``active``: the robots still running (the others
+        neither sample nor take a goal)."""
+        beh = self.behaviour
+        b = beh.update(self.time, focal, neighbour, active)
+        r = self.record
+        r["dli_sample"], r["dli_goal_sent"] = b["sample"].astype(float), b["sent"].astype(float)
+        r["dli_rejected"], r["dli_fallback"] = b["rejected"].astype(float), b["fallback"].astype(float)
+        r["dli_rescuing"] = beh.rescuing.astype(float)
+        if beh.has_goal.any():
+            self.pid.set_goal(beh.goal, beh.speed, mask=beh.has_goal if active is None else beh.has_goal & active)
+        out = self.pid.step(robot)
+        goal = np.where(beh.has_goal[:, None], beh.goal, math.nan)
+        return self._finish(out, goal, np.where(beh.has_goal, beh.speed, math.nan))
+
     def __call__(self, time_step) -> np.ndarray:
         obs = self._begin(time_step)
-        step = self.behaviour.update(self.time, self._pose(obs, self.keys.focal, 2),
-                                     self._pose(obs, self.keys.neighbour, 2))
-        r = self.record
-        r["dli_sample"] = float(step is not None)
-        r["dli_goal_sent"] = float(step is not None and step.sent)
-        r["dli_rejected"] = float(step.rejected) if step is not None else 0.0
-        r["dli_fallback"] = float(step.fallback) if step is not None else 0.0
-        r["dli_rescuing"] = float(self.behaviour.rescuing)
-        goal, speed = self.behaviour.goal, self.behaviour.desired_speed
-        if goal is not None:
-            self.pid.set_goal(goal, speed)
-        out = self.pid.step(self._pose(obs, self.keys.robot, 3))
-        return self._finish(out, goal, speed if goal is not None else math.nan)
+        k = self.keys
+        return self.act(observed_pose(obs, k.focal, 2), _neighbours(obs, k, self.n), observed_pose(obs, k.robot, 3))
+
+
+def _neighbours(obs, keys: ObservationKeys, n: int) -> np.ndarray:
+    """Each robot's neighbour for the DLI: the fish nearest its lure (the pair's one fish)."""
+    fish = observed_pose(obs, keys.neighbour, 2)
+    if fish.shape[0] == 1:
+        return np.broadcast_to(fish, (n, 2))
+    lure = observed_pose(obs, keys.focal, 2)
+    d = np.hypot(lure[:, None, 0] - fish[None, :, 0], lure[:, None, 1] - fish[None, :, 1])
+    return fish[np.argmin(np.where(np.isnan(d), np.inf, d), axis=1)]
 
 
 # --------------------------------------------------------------------------- paths

@@ -60,7 +60,7 @@ import numpy as np
 
 from lurebot_sim import constants
 from lurebot_sim.angles import wrap_angle
-from lurebot_sim.controllers.dli_behaviour import BehaviourConfig, DLIBehaviour, StepPredictor
+from lurebot_sim.controllers.dli_behaviour import BehaviourConfig, DLIBehaviour
 from lurebot_sim.controllers.policy import RECORD_FIELDS, ObservationKeys, observed_pose
 from lurebot_sim.tables import Bound, TableError, read_table
 
@@ -448,144 +448,71 @@ class PurePursuit:
 # --------------------------------------------------------------------------- the policy
 
 
-class TrackingPolicy:
-    """The DLI behaviour and a tracking law: ``policy(time_step) -> [left, right]`` wheel speeds (m/s).
+class _Robot:
+    """One robot's tracking state: its path, its law, its latency compensation and its recapture mode."""
 
-    As :class:`~lurebot_sim.controllers.policy.DLIPolicy` but the goal becomes a
-    path in time (:class:`DLIPath`) and :class:`PathTracker` or
-    :class:`PurePursuit` follows it.
-    """
-
-    def __init__(self, predictor: StepPredictor, config: TrackerConfig | None = None,
-                 behaviour: BehaviourConfig | None = None, seed: int | None = None,
-                 keys: ObservationKeys = ObservationKeys()):
-        self.config = config if config is not None else TrackerConfig()
-        if not isinstance(self.config, TrackerConfig):
-            raise TypeError(f"config must be a TrackerConfig; got {type(self.config).__name__}")
-        self.behaviour = DLIBehaviour(predictor, behaviour, np.random.default_rng(seed))
-        if not math.isclose(self.behaviour.config.frame_period, self.period, rel_tol=1e-9):
-            raise ValueError(f"the behaviour's frame_period ({self.behaviour.config.frame_period} s) must equal "
-                             f"the controller's period ({self.period} s): both run on camera frames")
-        if self.behaviour.config.always_current_pos:
-            raise ValueError("a tracking controller follows the DLI's own path: it needs [dli] always_current_pos = "
-                             "false (with true the DLI's steps start from the measured lure, not from its path)")
-        self.keys = keys
-        self.counts_ctl: Counter = Counter({k: 0 for k in _COUNT_KEYS})
-        self.law = (PathTracker if self.config.kind == "path_tracker" else PurePursuit)(self.config, self.counts_ctl)
-        self.path = DLIPath(self.config.dt, self.config.extrapolation, self.config.tank_radius,
-                            self.config.wall_clearance)
-        self.record: dict[str, float] = {k: math.nan for k in RECORD_FIELDS}
+    def __init__(self, config: TrackerConfig, counts: Counter, period: float):
+        self.config, self.counts, self.period = config, counts, period
+        self.law = (PathTracker if config.kind == "path_tracker" else PurePursuit)(config, counts)
+        self.path = DLIPath(config.dt, config.extrapolation, config.tank_radius, config.wall_clearance)
         self.reset()
 
-    @property
-    def period(self) -> float:
-        return self.config.period
-
-    @property
-    def time(self) -> float:
-        return self._step * self.period
-
-    def reset(self, seed: int | None = None) -> None:
-        self._step = 0
+    def reset(self) -> None:
         self.path.reset()
         if hasattr(self.law, "reset"):
             self.law.reset()
-        self.behaviour.reset(None if seed is None else np.random.default_rng(seed))
         n = int(round(self.config.latency / self.period))
         # The last n + 1 commands, oldest first: the oldest moved the robot between the last two poses in
         # hand (each n periods old), the n newest have acted since the newer of them was taken.
-        self._sent: deque[tuple[float, float]] = deque([(0.0, 0.0)] * (n + 1), maxlen=n + 1)
-        self._n_latency = n
-        self._last_raw: tuple[float, float, float] | None = None
-        self._estimate: tuple[float, float, float] | None = None
-        self._age = 0.0
-        self._recapturing = False
+        self.sent: deque[tuple[float, float]] = deque([(0.0, 0.0)] * (n + 1), maxlen=n + 1)
+        self.last_raw: tuple[float, float, float] | None = None
+        self.estimate: tuple[float, float, float] | None = None
+        self.age = 0.0
+        self.recapturing = False
 
-    @property
-    def counts(self) -> dict[str, int]:
-        return {**self.counts_ctl, **self.behaviour.counts}
-
-    def reset_counts(self) -> None:
-        for k in self.counts_ctl:
-            self.counts_ctl[k] = 0
-        self.behaviour.reset_counts()
-
-    def describe(self) -> dict[str, Any]:
-        d = {"policy": type(self).__name__, "controller": asdict(self.config),
-             "behaviour": self.behaviour.describe()}
-        model = getattr(self.behaviour.predictor, "model", None)
-        if model is not None and hasattr(model, "describe"):
-            d["dli"] = model.describe()
-        return d
-
-    # -- pose ----------------------------------------------------------------
-    def _pose(self, obs, key: str, n: int) -> np.ndarray:
-        return observed_pose(obs, key, n)
-
-    def _robot_now(self, measured) -> tuple[float, float, float] | None:
+    def now(self, measured) -> tuple[float, float, float] | None:
         """The robot's pose now: the measurement (or a dead-reckoned stand-in) predicted over the latency."""
         cfg, T = self.config, self.period
         p = (float(measured[0]), float(measured[1]), float(measured[2]))
         missing = not all(math.isfinite(c) for c in p)
-        stale = missing or p == self._last_raw
+        stale = missing or p == self.last_raw
         if not missing:
-            self._last_raw = p
+            self.last_raw = p
         if not stale:
-            self._estimate, self._age = p, 0.0
-        elif not missing and self._sent[0] == (0.0, 0.0):
+            self.estimate, self.age = p, 0.0
+        elif not missing and self.sent[0] == (0.0, 0.0):
             pass  # an unchanged pose of a robot told to stand still is a robot standing still
         else:
             if missing:
-                self.counts_ctl["ctl_pose_missing"] += 1
-            if self._estimate is None:
+                self.counts["ctl_pose_missing"] += 1
+            if self.estimate is None:
                 return None
-            self._age += T
-            if self._age > cfg.max_extrapolation + 1e-12:
-                self.counts_ctl["ctl_pose_lost_stop"] += 1
+            self.age += T
+            if self.age > cfg.max_extrapolation + 1e-12:
+                self.counts["ctl_pose_lost_stop"] += 1
                 return None
-            self.counts_ctl["ctl_pose_dead_reckoned"] += 1
+            self.counts["ctl_pose_dead_reckoned"] += 1
             # The command that acted over the period this (late) pose stands for.
-            v, w = self._sent[0]
-            self._estimate = _advance(self._estimate, v, w, T)
-        pose = self._estimate
-        for v, w in list(self._sent)[1:]:
+            v, w = self.sent[0]
+            self.estimate = _advance(self.estimate, v, w, T)
+        pose = self.estimate
+        for v, w in list(self.sent)[1:]:
             pose = _advance(pose, v, w, T)
         return pose
 
-    # -- one camera frame ----------------------------------------------------
-    def __call__(self, time_step) -> np.ndarray:
-        if time_step.first():
-            self.reset()
-        obs = time_step.observation
+    def command(self, t: float, pose, lure) -> tuple[float, float, float, float]:
+        """(v, w, distance error, angular error) at time ``t`` from the robot's pose now and the tracked lure."""
         cfg = self.config
-        t = self.time
-        beh = self.behaviour
-        step = beh.update(t, self._pose(obs, self.keys.focal, 2), self._pose(obs, self.keys.neighbour, 2))
-        if step is not None and step.sent:
-            start = _window_start(beh)
-            self.path.add(step.time, start, step.goal)
-            if cfg.extrapolation == "dli_mean":
-                self.path.set_next(self._mean_next(step.goal))
-        r = self.record
-        r["dli_sample"] = float(step is not None)
-        r["dli_goal_sent"] = float(step is not None and step.sent)
-        r["dli_rejected"] = float(step.rejected) if step is not None else 0.0
-        r["dli_fallback"] = float(step.fallback) if step is not None else 0.0
-        r["dli_rescuing"] = float(beh.rescuing)
-        goal = beh.goal
-        self.counts_ctl["ctl_cycles"] += 1
-        pose = self._robot_now(self._pose(obs, self.keys.robot, 3))
         v = w = 0.0
         e_d = e_a = math.nan
-        lure = self._pose(obs, self.keys.focal, 2)
         if pose is not None and cfg.recapture_distance > 0 and np.all(np.isfinite(lure)):
             gap = math.hypot(lure[0] - pose[0], lure[1] - pose[1])
-            if not self._recapturing and gap > cfg.recapture_distance:
-                self._recapturing = True
-            elif self._recapturing and gap <= 0.5 * cfg.recapture_distance:
-                self._recapturing = False
-        if pose is not None and self._recapturing:
-            self.counts_ctl["ctl_recapture_cycles"] += 1
+            if not self.recapturing and gap > cfg.recapture_distance:
+                self.recapturing = True
+            elif self.recapturing and gap <= 0.5 * cfg.recapture_distance:
+                self.recapturing = False
+        if pose is not None and self.recapturing:
+            self.counts["ctl_recapture_cycles"] += 1
             if cfg.kind == "path_tracker":
                 v, w = self.law.command(pose, lure, (0.0, 0.0))
             else:
@@ -596,9 +523,9 @@ class TrackingPolicy:
             tau = t + cfg.lead
             px, py, vx, vy = self.path.at(tau)
             if self.path.extrapolated:
-                self.counts_ctl["ctl_path_extrapolated"] += 1
+                self.counts["ctl_path_extrapolated"] += 1
             if self.path.clamped:
-                self.counts_ctl["ctl_path_clamped"] += 1
+                self.counts["ctl_path_clamped"] += 1
             if cfg.kind == "path_tracker":
                 v, w = self.law.command(pose, (px, py), (vx, vy))
             else:
@@ -607,41 +534,151 @@ class TrackingPolicy:
             e_d = math.hypot(px - pose[0], py - pose[1])
             e_a = wrap_angle(math.atan2(py - pose[1], px - pose[0]) - pose[2])
         elif self.path.empty:
-            self.counts_ctl["ctl_no_path"] += 1
-        self._sent.append((v, w))
-        half = 0.5 * w * cfg.wheel_base
-        left, right = v - half, v + half
-        r["goal_x"], r["goal_y"] = (math.nan, math.nan) if goal is None else (float(goal[0]), float(goal[1]))
-        r["desired_speed"] = beh.desired_speed if goal is not None else math.nan
-        r["v_cmd"], r["w_cmd"], r["left_cmd"], r["right_cmd"] = v, w, left, right
-        r["distance_error"], r["angular_error"] = e_d, e_a
-        r["rotating"] = float(v == 0.0 and w != 0.0)
-        r["in_deadband"] = 0.0
-        r["pose_extrapolated"] = float(pose is not None and self._age > 0)
-        r["v_saturated"] = float(abs(v) >= cfg.v_max)
-        r["w_saturated"] = float(abs(w) >= cfg.w_max)
-        self._step += 1
-        return np.array([left, right])
+            self.counts["ctl_no_path"] += 1
+        self.sent.append((v, w))
+        return v, w, e_d, e_a
 
-    def _mean_next(self, goal) -> np.ndarray | None:
-        """The DLI's mean prediction of the step after ``goal`` (None when it is not usable; counted)."""
+
+class TrackingPolicy:
+    """The DLI behaviour and a tracking law for ``n`` robots: ``policy(time_step) -> (n, 2)`` wheel speeds (m/s).
+
+    As :class:`~lurebot_sim.controllers.policy.DLIPolicy` (one shared
+    :class:`~lurebot_sim.controllers.dli_behaviour.DLIBehaviour`, the same DLI draws
+    for the same generators), but each goal becomes a step of the robot's path in
+    time (:class:`DLIPath`) and :class:`PathTracker` or :class:`PurePursuit`
+    follows it, robot by robot. ``config``: one :class:`TrackerConfig`, or one per robot.
+    """
+
+    def __init__(self, predictor, config=None, behaviour=None, seed: int | None = None,
+                 keys: ObservationKeys = ObservationKeys(), rngs=None, groups=None, n: int | None = None):
+        n = n or (len(config) if isinstance(config, (list, tuple)) else
+                  len(predictor) if isinstance(predictor, (list, tuple)) else 1)
+        configs = list(config) if isinstance(config, (list, tuple)) else [config or TrackerConfig()] * n
+        if not all(isinstance(c, TrackerConfig) for c in configs):
+            raise TypeError(f"config must be a TrackerConfig; got {[type(c).__name__ for c in configs]}")
+        self.configs = configs
+        self.n = n
+        behaviours = behaviour if isinstance(behaviour, (list, tuple)) else [behaviour or BehaviourConfig()] * n
+        rngs = rngs if rngs is not None else [np.random.default_rng(seed) for _ in range(n)]
+        self.behaviour = DLIBehaviour(predictor, behaviours, rngs, groups=groups)
+        for c in self.behaviour.configs:
+            if not math.isclose(c.frame_period, self.period, rel_tol=1e-9):
+                raise ValueError(f"the behaviour's frame_period ({c.frame_period} s) must equal "
+                                 f"the controller's period ({self.period} s): both run on camera frames")
+            if c.always_current_pos:
+                raise ValueError("a tracking controller follows the DLI's own path: it needs [dli] "
+                                 "always_current_pos = false (with true the DLI's steps start from the measured "
+                                 "lure, not from its path)")
+        self.keys = keys
+        self.counts_ctl = [Counter({k: 0 for k in _COUNT_KEYS}) for _ in range(n)]
+        self.robots = [_Robot(c, counts, self.period) for c, counts in zip(configs, self.counts_ctl)]
+        self.record: dict[str, np.ndarray] = {k: np.full(n, math.nan) for k in RECORD_FIELDS}
+        self.reset()
+
+    @property
+    def config(self) -> TrackerConfig:
+        return self.configs[0]
+
+    @property
+    def period(self) -> float:
+        return self.configs[0].period
+
+    @property
+    def time(self) -> float:
+        return self._step * self.period
+
+    def reset(self, seed: int | None = None) -> None:
+        self._step = 0
+        for r in self.robots:
+            r.reset()
+        self.behaviour.reset(None if seed is None else [np.random.default_rng(seed)])
+
+    @property
+    def counts(self) -> dict[str, int]:
+        out = {k: sum(c[k] for c in self.counts_ctl) for k in _COUNT_KEYS}
+        return {**out, **{k: int(v.sum()) for k, v in self.behaviour.counts.items()}}
+
+    def counts_of(self, i: int) -> dict[str, int]:
+        return {**dict(self.counts_ctl[i]), **self.behaviour.counts_of(i)}
+
+    def reset_counts(self) -> None:
+        for c in self.counts_ctl:
+            for k in c:
+                c[k] = 0
+        self.behaviour.reset_counts()
+
+    def describe(self, i: int = 0) -> dict[str, Any]:
+        d = {"policy": type(self).__name__, "controller": asdict(self.configs[i]),
+             "behaviour": self.behaviour.describe(i)}
+        model = self.behaviour.model
+        if hasattr(model, "describe"):
+            d["dli"] = model.describe()
+        return d
+
+    def act(self, focal, neighbour, robot, active=None) -> np.ndarray:
+        """One camera frame of every robot (as :meth:`DLIPolicy.act`); returns (n, 2) wheel commands."""
+        t = self.time
         beh = self.behaviour
-        fed, neigh = _windows(beh)
-        self.counts_ctl["ctl_lookahead_calls"] += 1
-        if len(fed) < 6 or len(neigh) < 6:
-            self.counts_ctl["ctl_lookahead_not_used"] += 1
+        b = beh.update(t, focal, neighbour, active)
+        focal = np.asarray(focal, float).reshape(self.n, -1)
+        robot = np.asarray(robot, float).reshape(self.n, -1)
+        out = np.zeros((self.n, 2))
+        r = self.record
+        r["dli_sample"], r["dli_goal_sent"] = b["sample"].astype(float), b["sent"].astype(float)
+        r["dli_rejected"], r["dli_fallback"] = b["rejected"].astype(float), b["fallback"].astype(float)
+        r["dli_rescuing"] = beh.rescuing.astype(float)
+        for i, rob in enumerate(self.robots):
+            if active is not None and not active[i]:
+                continue
+            cfg = rob.config
+            if b["sent"][i]:
+                rob.path.add(beh.sample_time, _window_start(beh, i), beh.goal[i])
+                if cfg.extrapolation == "dli_mean":
+                    rob.path.set_next(self._mean_next(i, beh.goal[i]))
+            rob.counts["ctl_cycles"] += 1
+            pose = rob.now(robot[i, :3])
+            v, w, e_d, e_a = rob.command(t, pose, focal[i, :2])
+            half = 0.5 * w * cfg.wheel_base
+            out[i] = (v - half, v + half)
+            has = beh.has_goal[i]
+            r["goal_x"][i], r["goal_y"][i] = (beh.goal[i, 0], beh.goal[i, 1]) if has else (math.nan, math.nan)
+            r["desired_speed"][i] = beh.speed[i] if has else math.nan
+            r["v_cmd"][i], r["w_cmd"][i], r["left_cmd"][i], r["right_cmd"][i] = v, w, v - half, v + half
+            r["distance_error"][i], r["angular_error"][i] = e_d, e_a
+            r["rotating"][i] = float(v == 0.0 and w != 0.0)
+            r["in_deadband"][i] = 0.0
+            r["pose_extrapolated"][i] = float(pose is not None and rob.age > 0)
+            r["v_saturated"][i] = float(abs(v) >= cfg.v_max)
+            r["w_saturated"][i] = float(abs(w) >= cfg.w_max)
+        self._step += 1
+        return out
+
+    def __call__(self, time_step) -> np.ndarray:
+        if time_step.first():
+            self.reset()
+        obs, k = time_step.observation, self.keys
+        from lurebot_sim.controllers.policy import _neighbours
+
+        return self.act(observed_pose(obs, k.focal, 2), _neighbours(obs, k, self.n), observed_pose(obs, k.robot, 3))
+
+    def _mean_next(self, i: int, goal) -> np.ndarray | None:
+        """The DLI's mean prediction of robot ``i``'s step after ``goal`` (None when it is not usable; counted)."""
+        beh, counts = self.behaviour, self.counts_ctl[i]
+        counts["ctl_lookahead_calls"] += 1
+        if beh.samples < 6:
+            counts["ctl_lookahead_not_used"] += 1
             return None
-        focal = np.stack(fed[1:] + [np.asarray(goal, dtype=float)])
-        nb = np.stack(neigh)
+        focal = np.concatenate([beh.fed[i, 1:], np.asarray(goal, dtype=float)[None]])
+        nb = beh.neighbour[i]
         n_next = 2.0 * nb[-1] - nb[-2]   # the fish at its last velocity, one step on
         neighbour = np.concatenate([nb[1:], n_next[None]])
         if not (np.isfinite(focal).all() and np.isfinite(neighbour).all()):
-            self.counts_ctl["ctl_lookahead_not_used"] += 1
+            counts["ctl_lookahead_not_used"] += 1
             return None
-        pred = beh.predictor.predict(focal, neighbour, var_coef=0.0, rng=self._lookahead_rng)
+        pred = beh.predictors[i].predict(focal, neighbour, var_coef=0.0, rng=self._lookahead_rng)
         g = np.asarray(pred.goal, dtype=float).reshape(-1, 2)[0]
         if not np.all(np.isfinite(g)):
-            self.counts_ctl["ctl_lookahead_not_used"] += 1
+            counts["ctl_lookahead_not_used"] += 1
             return None
         return g
 
@@ -649,15 +686,9 @@ class TrackingPolicy:
     _lookahead_rng = np.random.default_rng(0)
 
 
-def _windows(beh: DLIBehaviour) -> tuple[list, list]:
-    """The behaviour's focal (as fed to the DLI) and neighbour windows, oldest first."""
-    return list(beh._focal_fed), list(beh._neighbour)   # noqa: SLF001 - read-only view of the DLI's input
-
-
-def _window_start(beh: DLIBehaviour) -> np.ndarray:
-    """Where the DLI's last step starts: the last focal position of the window it was predicted from."""
-    fed, _ = _windows(beh)
-    return np.asarray(fed[-1], dtype=float)
+def _window_start(beh: DLIBehaviour, i: int) -> np.ndarray:
+    """Where robot ``i``'s last DLI step starts: the last focal position of the window it was predicted from."""
+    return beh.fed[i, -1].copy()
 
 
 def _advance(pose, v: float, w: float, T: float) -> tuple[float, float, float]:

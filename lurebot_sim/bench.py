@@ -18,7 +18,6 @@ from typing import Callable
 
 SECTIONS = [
     "lurebot_sim.physics.bench",
-    "lurebot_sim.batch.bench",
     "lurebot_sim.fish.bench",
     "lurebot_sim.dli.bench",
     "lurebot_sim.analysis.bench",

@@ -12,16 +12,6 @@
     <material name="led_green" rgba="0.1 1 0.1 1" emission="1"/>
   </asset>
   <worldbody>
-    <!-- The plate the robot drives on (hidden, so the bottom camera sees the
-         robot's LEDs through it) and a rim that keeps the robot under the tank. -->
-    <body name="robot_plate" pos="0 0 -0.0405">
-      <geom name="plate" class="robot_collision" type="plane" size="0.4 0.4 0.01"/>
-      <geom name="rim_east" class="robot_collision" type="box" pos="0.33 0 0.01" size="0.01 0.34 0.01"/>
-      <geom name="rim_west" class="robot_collision" type="box" pos="-0.33 0 0.01" size="0.01 0.34 0.01"/>
-      <geom name="rim_north" class="robot_collision" type="box" pos="0 0.33 0.01" size="0.34 0.01 0.01"/>
-      <geom name="rim_south" class="robot_collision" type="box" pos="0 -0.33 0.01" size="0.34 0.01 0.01"/>
-    </body>
-
     <!-- Body frame: origin on the wheel axle midpoint, +x = forward. -->
     <body name="lurebot" pos="0 0 -0.0305">
       <joint name="robot_x" type="slide" axis="1 0 0" damping="0"/>

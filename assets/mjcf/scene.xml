@@ -56,6 +56,7 @@
   </default>
 
   <include file="tank.xml"/>
+  <include file="plate.xml"/>
   <include file="lurebot.xml"/>
   <include file="lure.xml"/>
   <include file="fish.xml"/>

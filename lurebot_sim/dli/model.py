@@ -55,9 +55,21 @@ class DLIModel:
 
         mu is in the tank's axes; sigma in the network's frame (:attr:`frame`; see :meth:`noise_axes`).
         """
+        return self.predict_groups(x, [len(x)])
+
+    def predict_groups(self, x: np.ndarray, sizes) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict` for windows x (B, 5, 11) whose consecutive groups of ``sizes`` rows share one call, each
+        group's rows the bits of a call of its own (:meth:`DLINet.forward_parts`)."""
+        bounds = np.cumsum([0, *sizes]).tolist()
+        if bounds[-1] != len(x):
+            raise ValueError(f"group sizes {list(sizes)} do not add up to the {len(x)} windows")
         with torch.inference_mode():
-            mu, log_sigma = self.net(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
-            return mu.numpy().astype(float), np.exp(log_sigma.numpy().astype(float))
+            # Each group's input a fresh array, as a call of its own would make it.
+            parts = [torch.from_numpy(np.array(x[a:b], dtype=np.float32)) for a, b in zip(bounds[:-1], bounds[1:])]
+            outs = self.net.forward_parts(parts)
+            mu = np.concatenate([m.numpy().astype(float) for m, _ in outs])
+            sigma = np.concatenate([np.exp(s.numpy().astype(float)) for _, s in outs])
+        return mu, sigma
 
     @property
     def frame(self) -> str:

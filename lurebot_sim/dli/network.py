@@ -129,6 +129,14 @@ class ActLSTM(nn.Module):
     Gates use the sigmoid; ``activation`` replaces tanh on the candidate and on
     the cell before the output gate. Gate order in the weights: input, forget,
     cell, output. One bias per layer, forget bias initialised to 1.
+
+    :meth:`forward` takes one batch (training) or the batches of several groups
+    that share one call (:meth:`DLINet.forward_parts`): each group's rows go
+    through the matrix products on their own, so each group gets the bits of a
+    call of its own (a product over K rows can differ in the last bits from one
+    over another number of rows); the gates' element-wise arithmetic runs once
+    for all groups when every row of it takes torch's vectorised kernel in any
+    layout (``units`` a multiple of 32), else group by group.
     """
 
     def __init__(self, n_in: int, units: int, activation: str = "tanh", return_sequences: bool = False):
@@ -151,25 +159,42 @@ class ActLSTM(nn.Module):
             self.bias.zero_()
             self.bias[self.units:2 * self.units] = 1.0
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        b, t, _ = x.shape
-        # Input projections of all timesteps in one matmul; only the recurrence is sequential.
-        xi = torch.matmul(x, self.w_ih) + self.bias
-        h = x.new_zeros(b, self.units)
-        c = x.new_zeros(b, self.units)
-        outs = []
+    def forward(self, x):
+        """``x`` (B, T, n_in) -> (B, T, units) or (B, units); or a list of such batches -> the list of outputs."""
+        if isinstance(x, torch.Tensor):
+            return self.forward(list([x]))[0]
+        parts = x
+        if self.units % 32 and len(parts) > 1:
+            return [self.forward([p])[0] for p in parts]
+        bounds = np.cumsum([0] + [p.shape[0] for p in parts]).tolist()
+        spans = list(zip(bounds[:-1], bounds[1:]))
+        # Input projections of all timesteps in one product per group; only the recurrence is sequential.
+        xi = (torch.cat([torch.matmul(p, self.w_ih) for p in parts]) if len(parts) > 1
+              else torch.matmul(parts[0], self.w_ih)) + self.bias
+        b, t, _ = xi.shape
         u = self.units
+        h = xi.new_zeros(b, u)
+        c = xi.new_zeros(b, u)
+        outs = []
         for k in range(t):
-            z = xi[:, k] + h @ self.w_hh
-            i = torch.sigmoid(z[:, :u])
-            f = torch.sigmoid(z[:, u:2 * u])
+            hw = torch.cat([aligned(h[a:e]) @ self.w_hh for a, e in spans]) if len(spans) > 1 else h @ self.w_hh
+            z = xi[:, k] + hw
+            gates = torch.sigmoid(z)
             g = self._act(z[:, 2 * u:3 * u])
-            o = torch.sigmoid(z[:, 3 * u:])
-            c = f * c + i * g
-            h = o * self._act(c)
+            c = gates[:, u:2 * u] * c + gates[:, :u] * g
+            h = gates[:, 3 * u:] * self._act(c)
             if self.return_sequences:
                 outs.append(h)
-        return torch.stack(outs, dim=1) if self.return_sequences else h
+        whole = torch.stack(outs, dim=1) if self.return_sequences else h
+        return [aligned(whole[a:e]) for a, e in spans] if len(spans) > 1 else [whole]
+
+
+def aligned(t: torch.Tensor) -> torch.Tensor:
+    """``t`` (a row block of a contiguous tensor) where a fresh tensor would be: 64-byte aligned, else a copy.
+
+    MKL's matrix products may round otherwise for an input of another alignment.
+    """
+    return t if t.data_ptr() % 64 == 0 else t.clone()
 
 
 class Dense(nn.Module):
@@ -181,8 +206,12 @@ class Dense(nn.Module):
         nn.init.xavier_uniform_(self.linear.weight)
         nn.init.zeros_(self.linear.bias)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self._act(self.linear(x))
+    def forward(self, x):
+        """One batch, or a list of them (each its own call: an activation's vectorised kernel ends in a scalar
+        tail whose place depends on the number of rows)."""
+        if isinstance(x, torch.Tensor):
+            return self._act(self.linear(x))
+        return [self._act(self.linear(p)) for p in x]
 
 
 def soft_clamp(s: torch.Tensor, lo: float = LOG_SIGMA_MIN, hi: float = LOG_SIGMA_MAX) -> torch.Tensor:
@@ -216,22 +245,30 @@ class DLINet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """mu in the tank's axes and log sigma in the network's own (:attr:`Architecture.frame`)."""
-        mu, log_sigma, axes = self.forward_local(x)
-        if axes is not None:
-            mu = from_focal(mu, *axes)
-        return mu, log_sigma
+        return self.forward_parts([x])[0]
+
+    def forward_parts(self, parts: list[torch.Tensor]) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """:meth:`forward` of several groups' windows in one call, each group's outputs the bits of its own call."""
+        return [(mu if axes is None else from_focal(mu, *axes), log_sigma)
+                for mu, log_sigma, axes in self.forward_local_parts(parts)]
 
     def forward_local(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None]:
         """mu and log sigma both in the network's frame, with the frame's axes (None for the world frame)."""
-        if x.ndim != 3 or x.shape[1:] != (self.arch.window, self.arch.n_features):
-            raise ValueError(f"DLI input must have shape (B, {self.arch.window}, {self.arch.n_features}); got {tuple(x.shape)}")
-        axes = None
-        if self.arch.frame == "focal":
-            x, axes = focal_inputs(x)
+        return self.forward_local_parts([x])[0]
+
+    def forward_local_parts(self, parts: list[torch.Tensor]) -> list:
+        """:meth:`forward_local` of each group's windows (B_g, window, n_features), in one call."""
+        for x in parts:
+            if x.ndim != 3 or x.shape[1:] != (self.arch.window, self.arch.n_features):
+                raise ValueError(f"DLI input must have shape (B, {self.arch.window}, {self.arch.n_features}); "
+                                 f"got {tuple(x.shape)}")
+        axes = [None] * len(parts)
+        if self.arch.frame == "focal":  # per group: the axes' hypot is a vectorised kernel with a scalar tail
+            parts, axes = map(list, zip(*(focal_inputs(x) for x in parts)))
         for layer in self.layers:
-            x = layer(x)
-        out = self.head(x)
-        return out[:, :2], soft_clamp(out[:, 2:]), axes
+            parts = layer(parts)
+        outs = self.head(parts)
+        return [(out[:, :2], soft_clamp(out[:, 2:]), a) for out, a in zip(outs, axes)]
 
     def nll(self, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """The training loss of windows ``x`` and velocity increments ``target`` (tank axes), in the network's frame."""

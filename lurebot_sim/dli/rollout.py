@@ -19,109 +19,14 @@ import numpy as np
 from lurebot_sim.agents import AgentState, FishDriver
 from lurebot_sim.dli.dataset import window_features
 from lurebot_sim.dli.model import DLIModel, load_weights
-from lurebot_sim.dli.network import WINDOW, from_focal
+from lurebot_sim.dli.draw import (FALLBACK_CLIP, FALLBACK_MEAN, FALLBACK_NONE, MAX_STEP, MAX_TRIES,  # noqa: F401
+                                  StepResult, sample_step)
+from lurebot_sim.dli.network import WINDOW
 from lurebot_sim.trajectories import Trajectories
 
-#: Longest accepted step, in tank radii (docs/facts.md, "DLI").
-MAX_STEP = 0.2
-#: Draws per agent-step before falling back to the mean prediction.
-MAX_TRIES = 100
 #: Number of positions an agent's history must hold to form one input window.
 HISTORY = WINDOW + 1
 
-#: Codes of ``extra["dli_fallback"]``.
-FALLBACK_NONE, FALLBACK_MEAN, FALLBACK_CLIP = 0, 1, 2
-
-
-@dataclass
-class StepResult:
-    """One sampled step per agent, in normalised units (positions / R, velocities / (R s^-1))."""
-
-    position: np.ndarray  # (B, 2)
-    velocity: np.ndarray  # (B, 2)
-    rejected: np.ndarray  # (B,) draws rejected before the accepted one
-    fallback: np.ndarray  # (B,) FALLBACK_* code
-
-
-def _valid(p_new: np.ndarray, step: np.ndarray, max_step: float) -> np.ndarray:
-    return (np.hypot(step[:, 0], step[:, 1]) <= max_step) & (np.hypot(p_new[:, 0], p_new[:, 1]) <= 1.0)
-
-
-def sample_step(p: np.ndarray, v: np.ndarray, mu: np.ndarray, sigma: np.ndarray, dt: float, var_coef: float,
-                rng: np.random.Generator, max_tries: int = MAX_TRIES, max_step: float = MAX_STEP,
-                axes: tuple[np.ndarray, np.ndarray] | None = None) -> StepResult:
-    """Draw v' = v + g, g ~ N(mu, (var_coef sigma)^2), p' = p + v' dt, rejecting invalid steps (normalised units).
-
-    ``var_coef`` scales the standard deviation: 0 gives the mean prediction, 1
-    samples the network's Gaussian. A step is valid when |p' - p| <= max_step
-    and |p'| <= 1. After ``max_tries`` draws the mean is tried; if the mean is
-    invalid too, its step is shortened to ``max_step`` and projected onto the
-    tank (a projection onto the disc never lengthens a step from inside it).
-    ``mu`` is in the tank's axes; ``sigma`` is along ``axes`` (cos, sin) (B,) of
-    each agent's frame when given (a focal-frame network,
-    :meth:`DLIModel.noise_axes`), else along the tank's.
-    """
-    if not 0.0 <= var_coef <= 1.0:
-        raise ValueError(f"var_coef must be in [0, 1]; got {var_coef}")
-    if max_tries < 1:
-        raise ValueError(f"max_tries must be >= 1; got {max_tries}")
-    if not max_step > 0:
-        raise ValueError(f"max_step must be positive (tank radii); got {max_step}")
-    b = p.shape[0]
-    for name, a in (("p", p), ("v", v), ("mu", mu), ("sigma", sigma)):
-        if a.shape != (b, 2):
-            raise ValueError(f"{name} must have shape ({b}, 2); got {a.shape}")
-    v_new = np.empty_like(v)
-    rejected = np.zeros(b, dtype=np.int64)
-    fallback = np.zeros(b, dtype=np.int8)
-    # With var_coef = 0 every draw is the mean: one try decides.
-    tries = max_tries if var_coef > 0.0 else 0
-    todo = np.arange(b)
-    for _ in range(tries):
-        if axes is None:  # the published draw, its products in their order (a turn by 0 would reorder them)
-            g = mu[todo] + var_coef * sigma[todo] * rng.standard_normal((todo.size, 2))
-        else:
-            g = mu[todo] + var_coef * from_focal(sigma[todo] * rng.standard_normal((todo.size, 2)),
-                                                 axes[0][todo], axes[1][todo])
-        cand = v[todo] + g
-        ok = _valid(p[todo] + cand * dt, cand * dt, max_step)
-        v_new[todo[ok]] = cand[ok]
-        rejected[todo[~ok]] += 1
-        todo = todo[~ok]
-        if todo.size == 0:
-            break
-    if todo.size:
-        cand = v[todo] + mu[todo]
-        ok = _valid(p[todo] + cand * dt, cand * dt, max_step)
-        v_new[todo[ok]] = cand[ok]
-        # With var_coef = 0 the mean is the draw itself, not a fallback.
-        fallback[todo[ok]] = FALLBACK_MEAN if var_coef > 0.0 else FALLBACK_NONE
-        bad = todo[~ok]
-        if bad.size:
-            step = (v[bad] + mu[bad]) * dt
-            n = np.hypot(step[:, 0], step[:, 1])
-            step *= np.minimum(1.0, max_step / np.maximum(n, 1e-300))[:, None]
-            q = p[bad] + step
-            r = np.hypot(q[:, 0], q[:, 1])
-            q *= np.minimum(1.0, 1.0 / np.maximum(r, 1e-300))[:, None]
-            v_new[bad] = (q - p[bad]) / dt
-            fallback[bad] = FALLBACK_CLIP
-            if var_coef == 0.0:
-                rejected[bad] += 1
-    p_new = onto_unit_disc(p, v_new, dt)
-    return StepResult(p_new, v_new, rejected, fallback)
-
-
-def onto_unit_disc(p: np.ndarray, v_new: np.ndarray, dt: float) -> np.ndarray:
-    """The next positions ``p + v_new dt``; rounding may put a clipped point a hair outside the unit
-    disc, so such a point is pulled onto the rim and its velocity (``v_new``, in place) recomputed."""
-    p_new = p + v_new * dt
-    r = np.hypot(p_new[:, 0], p_new[:, 1])
-    over = r > 1.0
-    if over.any():
-        p_new[over] /= r[over, None]
-        v_new[over] = (p_new[over] - p[over]) / dt
-    return p_new
 
 
 def _counts(rejected: np.ndarray, fallback: np.ndarray) -> dict[str, int]:

@@ -195,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
 
     from lurebot_sim.dli.model import save_weights
     from lurebot_sim.dli.network import Architecture
-    from lurebot_sim.dli.train import TrainConfig, train
+    from lurebot_sim.dli.training import TrainConfig, train
     from lurebot_sim.trajectories import package_versions
 
     out = Path(args.out)
@@ -212,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.resume:
-        from lurebot_sim.dli.train import check_checkpoint
+        from lurebot_sim.dli.training import check_checkpoint
 
         try:  # before the data are read (tens of seconds): a resume with nothing to resume from is a typo
             check_checkpoint(Path(args.checkpoint) if args.checkpoint else out.with_suffix(".ckpt"))
@@ -240,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     if args.select == "rollout" or args.monitor_rollout:
-        from lurebot_sim.dli.train import rollout_score
+        from lurebot_sim.dli.training import rollout_score
 
         reference = val_eps if val_eps is not None else validation_stretches(eps, args.val_fraction)
         fn = rollout_score(reference, n_episodes=args.select_episodes, minutes=args.select_minutes,

@@ -1,4 +1,4 @@
-"""A burst-and-coast fish that is stepped from outside, watching one neighbour of any kind.
+"""A burst-and-coast fish that is stepped from outside, watching its neighbours of any kind.
 
 :class:`VirtualFish` implements :class:`lurebot_sim.agents.FishDriver`: the twin
 advances it every control step (1/30 s) showing it the physical lure, a DLI
@@ -6,23 +6,26 @@ rollout advances it every 0.12 s showing it the DLI agent. Its kicks still
 happen in continuous time, with the same :class:`~lurebot_sim.fish.model.KickRule`
 as :func:`~lurebot_sim.fish.simulate.simulate_fish`.
 
-What the fish knows of its neighbour at a kick
-----------------------------------------------
-A kick at time t_k inside ``advance(time, neighbour, neighbour_time)`` uses the
-neighbour state passed in that call, observed at ``neighbour_time`` (default:
-``time``), moved along its velocity to t_k: position p + v (t_k - neighbour_time),
-heading and peak speed as observed. Over one step of 0.12 s this differs from a
+What the fish knows of its neighbours at a kick
+-----------------------------------------------
+``neighbour`` is one :class:`~lurebot_sim.agents.AgentState` or a sequence of
+them, always in the same order (the twin passes its lures, then the other fish);
+the kick rule sees them nearest first. A kick at time t_k inside
+``advance(time, neighbour, neighbour_time)`` uses each neighbour state passed in
+that call, observed at ``neighbour_time`` (default: ``time``), moved along its
+velocity to t_k: position p + v (t_k - neighbour_time), heading and peak speed as
+observed. Over one step of 0.12 s this differs from a
 gliding neighbour's true position by about v dt^2 / (2 tau0), about 1 mm at 15 cm/s.
 An extrapolated position outside the tank is pulled back onto the wall (counted,
 ``neighbour_clipped``); a neighbour with a non-finite position is not seen at
 all: the kick feels only the wall (counted, ``neighbour_missing``).
 
-The neighbour's "last peak speed", copied by the speed memory, is
+A neighbour's "last peak speed", copied by the speed memory, is
 ``AgentState.peak_speed`` when the neighbour has bursts. For a neighbour without
 bursts (``peak_speed`` None: the lure, a DLI agent) it is the highest speed the
 neighbour was observed at over the last ``peak_window`` seconds (default 1 s;
 0 means its current speed), one observation registered every 0.12 s whatever
-the stepping rate. Copying the current speed instead makes a fish
+the stepping rate (kept per neighbour, by its place in the sequence). Copying the current speed instead makes a fish
 next to a bursting neighbour far too slow: the neighbour's speed is mostly
 observed decayed, and the copies compound (docs/fish.md).
 """
@@ -86,8 +89,8 @@ class VirtualFish:
                 or not (math.isfinite(peak_window) and peak_window >= 0):
             raise ValueError(f"peak_window must be a non-negative number of seconds; got {peak_window!r}")
         self.peak_window = float(peak_window)
-        self._speeds: deque = deque()
-        self._next_sample = -math.inf
+        self._speeds: list[deque] = []       # per neighbour without bursts: (time, speed) inside the window
+        self._next_sample: list[float] = []
         if position is not None:
             position = np.asarray(position, dtype=float)
             if position.shape != (2,) or not np.all(np.isfinite(position)):
@@ -112,8 +115,7 @@ class VirtualFish:
         p = self.params
         self._rule = rule = KickRule(p, rng)
         self._extra_counts = {"neighbour_clipped": 0, "neighbour_missing": 0}
-        self._speeds.clear()
-        self._next_sample = -math.inf
+        self._speeds, self._next_sample = [], []
         self._observe(neighbour, float(time))
         if self._start_position is not None:
             x, y = (self._start_position * _CM).tolist()
@@ -184,51 +186,67 @@ class VirtualFish:
 
     # -- helpers ------------------------------------------------------------------------
 
-    def _observe(self, neighbour: AgentState, obs_time: float) -> None:
-        """Keep the speeds of a neighbour without bursts observed over the last ``peak_window`` seconds."""
-        if neighbour.peak_speed is not None:
-            self._speeds.clear()
-            return
-        speed = math.hypot(float(neighbour.velocity[0]), float(neighbour.velocity[1]))
-        # One sample per SPEED_SAMPLING seconds whatever the stepping rate, so that the
-        # stand-in has the same statistics when stepped at 1/30 s as at 0.12 s.
-        if math.isfinite(speed) and obs_time >= self._next_sample - 1e-9:
-            self._speeds.append((obs_time, speed))
-            # On a fixed 0.12 s grid: at 1/30 s the registered samples are 0.1 or 0.133 s apart, 0.12 s on average.
-            self._next_sample += SPEED_SAMPLING
-            if self._next_sample <= obs_time:  # the first sample, or a gap longer than the interval
-                self._next_sample = obs_time + SPEED_SAMPLING
-        while self._speeds and self._speeds[0][0] < obs_time - self.peak_window:
-            self._speeds.popleft()
+    def _observe(self, neighbour, obs_time: float) -> None:
+        """Keep the speeds of each neighbour without bursts observed over the last ``peak_window`` seconds."""
+        neighbours = _as_list(neighbour)
+        while len(self._speeds) < len(neighbours):
+            self._speeds.append(deque())
+            self._next_sample.append(-math.inf)
+        for k, nb in enumerate(neighbours):
+            speeds = self._speeds[k]
+            if nb.peak_speed is not None:
+                speeds.clear()
+                continue
+            speed = math.hypot(float(nb.velocity[0]), float(nb.velocity[1]))
+            # One sample per SPEED_SAMPLING seconds whatever the stepping rate, so that the
+            # stand-in has the same statistics when stepped at 1/30 s as at 0.12 s.
+            if math.isfinite(speed) and obs_time >= self._next_sample[k] - 1e-9:
+                speeds.append((obs_time, speed))
+                # On a fixed 0.12 s grid: at 1/30 s the registered samples are 0.1 or 0.133 s apart, 0.12 s on average.
+                self._next_sample[k] += SPEED_SAMPLING
+                if self._next_sample[k] <= obs_time:  # the first sample, or a gap longer than the interval
+                    self._next_sample[k] = obs_time + SPEED_SAMPLING
+            while speeds and speeds[0][0] < obs_time - self.peak_window:
+                speeds.popleft()
 
-    def _seen(self, neighbour: AgentState, t: float, obs_time: float) -> list[Neighbour]:
-        px, py = float(neighbour.position[0]), float(neighbour.position[1])
-        vx, vy = float(neighbour.velocity[0]), float(neighbour.velocity[1])
-        if not all(math.isfinite(a) for a in (px, py, vx, vy, neighbour.heading)):
-            self._extra_counts["neighbour_missing"] += 1
-            return []
-        lag = t - obs_time
-        x, y = (px + vx * lag) * _CM, (py + vy * lag) * _CM
-        r = math.hypot(x, y)
-        R = self.params.radius
-        if r > R:
-            self._extra_counts["neighbour_clipped"] += 1
-            x, y = x * R / r, y * R / r
-        if neighbour.peak_speed is not None:
-            peak = neighbour.peak_speed
-        elif self._speeds:
-            peak = max(sp for _, sp in self._speeds)
-        else:
-            peak = math.hypot(vx, vy)
-        return [Neighbour(x, y, float(neighbour.heading), float(peak) * _CM)]
+    def _seen(self, neighbour, t: float, obs_time: float, x: float, y: float) -> list[Neighbour]:
+        """What the fish at (x, y) cm sees of its neighbours at its kick time ``t``, nearest first."""
+        out = []
+        for k, nb in enumerate(_as_list(neighbour)):
+            px, py = float(nb.position[0]), float(nb.position[1])
+            vx, vy = float(nb.velocity[0]), float(nb.velocity[1])
+            if not all(math.isfinite(a) for a in (px, py, vx, vy, nb.heading)):
+                self._extra_counts["neighbour_missing"] += 1
+                continue
+            lag = t - obs_time
+            nx, ny = (px + vx * lag) * _CM, (py + vy * lag) * _CM
+            r = math.hypot(nx, ny)
+            R = self.params.radius
+            if r > R:
+                self._extra_counts["neighbour_clipped"] += 1
+                nx, ny = nx * R / r, ny * R / r
+            if nb.peak_speed is not None:
+                peak = nb.peak_speed
+            elif self._speeds[k]:
+                peak = max(sp for _, sp in self._speeds[k])
+            else:
+                peak = math.hypot(vx, vy)
+            out.append(Neighbour(nx, ny, float(nb.heading), float(peak) * _CM))
+        if len(out) > 1:
+            out.sort(key=lambda n: math.hypot(n.x - x, n.y - y))
+        return out
 
-    def _kick(self, t: float, neighbour: AgentState, obs_time: float) -> None:
+    def _kick(self, t: float, neighbour, obs_time: float) -> None:
         tau0 = self.params.tau0
         s = self._v * tau0 * (1.0 - math.exp(-(t - self._t0) / tau0))
         x = self._x0 + s * math.cos(self._phi)
         y = self._y0 + s * math.sin(self._phi)
-        phi, v, tau = self._rule.kick(x, y, self._phi, self._v, self._seen(neighbour, t, obs_time))
+        phi, v, tau = self._rule.kick(x, y, self._phi, self._v, self._seen(neighbour, t, obs_time, x, y))
         self._t0, self._x0, self._y0, self._phi, self._v, self._tau = t, x, y, phi, v, tau
+
+
+def _as_list(neighbour) -> list[AgentState]:
+    return [neighbour] if isinstance(neighbour, AgentState) else list(neighbour)
 
 
 def simulate_stepped_pair(hours: float, dt: float, seed=None, sample_dt: float = 0.12,

@@ -94,20 +94,20 @@ def twin_step(pid: PIDConfig, channel: str = "distance", size: float = 0.05, dur
     wheels = np.empty((n, 2))
     ts = env.reset()
     physics = env.physics
-    yaw0 = physics.robot_pose()[2]
-    l0 = physics.lure_pose()[:2]
+    yaw0 = physics.robot_pose()[0][2]
+    l0 = physics.lure_pose()[0][:2]
     lure_start = math.hypot(goal[0] - l0[0], goal[1] - l0[1])
     yaw_prev, turned = yaw0, 0.0
     for k in range(n):
-        x, y, yaw = physics.robot_pose()
+        x, y, yaw = physics.robot_pose()[0]
         turned += math.remainder(yaw - yaw_prev, 2 * math.pi)
         yaw_prev = yaw
         robot[k] = (size - math.hypot(goal[0] - x, goal[1] - y)) if channel == "distance" else turned
-        lp = physics.lure_pose()
+        lp = physics.lure_pose()[0]
         lure[k] = lure_start - math.hypot(goal[0] - lp[0], goal[1] - lp[1])
         action = policy(ts)
-        cmd[k] = policy.record["v_cmd" if channel == "distance" else "w_cmd"]
-        wheels[k] = action
+        cmd[k] = policy.record["v_cmd" if channel == "distance" else "w_cmd"][0]
+        wheels[k] = action[0]
         ts = env.step(action)
     counts = {k: int(v) for k, v in policy.counts.items()}
     counts.update({k: int(v) for k, v in env.task.counts().items()})
@@ -126,10 +126,10 @@ def _open_loop(seed: int, speed: float, duration: float, overrides: dict[str, An
     physics = env.physics
     n = int(round(duration * 30))
     rx, lx = np.empty(n + 1), np.empty(n + 1)
-    rx[0], lx[0] = physics.robot_pose()[0], physics.lure_pose()[0]
+    rx[0], lx[0] = physics.robot_pose()[0][0], physics.lure_pose()[0][0]
     for k in range(n):
         env.step([speed, speed])
-        rx[k + 1], lx[k + 1] = physics.robot_pose()[0], physics.lure_pose()[0]
+        rx[k + 1], lx[k + 1] = physics.robot_pose()[0][0], physics.lure_pose()[0][0]
     return np.arange(n + 1) / 30.0, rx, lx
 
 
@@ -178,11 +178,11 @@ def identify_actuation(channel: str = "distance", seed: int = 0, duration: float
     for k in range(1, n):
         u[k] = float(np.clip(u[k - 1] + rng.uniform(-step_max, step_max), lo, hi))
     x = np.empty(n + 1)
-    x[0] = physics.robot_pose()[0] if channel == "distance" else 0.0
-    yaw_prev = physics.robot_pose()[2]
+    x[0] = physics.robot_pose()[0][0] if channel == "distance" else 0.0
+    yaw_prev = physics.robot_pose()[0][2]
     for k in range(n):
         env.step([u[k], u[k]] if channel == "distance" else [-u[k] * half_base, u[k] * half_base])
-        pose = physics.robot_pose()
+        pose = physics.robot_pose()[0]
         if channel == "distance":
             x[k + 1] = pose[0]
         else:
@@ -335,7 +335,7 @@ def twin_circle(pid: PIDConfig, radius: float = 0.2, speed: float = 0.1, duratio
     for k in range(n):
         action = policy(ts)
         g = path(k * pid.period)[0]
-        rows[k] = (*physics.robot_pose()[:2], *physics.lure_pose()[:2], *g)
+        rows[k] = (*physics.robot_pose()[0][:2], *physics.lure_pose()[0][:2], *g)
         ts = env.step(action)
     s = np.arange(n) * pid.period >= settle
     r = rows[s]

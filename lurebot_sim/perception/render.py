@@ -22,12 +22,27 @@ from lurebot_sim.angles import wrap_angle
 from lurebot_sim.perception.camera_model import CameraModel
 
 
-#: The bodies under the tank's opaque floor: invisible from the top camera.
+#: The bodies under the tank's opaque floor: invisible from the top camera (each agent's, by base name:
+#: ``lurebot`` stands for ``lurebot0``, ``lurebot1``...; :func:`agent_bodies`).
 UNDER_FLOOR = ("lurebot", "left_wheel", "right_wheel", "robot_plate")
 #: The bodies above the floor: invisible from the bottom camera.
 ABOVE_FLOOR = ("lure", "fish")
 #: The fish's last two tail segments (``Look.tail_rgb_scale``).
-TAIL_END = ("fish_tail2", "fish_fin")
+TAIL_END = ("fish_tail_b", "fish_fin")
+
+
+def agent_bodies(model: mujoco.MjModel, names) -> set[int]:
+    """The ids of the bodies called ``name`` or ``name`` followed by an agent's index, for each of ``names``;
+    a name that matches no body raises ValueError naming it."""
+    out = set()
+    for name in names:
+        found = {b for b in range(model.nbody)
+                 if (n := mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or "") == name
+                 or (n.startswith(name) and n[len(name):].isdigit())}
+        if not found:
+            raise ValueError(f"hidden_bodies: no body {name!r} in the model")
+        out |= found
+    return out
 
 
 @dataclass(frozen=True)
@@ -330,12 +345,7 @@ class CameraRenderer:
 
     def _hide(self, s: RenderSettings) -> None:
         m = self.model
-        bodies = set()
-        for name in s.hidden_bodies:
-            bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
-            if bid < 0:
-                raise ValueError(f"hidden_bodies: no body {name!r} in the model")
-            bodies.add(bid)
+        bodies = agent_bodies(m, s.hidden_bodies)
         for g in range(m.ngeom):
             name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
             if m.geom_bodyid[g] in bodies or any(name.startswith(p) for p in s.hidden_geom_prefixes):
@@ -344,9 +354,10 @@ class CameraRenderer:
     def _recolour_fish(self, scale: float, bodies: tuple[str, ...] | None = None) -> None:
         """Scale the colour of every visual geom of the fish's bodies (named ``fish*``, or ``bodies``)."""
         m = self.model
+        chosen = agent_bodies(m, bodies) if bodies is not None else None
         for g in range(m.ngeom):
             body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) or ""
-            if (body in bodies) if bodies is not None else body.startswith("fish"):
+            if (int(m.geom_bodyid[g]) in chosen) if chosen is not None else body.startswith("fish"):
                 m.geom_rgba[g, :3] = np.clip(m.geom_rgba[g, :3] * scale, 0.0, 1.0)
         # a geom's material colour would override its rgba: the fish has none
         assert all(m.geom_matid[g] < 0 for g in range(m.ngeom)

@@ -16,13 +16,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from lurebot_sim._paths import mjcf_dir
 from lurebot_sim.physics.fish_body import FishBody
+from lurebot_sim.physics.scene import agent_name, build_model
 
 
-def load_scene_model() -> mujoco.MjModel:
-    """The twin's MJCF scene (assets/mjcf/scene.xml), compiled."""
-    return mujoco.MjModel.from_xml_path(str(mjcf_dir() / "scene.xml"))
+def load_scene_model(pairs: int = 1, fish: int = 1) -> mujoco.MjModel:
+    """The twin's MJCF scene with ``pairs`` pairs and ``fish`` fish (:func:`lurebot_sim.physics.scene.compose`)."""
+    return build_model(pairs=pairs, fish=fish)
 
 
 @dataclass(frozen=True)
@@ -33,33 +33,36 @@ class Pose2D:
 
 
 class TwinScene:
-    """Named access to the poses of ``fish`` (mocap), ``lure`` and ``lurebot`` (planar joints)."""
+    """Named access to the poses of fish ``fish`` (mocap), and of pair ``pair``'s lure and robot (planar joints)."""
 
-    def __init__(self, model: mujoco.MjModel):
+    def __init__(self, model: mujoco.MjModel, pair: int = 0, fish: int = 0):
         self.model = model
         name2id = lambda kind, n: mujoco.mj_name2id(model, kind, n)  # noqa: E731
         self._adr = {}
         for j in ("lure_x", "lure_y", "lure_yaw", "robot_x", "robot_y", "robot_yaw"):
-            jid = name2id(mujoco.mjtObj.mjOBJ_JOINT, j)
+            jid = name2id(mujoco.mjtObj.mjOBJ_JOINT, agent_name(j, pair))
             if jid < 0:
-                raise ValueError(f"the scene has no joint {j!r}; the perception room poses the lure and robot by it")
+                raise ValueError(f"the scene has no joint {agent_name(j, pair)!r}; the perception room poses the "
+                                 f"lure and robot by it")
             self._adr[j] = model.jnt_qposadr[jid]
-        self.fish_body = name2id(mujoco.mjtObj.mjOBJ_BODY, "fish")
-        self.lure_body = name2id(mujoco.mjtObj.mjOBJ_BODY, "lure")
-        self.robot_body = name2id(mujoco.mjtObj.mjOBJ_BODY, "lurebot")
+        names = {"fish": agent_name("fish", fish), "lure": agent_name("lure", pair),
+                 "lurebot": agent_name("lurebot", pair)}
+        self.fish_body = name2id(mujoco.mjtObj.mjOBJ_BODY, names["fish"])
+        self.lure_body = name2id(mujoco.mjtObj.mjOBJ_BODY, names["lure"])
+        self.robot_body = name2id(mujoco.mjtObj.mjOBJ_BODY, names["lurebot"])
         if min(self.fish_body, self.lure_body, self.robot_body) < 0:
-            raise ValueError("the scene needs bodies 'fish', 'lure' and 'lurebot'")
+            raise ValueError(f"the scene needs bodies {sorted(names.values())}")
         self.fish_mocap = model.body_mocapid[self.fish_body]
         if self.fish_mocap < 0:
-            raise ValueError("the 'fish' body must be a mocap body")
+            raise ValueError(f"the {names['fish']!r} body must be a mocap body")
         # The lure's and robot's slide joints are offsets from their body's rest position.
         self._lure_rest = model.body_pos[self.lure_body].copy()
         self._robot_rest = model.body_pos[self.robot_body].copy()
         self.fish_z = float(model.body_pos[self.fish_body][2])
         #: the fish's mocap chain (head + tail segments)
-        self.fish_chain = FishBody(model)
+        self.fish_chain = FishBody(model, fish)
         self.lure_z = float(self._lure_rest[2])
-        sid = name2id(mujoco.mjtObj.mjOBJ_SITE, "lure_magnet")
+        sid = name2id(mujoco.mjtObj.mjOBJ_SITE, agent_name("lure_magnet", pair))
         #: lure magnet ahead of the lure's centre (m): at rest it sits over the robot's magnet
         self.lure_magnet_offset = float(model.site_pos[sid][0]) if sid >= 0 else 0.0
 

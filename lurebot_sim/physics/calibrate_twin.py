@@ -18,7 +18,7 @@ tolerance", and the Paper's own numbers score exactly 0.
 
 The unknowns (:data:`UNKNOWNS`) are the twin's estimated parameters
 (``assets/mjcf/README.md``) and the closed loop's link and latency
-(:mod:`lurebot_sim.controllers.link`), each with a physically plausible range
+(:mod:`lurebot_sim.physics.link`), each with a physically plausible range
 and its reason. Machinery: Optuna's TPE sampler, because the objective is a
 noisy, simulation-based distance between distributions with no gradient, some
 unknowns are integers (the latency in control cycles), and a resumable study
@@ -159,8 +159,8 @@ UNKNOWNS: tuple[Unknown, ...] = (
 
 def unknown_defaults() -> dict[str, float]:
     """The current twin's values of the unknowns (from the compiled model, the firmware and the link)."""
-    from lurebot_sim.controllers.firmware import FirmwareConfig
-    from lurebot_sim.controllers.link import LinkConfig
+    from lurebot_sim.physics.firmware import FirmwareConfig
+    from lurebot_sim.physics.link import LinkConfig
     from lurebot_sim.physics.scene import parameter_values
 
     values = parameter_values()
@@ -254,12 +254,12 @@ def run_twin(values: dict | None, *, episodes: int, duration: float, seed: int, 
 
 
 def _run_dli_bp(exp, episodes: int, network) -> tuple[Stats, Any, list, list[str]]:
-    """``episodes`` DLI-BP episodes of ``exp`` on the batch backend: their statistics (``failed`` counted),
-    observable set, the episodes that ran and the errors of those that did not."""
-    from lurebot_sim.batch.closed_loop import run_batch
+    """``episodes`` DLI-BP episodes of ``exp`` stepped together: their statistics (``failed`` counted), observable
+    set, the episodes that ran and the errors of those that did not."""
+    from lurebot_sim.runner.closed_loop import run_episodes
     from lurebot_sim.runner.seeds import episode_seeds
 
-    results = run_batch(exp, list(range(episodes)), episode_seeds(exp.seed, episodes), network=network, nthread=1)
+    results = run_episodes(exp, list(range(episodes)), episode_seeds(exp.seed, episodes), network=network)
     ok = [r for r in results if not isinstance(r, BaseException)]
     errors = [f"{type(r).__name__}: {r}" for r in results if isinstance(r, BaseException)]
     st, oset = stats_of(ok)

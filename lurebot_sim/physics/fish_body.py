@@ -1,8 +1,8 @@
 """The virtual fish's bending body: a chain of mocap bodies posed from the fish's kick phase.
 
-The MJCF draws the fish as a head-and-trunk body (``fish``, the fish's pose) and
-tail segments ``fish_tail1``, ``fish_tail2``, ``fish_fin``, each hinged at the site
-``fish_jointK`` of the segment before it (``assets/mjcf/fish.xml``). Every one is a
+The MJCF draws fish ``j`` as a head-and-trunk body (``fish{j}``, the fish's pose) and
+tail segments ``fish_tail_a{j}``, ``fish_tail_b{j}``, ``fish_fin{j}``, each hinged at the
+site ``fish_joint_a{j}``... of the segment before it (``assets/mjcf/fish.xml``). Every one is a
 mocap body with decoration geoms only (no contact, no mass), so posing them changes
 nothing in the dynamics: they exist for the cameras.
 
@@ -32,9 +32,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-#: The chain, head first: mocap bodies of the MJCF and the site on each that the next one hinges at.
-SEGMENTS = ("fish", "fish_tail1", "fish_tail2", "fish_fin")
-JOINT_SITES = ("fish_joint1", "fish_joint2", "fish_joint3")
+from lurebot_sim.physics.scene import agent_name
+
+#: The chain, head first: mocap bodies of the MJCF and the site on each that the next one hinges at (each name
+#: suffixed by the fish's index in the model).
+SEGMENTS = ("fish", "fish_tail_a", "fish_tail_b", "fish_fin")
+JOINT_SITES = ("fish_joint_a", "fish_joint_b", "fish_joint_c")
 TIP_SITE = "fish_tip"
 
 
@@ -63,15 +66,15 @@ def _wrap(a: float) -> float:
 
 
 class FishBody:
-    """Poses the fish's mocap chain of a compiled model (a model without tail segments: a rigid fish)."""
+    """Poses fish ``index``'s mocap chain of a compiled model (a model without tail segments: a rigid fish)."""
 
-    def __init__(self, model: mujoco.MjModel, beat: TailBeat | None = None):
+    def __init__(self, model: mujoco.MjModel, index: int = 0, beat: TailBeat | None = None):
         self.beat = beat or TailBeat()
-        bid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
-        sid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
+        bid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, agent_name(n, index))  # noqa: E731
+        sid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, agent_name(n, index))  # noqa: E731
         head = bid(SEGMENTS[0])
         if head < 0 or model.body_mocapid[head] < 0:
-            raise ValueError("the model needs a mocap body 'fish'")
+            raise ValueError(f"the model needs a mocap body {agent_name('fish', index)!r}")
         self.mocap = [int(model.body_mocapid[head])]
         #: the chain's body ids, head first (their geoms draw the fish)
         self.mocap_bodies = [int(head)]
@@ -143,6 +146,13 @@ class FishBody:
         return np.arctan2(-(y[1:] - y[:-1]), self._dxi) - turn * math.exp(-tau / b.turn_decay_s) * self._mid
 
     # -- posing ----------------------------------------------------------------------------
+    def pose_head(self, mocap_pos: np.ndarray, mocap_quat: np.ndarray, x: float, y: float, heading: float) -> None:
+        """Write the head only (the fish's pose, as :meth:`pose` writes it), leaving the tail where it was."""
+        m0 = self.mocap[0]
+        mocap_pos[m0] = (float(x), float(y), self.z)
+        h = 0.5 * heading
+        mocap_quat[m0] = (math.cos(h), 0.0, 0.0, math.sin(h))
+
     def pose(self, mocap_pos: np.ndarray, mocap_quat: np.ndarray, x: float, y: float, heading: float,
              angles: np.ndarray | None = None) -> None:
         """Write the head at (x, y, heading) and the tail segments at ``angles`` (default straight)."""

@@ -11,11 +11,11 @@ so straight above the robot it is a pull ``-3 μ0 m_r m_l / (2 π h⁴)`` down o
 the floor; sideways it is restoring, rises linearly (stiffness ``2 F0 / h``),
 peaks at an offset of ``0.389 h`` and changes sign at ``2 h``.
 
-Two flavours: :func:`dipole_force_scalar` (plain floats, used every physics
-substep because small numpy arrays cost more than the arithmetic) and
-:func:`dipole_force` (vectorised, for analysis and predictions). The remaining
-functions are the force-balance predictions the validation compares the
-simulation against.
+The law is written once, :func:`dipole_law` (compiled, on floats): the physics
+substeps call it for every pair (:mod:`lurebot_sim.physics.plant`), and
+:func:`dipole_force` applies it to arrays of offsets for analysis and
+predictions. The remaining functions are the force-balance predictions the
+validation compares the simulation against.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from scipy import optimize
 
 #: μ0 / 4π in T·m/A (SI, 2019 redefinition: 1.00000000055e-7).
@@ -33,20 +34,24 @@ MU0_OVER_4PI = 1.00000000055e-7
 PEAK_OFFSET_RATIO = math.sqrt((27.0 - math.sqrt(27.0**2 - 64.0)) / 8.0)
 
 
-def dipole_force_scalar(k: float, dx: float, dy: float, dz: float) -> tuple[float, float, float]:
-    """Force (N) on the upper dipole from the lower one; ``k = 3 μ0/(4π) m_r m_l``, offsets in metres.
-
-    Plain-float twin of :func:`dipole_force` for the per-substep loop.
-    """
+@njit(cache=True, nogil=True)
+def dipole_law(k: float, dx: float, dy: float, dz: float) -> tuple[float, float, float]:
+    """Force (N) on the upper dipole from the lower one; ``k = 3 μ0/(4π) m_r m_l``, offsets in metres."""
     r2 = dx * dx + dy * dy + dz * dz
-    if r2 < 1e-12:
-        # Coincident dipoles only happen in a corrupted state; no force is the safe answer.
-        return 0.0, 0.0, 0.0
-    inv_r2 = 1.0 / r2
-    c = k * inv_r2 * inv_r2 / math.sqrt(r2)
-    q = 5.0 * dz * dz * inv_r2
-    lateral = c * (1.0 - q)
-    return lateral * dx, lateral * dy, c * dz * (3.0 - q)
+    if r2 > 1e-12:
+        inv = 1.0 / r2
+        c = k * inv * inv / math.sqrt(r2)
+        q = 5.0 * dz * dz * inv
+        lateral = c * (1.0 - q)
+        return lateral * dx, lateral * dy, c * dz * (3.0 - q)
+    # Coincident dipoles only happen in a corrupted state; no force is the safe answer.
+    return 0.0, 0.0, 0.0
+
+
+@njit(cache=True, nogil=True)
+def _dipole_rows(k, r, out):
+    for i in range(r.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = dipole_law(k, r[i, 0], r[i, 1], r[i, 2])
 
 
 def coupling_constant(moment_robot: float, moment_lure: float) -> float:
@@ -66,16 +71,10 @@ def dipole_force(moment_robot: float, moment_lure: float, offset) -> np.ndarray:
     r = np.asarray(offset, dtype=float)
     if r.shape[-1] != 3:
         raise ValueError(f"offset must have a last axis of length 3; got shape {r.shape}")
-    k = coupling_constant(moment_robot, moment_lure)
-    r2 = np.sum(r * r, axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = np.where(r2 > 1e-12, k / (r2**2.5), 0.0)
-        q = np.where(r2 > 1e-12, 5.0 * r[..., 2] ** 2 / r2, 0.0)
-    out = np.empty_like(r)
-    out[..., 0] = c * r[..., 0] * (1.0 - q)
-    out[..., 1] = c * r[..., 1] * (1.0 - q)
-    out[..., 2] = c * r[..., 2] * (3.0 - q)
-    return out
+    flat = np.ascontiguousarray(r.reshape(-1, 3))
+    out = np.empty_like(flat)
+    _dipole_rows(coupling_constant(moment_robot, moment_lure), flat, out)
+    return out.reshape(r.shape)
 
 
 def hold_down_force(moment_robot: float, moment_lure: float, gap: float) -> float:

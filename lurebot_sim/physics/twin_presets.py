@@ -2,7 +2,7 @@
 
 A preset is a TOML file in ``lurebot_sim/physics/presets/``: a ``[physics]`` table
 (names of :data:`lurebot_sim.physics.PARAMETERS` and the firmware constants), a
-``[link]`` table (:class:`lurebot_sim.controllers.link.LinkConfig`) and a
+``[link]`` table (:class:`lurebot_sim.physics.link.LinkConfig`) and a
 ``[provenance]`` table (how it was made: command, commit, seeds, the fitted values
 with their uncertainty, the held-out score). An experiment file picks one with::
 
@@ -44,7 +44,7 @@ def preset_path(name: str) -> Path:
 
 def load_preset(name: str) -> dict:
     """The preset's tables ``physics``, ``link`` and ``provenance``, validated (:class:`PresetError` if not)."""
-    from lurebot_sim.controllers.link import LinkConfig
+    from lurebot_sim.physics.link import LinkConfig
     from lurebot_sim.physics.scene import read_physics_table
     from lurebot_sim.tables import TableError
 

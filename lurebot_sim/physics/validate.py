@@ -31,10 +31,10 @@ def straight_speed_ratio(v: float, **overrides) -> float:
     env.reset()
     for _ in range(15):
         env.step([v, v])
-    p0, t0 = env.physics.robot_pose(), env.physics.time()
+    p0, t0 = env.physics.robot_pose()[0], env.physics.time()
     for _ in range(6):
         env.step([v, v])
-    p1, t1 = env.physics.robot_pose(), env.physics.time()
+    p1, t1 = env.physics.robot_pose()[0], env.physics.time()
     return float(np.hypot(*(p1[:2] - p0[:2])) / (t1 - t0) / v)
 
 
@@ -42,7 +42,7 @@ def rotation_rate_ratio(v: float) -> float:
     env = lurebot_sim.load(seed=0, initial_robot_pose=(0.0, 0.0, 0.0))
     env.reset()
     ph = env.physics
-    j = ph.model.name2id("robot_yaw", "joint")
+    j = ph.model.name2id("robot_yaw0", "joint")
     for _ in range(20):
         env.step([-v, v])
     y0, t0 = ph.data.qpos[j], ph.time()
@@ -56,9 +56,9 @@ def model_drag(ph, velocity) -> float:
     """Drag (N) of MuJoCo's fluid model on the lure moving at ``velocity`` in its current pose."""
     d = mujoco.MjData(ph.model.ptr)
     d.qpos[:] = ph.data.qpos
-    d.qvel[ph._lv:ph._lv + 2] = velocity
+    d.qvel[ph.lure_dof():ph.lure_dof() + 2] = velocity
     mujoco.mj_forward(ph.model.ptr, d)
-    return float(-np.dot(d.qfrc_fluid[ph._lv:ph._lv + 2], velocity) / np.linalg.norm(velocity))
+    return float(-np.dot(d.qfrc_fluid[ph.lure_dof():ph.lure_dof() + 2], velocity) / np.linalg.norm(velocity))
 
 
 def steady_lag(v: float, **overrides) -> tuple[float, float]:
@@ -71,9 +71,9 @@ def steady_lag(v: float, **overrides) -> tuple[float, float]:
     lags = []
     for _ in range(10):
         env.step([v, v])
-        lags.append(-ph.lure_robot_offset()[0])
+        lags.append(-ph.lure_robot_offset()[0][0])
     gap = ph.lure_magnet_position()[2] - ph.robot_magnet_position()[2]
-    drag = model_drag(ph, ph.lure_velocity()) if ph.model.opt.density > 0 else 0.0
+    drag = model_drag(ph, ph.lure_velocity()[0]) if ph.model.opt.density > 0 else 0.0
     pred = magnet.steady_lag(*ph.magnet_moments(), gap, ph.lure_friction(), ph.lure_net_weight(), drag)
     return float(np.mean(lags)), pred
 
@@ -93,9 +93,9 @@ def breakaway(step: float = 0.05, lo: float = 1.0, hi: float = 8.0, target_speed
         env.reset()
         ph = env.physics
         lost = False
-        while ph.robot_pose()[0] < 0.15:
+        while ph.robot_pose()[0][0] < 0.15:
             env.step([target_speed, target_speed])
-            if math.hypot(*ph.lure_robot_offset()) > 2 * ph.magnet_gap():
+            if math.hypot(*ph.lure_robot_offset()[0]) > 2 * ph.magnet_gap():
                 lost = True
                 break
         if lost:
@@ -104,7 +104,7 @@ def breakaway(step: float = 0.05, lo: float = 1.0, hi: float = 8.0, target_speed
     else:
         a = float("nan")
     pred = magnet.step_breakaway_acceleration(*ph.magnet_moments(), ph.magnet_gap(), ph.lure_friction(),
-                                              float(ph.model.body_mass[ph._lure_id]), ph.lure_net_weight())
+                                              ph.lure_mass(), ph.lure_net_weight())
     return float(a), held, pred
 
 
@@ -115,9 +115,9 @@ def max_following_speed(step: float = 0.02, **overrides) -> float:
         env = lurebot_sim.load(seed=0, initial_robot_pose=(-0.15, -0.15, math.pi / 4), **overrides)
         env.reset()
         ph = env.physics
-        while ph.robot_pose()[0] < 0.15 and ph.lure_coupled():
+        while ph.robot_pose()[0][0] < 0.15 and ph.lure_coupled()[0]:
             env.step([v, v])
-        if not ph.lure_coupled():
+        if not ph.lure_coupled()[0]:
             break
         best = float(v)
     return best
@@ -137,7 +137,7 @@ def turning_limit(v: float, step: float = 1.0) -> tuple[float, float]:
             env.step([v, v])
         for _ in range(45):
             env.step([v - half, v + half])
-            if not ph.lure_coupled():
+            if not ph.lure_coupled()[0]:
                 return held, float(w)
         held = float(w)
     return held, float("nan")
@@ -155,7 +155,7 @@ def endurance(hours: float = 1.0, seed: int = 0, progress: bool = True) -> dict:
     wall = time.perf_counter()
     for k in range(n):
         if k % 15 == 0:
-            x, y, yaw = ph.robot_pose()
+            x, y, yaw = ph.robot_pose()[0]
             if math.hypot(x, y) > 0.2:
                 # head back toward the centre, turning on the way
                 err = math.atan2(math.sin(math.atan2(-y, -x) - yaw), math.cos(math.atan2(-y, -x) - yaw))
@@ -168,9 +168,9 @@ def endurance(hours: float = 1.0, seed: int = 0, progress: bool = True) -> dict:
         if k % 30 == 0:
             if not all(np.all(np.isfinite(v)) for v in ts.observation.values()):
                 nan_steps += 1
-            max_ke = max(max_ke, ph.lure_kinetic_energy())
-            max_speed = max(max_speed, float(np.hypot(*ph.lure_velocity())))
-            max_r = max(max_r, float(np.hypot(*ph.lure_pose()[:2])))
+            max_ke = max(max_ke, ph.lure_kinetic_energy()[0])
+            max_speed = max(max_speed, float(np.hypot(*ph.lure_velocity()[0])))
+            max_r = max(max_r, float(np.hypot(*ph.lure_pose()[0][:2])))
         if progress and k % (30 * 600) == 0 and k:
             print(f"  {k / 30 / 60:.0f} simulated min, {time.perf_counter() - wall:.0f} s", file=sys.stderr, flush=True)
     wall = time.perf_counter() - wall
@@ -187,14 +187,14 @@ def water_side_effects() -> list[str]:
     virtual mass × density) and the inertia-box drag the global density/viscosity put on the robot."""
     ph = lurebot_sim.physics.Physics.from_overrides()
     m = ph.model.ptr
-    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "lure_hull")
-    mass, inertia = float(m.body_mass[ph._lure_id]), m.body_inertia[ph._lure_id]
+    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "lure_hull0")
+    mass, inertia = ph.lure_mass(), m.body_inertia[int(ph.layout.lure_body[0])]
     vm, vi = m.opt.density * m.geom_fluid[g, 6:9], m.opt.density * m.geom_fluid[g, 9:12]
     out = [f"lure added mass (axial, lateral, vertical): {vm[0] * 1e3:.3f}, {vm[1] * 1e3:.3f}, {vm[2] * 1e3:.3f} g "
            f"({vm[0] / mass * 100:.0f} / {vm[1] / mass * 100:.0f} % of {mass * 1e3:.1f} g); added yaw inertia "
            f"{vi[2]:.3g} kg m^2 ({vi[2] / inertia[2] * 100:.0f} % of {inertia[2]:.3g}); MuJoCo applies only its "
            "velocity-product terms"]
-    dof = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "robot_x")]
+    dof = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "robot_x0")]
     d = mujoco.MjData(m)
     for v in (0.05, 0.1, 0.2, 0.5):
         d.qvel[:] = 0.0
@@ -241,14 +241,14 @@ def main(argv=None) -> int:
     env = lurebot_sim.load(seed=0)
     ph = env.physics
     a_qs, rho = magnet.breakaway_acceleration(*ph.magnet_moments(), ph.magnet_gap(), ph.lure_friction(),
-                                              float(ph.model.body_mass[ph._lure_id]), ph.lure_net_weight())
+                                              ph.lure_mass(), ph.lure_net_weight())
     print(f"quasi-static breakaway (force law, no drag): {a_qs:.2f} m/s^2 at {rho * 1e3:.1f} mm offset; "
           f"capture radius {ph.capture_radius() * 1e3:.1f} mm")
     for v in (0.2, 0.35):
         held, lost = turning_limit(v)
         print(f"turning at {v} m/s (water): holds {held:.0f} rad/s ({v * held:.2f} m/s^2), "
               f"slips at {lost:.0f} rad/s ({v * lost:.2f} m/s^2)")
-    capacity = a_qs * float(ph.model.body_mass[ph._lure_id])
+    capacity = a_qs * ph.lure_mass()
     env.reset()
     unit = np.array([1.0, 0.0])
     v_pred = float(next(v for v in np.arange(0.05, 2.0, 0.005) if model_drag(ph, v * unit) > capacity))

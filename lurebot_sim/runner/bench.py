@@ -77,7 +77,7 @@ def run(quick: bool = False) -> list[Row]:
     import lurebot_sim
     from lurebot_sim.runner.episodes import run_episode, run_task
     from lurebot_sim.runner.executors import LocalExecutor, default_workers, run_all, single_thread
-    from lurebot_sim.runner.lockstep import run_lockstep
+    from lurebot_sim.runner.closed_loop import run_episodes
 
     single_thread()
     weights, note = _weights()
@@ -100,7 +100,7 @@ def run(quick: bool = False) -> list[Row]:
         run_episode(one, 0, 1234)
 
     def dli_bp_lockstep():
-        res = run_lockstep(four, list(range(group)), [1234 + i for i in range(group)], [None] * group)
+        res = run_episodes(four, list(range(group)), [1234 + i for i in range(group)])
         bad = [r for r in res if isinstance(r, BaseException)]
         if bad:
             raise bad[0]

@@ -1,42 +1,54 @@
-"""DLI-BP episodes: the DLI + PID policy drives the MuJoCo twin while a virtual fish swims with the physical lure.
+"""DLI-BP episodes: the DLI and a lure controller drive the MuJoCo twin while virtual fish swim with the lures.
 
-One control step (``env.control_timestep()``, the camera period): the policy
-reads the observation (ground truth for DLI-BP; for DLI-BP-tracked the
-environment is wrapped in :class:`~lurebot_sim.perception.wrapper.TrackedEnvironment`,
-so the same loop sees the tracker's output) and returns wheel commands;
-the environment runs firmware, wheels, magnet and water; the task advances the
-fish, which sees the lure. Every step records the lure (role ``lure``), the
-robot (role ``robot``) and the fish, the policy's goal and commands, and the
-task's own per-sample record (:meth:`lurebot_sim.task.BiohybridPair.record`:
-lure-robot offset, coupled, slipped; the task alone counts slips). Samples stream to the episode file in chunks so
-that a campaign-length episode never sits whole in memory.
+The closed loop exists once, for any number of episodes stepped together (one,
+a lockstep group, a batch of a sweep's points): :func:`run_episodes`. Each
+episode is set up as the dm_control environment sets it up
+(:func:`lurebot_sim.task.load`, reset: the robots' and fish's start from the
+episode's seed), then all episodes' robots, fish and physics run in one
+vectorised loop. One control step (the camera period), for all at once:
+
+1. what the controllers see: the true poses (DLI-BP), ``[link] pose_latency``
+   control steps old, or the rendered cameras through the tracker
+   (DLI-BP-tracked, :class:`~lurebot_sim.perception.pipeline.TrackedObserver`);
+2. the DLI behaviour (one network call per DLI sample for all episodes, each
+   lockstep group the bits of a call of its own) and the lure controller (BOBI's
+   PID, compiled for all robots, or a path tracker) give the wheel commands;
+3. the record: every agent's true pose, the controller's goal and commands, the
+   plant's per-pair record; samples stream to the episode files in chunks, so a
+   campaign-length episode never sits whole in memory;
+4. the plant's step (:class:`~lurebot_sim.task.twins.Twins`): commands through
+   the link to the firmware, the fish advance watching the lures, the physics
+   substeps, the slips and re-captures.
+
+An episode that goes unstable (NaN, a MuJoCo warning, a lure or robot beyond
+``diverge_radius``) stops with :class:`Unstable`; the others go on.
 """
 
 from __future__ import annotations
 
+import gc
+import json
 import math
-import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from lurebot_sim.controllers.dli_behaviour import BehaviourConfig
-from lurebot_sim.controllers.link import Link, LinkConfig, PoseDelay
 from lurebot_sim.controllers.pid import PIDConfig
 from lurebot_sim.controllers.policy import DLIPolicy
 from lurebot_sim.fish import BurstCoastParams, VirtualFish
-from lurebot_sim.task import RECORD_SHAPES, load
+from lurebot_sim.physics.firmware import Firmware
+from lurebot_sim.physics.link import Link, LinkConfig, PoseDelay
+from lurebot_sim.task import RECORD_SHAPES, Twins, load
 from lurebot_sim.trajectories import EpisodeWriter, Trajectories, read_trajectories
 
-AGENTS = ("lure", "robot", "fish")
-ROLES = {"lure": "lure", "robot": "robot", "fish": "fish"}
-
-#: Per-sample diagnostics written as ``extra/<name>`` (scalars unless a shape is given): the policy's side,
-#: the lure-goal error joining the two, and the twin's side (:data:`lurebot_sim.task.RECORD_SHAPES`).
+#: Per-sample diagnostics written as ``extra/<name>``, per pair (scalars unless a shape is given; an episode of
+#: several pairs adds a pair axis after time): the controller's side, the lure-goal error joining the two, and
+#: the plant's side (:data:`lurebot_sim.task.RECORD_SHAPES`).
 EXTRA_SHAPES: dict[str, tuple[int, ...]] = {
-    "goal": (2,),                  # the goal the PID is driving to, m (NaN before the first DLI goal)
+    "goal": (2,),                  # the goal the controller is driving to, m (NaN before the first DLI goal)
     "desired_speed": (),           # the DLI's desired speed, m/s
     "lure_goal_error": (),         # |lure - goal|, m
     **RECORD_SHAPES,               # lure_robot_offset, lure_robot_distance, coupled, slipped, recaptured
@@ -48,17 +60,27 @@ EXTRA_SHAPES: dict[str, tuple[int, ...]] = {
     "dli_goal_sent": (),
 }
 
-#: Added in DLI-BP-tracked: what the tracker reported (x, y, heading), as the policy saw it.
+#: Added in DLI-BP-tracked: what the tracker reported (x, y, heading), as the controller saw it.
 TRACKED_SHAPES: dict[str, tuple[int, ...]] = {"tracked_lure": (3,), "tracked_robot": (3,), "tracked_fish": (3,)}
 
-
-#: Set to stop the episodes running in this process's threads (a lockstep group interrupted by Ctrl-C):
-#: each raises ``KeyboardInterrupt`` at its next control step, its partial file removed.
-STOP = threading.Event()
+#: Control steps between two progress notes (10 s of simulated time).
+NOTE_EVERY = 300
 
 
 class Unstable(RuntimeError):
     """The twin left the physically meaningful regime (NaN, MuJoCo warning, divergence); the message says how."""
+
+
+def agent_names(pairs: int, fish: int) -> tuple[tuple[str, ...], dict[str, str]]:
+    """The episode file's agents and roles: each pair's lure and robot, then the fish. An agent alone of its kind
+    is named by its role (the pair: ``lure``, ``robot``, ``fish``); several are numbered (``lure0``, ``lure1``...)."""
+    def names(role, n):
+        return [role] if n == 1 else [f"{role}{i}" for i in range(n)]
+
+    lures, robots, fishes = names("lure", pairs), names("robot", pairs), names("fish", fish)
+    agents = tuple(x for pair in zip(lures, robots) for x in pair) + tuple(fishes)
+    roles = {a: r for r, group in (("lure", lures), ("robot", robots), ("fish", fishes)) for a in group}
+    return agents, roles
 
 
 def load_network(weights: str):
@@ -71,80 +93,11 @@ def load_network(weights: str):
     return model
 
 
-def make_policy(exp, seed: int, period: float, wheel_base: float, network=None, shared=None) -> DLIPolicy:
-    """The DLI + PID policy for ``exp`` (``[dli]``, ``[pid]``), seeded for its DLI draws; with a ``[controller]``
-    kind other than "pid", the DLI + that controller (:class:`~lurebot_sim.controllers.tracking.TrackingPolicy`,
-    the same DLI draws for the same seed).
-
-    ``period`` and ``wheel_base`` are the robot's (the twin's control timestep
-    and wheel base). ``network``: the DLI (default: the ``[dli] weights``);
-    ``shared``: what the predictor calls instead of the network itself (a
-    :class:`~lurebot_sim.runner.lockstep.BatchedModel` view, which shares its
-    calls with other episodes).
-    """
-    from lurebot_sim.dli.rollout import DLIPredictor
-
-    dli = exp["dli"]
-    network = network if network is not None else load_network(dli["weights"])
-    rng = np.random.default_rng([seed, 1])
-    predictor = DLIPredictor(network, var_coef=dli["var_coef"], seed=int(rng.integers(2**31)))
-    if shared is not None:
-        predictor.model = shared  # the predictor's network calls go through the shared batch
-    behaviour = BehaviourConfig.from_table(behaviour_table(dli), dt=network.dt, frame_period=period)
-    controller = exp.tables.get("controller") or {}
-    if controller.get("kind", "pid") != "pid":
-        from lurebot_sim.controllers.tracking import TrackerConfig, TrackingPolicy
-
-        config = TrackerConfig.from_table(controller, period=period, wheel_base=wheel_base, dt=network.dt)
-        return TrackingPolicy(predictor, config, behaviour=behaviour, seed=int(rng.integers(2**31)))
-    pid = PIDConfig.from_table(exp["pid"], period=period, wheel_base=wheel_base)
-    return DLIPolicy(predictor, pid=pid, behaviour=behaviour, seed=int(rng.integers(2**31)))
-
-
 def behaviour_table(dli: dict) -> dict:
     """The behaviour's keys of a validated ``[dli]`` table (the rest, ``weights`` and ``batch``, are the runner's)."""
     from lurebot_sim.controllers.dli_behaviour import TABLE_BOUNDS
 
     return {k: v for k, v in dli.items() if k in TABLE_BOUNDS}
-
-
-class _Recorder:
-    """Collects samples in fixed-size chunks; hands full chunks to a sink (a file writer or a list)."""
-
-    def __init__(self, chunk: int, sink, shapes):
-        self.chunk = chunk
-        self.sink = sink
-        self.shapes = shapes
-        self.n = 0
-        self._alloc()
-
-    def _alloc(self):
-        c = self.chunk
-        self.pos = np.full((c, len(AGENTS), 2), np.nan)
-        self.yaw = np.full((c, len(AGENTS)), np.nan)
-        self.extra = {k: np.full((c, *s), np.nan) for k, s in self.shapes.items()}
-        self.k = 0
-
-    def flush(self):
-        if self.k:
-            self.sink(self.pos[:self.k], self.yaw[:self.k], {k: v[:self.k] for k, v in self.extra.items()})
-            self._alloc()
-
-    def next_row(self) -> int:
-        if self.k == self.chunk:
-            self.flush()
-        k = self.k
-        self.k += 1
-        self.n += 1
-        return k
-
-
-def _warning_names(physics) -> list[str]:
-    import mujoco
-
-    names = list(mujoco.mjtWarning.__members__)
-    return [names[i] for i in range(min(len(names), len(physics.data.warning)))
-            if physics.data.warning[i].number > 0]
 
 
 def link_of(exp) -> LinkConfig:
@@ -164,147 +117,416 @@ def make_env(exp, seed: int, fish=None, tracked: bool = False):
     return env
 
 
-def run_closed_loop(exp, index: int, seed: int, path: str | Path | None = None, diverge_radius: float | None = None,
-                    tracked: bool = False, metadata: dict[str, Any] | None = None, network=None, shared=None,
-                    lockstep: int = 1, progress_file: Path | None = None) -> Trajectories:
-    """Run one DLI-BP (or DLI-BP-tracked) episode; returns its Trajectories (read back from ``path`` if written).
+def controller_parts(exp, seed: int, period: float, wheel_base: float, network, pair: int = 0) -> dict[str, Any]:
+    """One robot's controller for ``exp`` (``[dli]``, ``[pid]``, ``[controller]``): its kind, its DLI predictor,
+    its configurations and its behaviour's generator, seeded from the episode's ``seed`` (pair ``i`` > 0 of an
+    episode from ``[seed, 1, i]``, pair 0 from ``[seed, 1]``)."""
+    from lurebot_sim.controllers.tracking import TrackerConfig
+    from lurebot_sim.dli.rollout import DLIPredictor
 
-    ``metadata``: the episode's record (condition, index, seed, config), written
-    with it. ``network`` / ``shared``: see :func:`make_policy`. Raises
-    :class:`Unstable` when the twin produces NaN, raises a MuJoCo warning, or
-    sends the lure or robot farther than ``diverge_radius`` from the tank centre.
+    dli = exp["dli"]
+    rng = np.random.default_rng([seed, 1] if pair == 0 else [seed, 1, pair])
+    predictor = DLIPredictor(network, var_coef=dli["var_coef"], seed=int(rng.integers(2**31)))
+    behaviour = BehaviourConfig.from_table(behaviour_table(dli), dt=network.dt, frame_period=period)
+    controller = exp.tables.get("controller") or {}
+    kind = controller.get("kind", "pid")
+    if kind != "pid":
+        law = TrackerConfig.from_table(controller, period=period, wheel_base=wheel_base, dt=network.dt)
+    else:
+        law = PIDConfig.from_table(exp["pid"], period=period, wheel_base=wheel_base)
+    return {"kind": kind, "predictor": predictor, "law": law, "behaviour": behaviour,
+            "rng": np.random.default_rng(int(rng.integers(2**31)))}
+
+
+def make_policy(parts: Sequence[dict[str, Any]], groups: Sequence | None = None):
+    """The policy of every robot of ``parts`` (:func:`controller_parts`; one controller kind for all)."""
+    kinds = {p["kind"] for p in parts}
+    if len(kinds) != 1:
+        raise ValueError(f"the robots stepped together share one controller kind; got {sorted(kinds)}")
+    args = dict(rngs=[p["rng"] for p in parts], groups=groups, n=len(parts),
+                behaviour=[p["behaviour"] for p in parts])
+    if kinds == {"pid"}:
+        return DLIPolicy([p["predictor"] for p in parts], pid=[p["law"] for p in parts], **args)
+    from lurebot_sim.controllers.tracking import TrackingPolicy
+
+    return TrackingPolicy([p["predictor"] for p in parts], config=[p["law"] for p in parts], **args)
+
+
+class _Recorder:
+    """Chunks of samples of all episodes, (chunk, episode, ...) buffers, handed to each episode's sink on flush."""
+
+    def __init__(self, n: int, chunk: int, n_agents: int, shapes: dict):
+        self.n, self.chunk, self.n_agents, self.shapes = n, chunk, n_agents, shapes
+        self._alloc()
+
+    def _alloc(self):
+        c, n = self.chunk, self.n
+        self.pos = np.full((c, n, self.n_agents, 2), np.nan)
+        self.yaw = np.full((c, n, self.n_agents), np.nan)
+        self.extra = {k: np.full((c, n, *s), np.nan) for k, s in self.shapes.items()}
+        self.k = 0
+
+    def next_row(self, sink, active) -> int:
+        if self.k == self.chunk:
+            self.flush(sink, active)
+        self.k += 1
+        return self.k - 1
+
+    def mark(self, rows: np.ndarray, key: str) -> None:
+        """A slip or re-capture belongs to the last recorded sample before it (rows: (episodes,) or (episodes,
+        pairs) bool)."""
+        if rows.any() and self.k:
+            self.extra[key][self.k - 1][rows] = 1.0
+
+    def flush(self, sink, active) -> None:
+        if self.k:
+            k = self.k
+            for j in np.flatnonzero(active).tolist():
+                sink(j, self.pos[:k, j], self.yaw[:k, j], {name: v[:k, j] for name, v in self.extra.items()})
+            self._alloc()
+
+
+def run_closed_loop(exp, index: int, seed: int, path: str | Path | None = None, diverge_radius: float | None = None,
+                    tracked: bool = False, metadata: dict[str, Any] | None = None, network=None,
+                    progress_file: Path | None = None) -> Trajectories:
+    """One DLI-BP (or DLI-BP-tracked) episode: :func:`run_episodes` of one; raises the episode's exception."""
+    (out,) = run_episodes(exp, [index], [seed], paths=[path], diverge_radius=diverge_radius, tracked=tracked,
+                          metadata=[metadata or {}], network=network, progress_files=[progress_file])
+    if isinstance(out, BaseException):
+        raise out
+    return out
+
+
+def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence | None = None,
+                 diverge_radius: float | None = None, tracked: bool = False, metadata: Sequence[dict] | None = None,
+                 network=None, groups: Sequence | None = None, progress_files: Sequence | None = None) -> list:
+    """DLI-BP episodes ``indices`` (seeds ``seeds``) stepped together; one result per episode.
+
+    Parameters
+    ----------
+    exp : the validated experiment, or one per episode (a sweep's points: ``[physics]``, ``[pid]``,
+        ``[controller]``, ``[dli]``, ``[fish]`` and ``[link]`` may differ; duration, ``record_every``,
+        ``chunk``, the weights, the DLI timing and the controller kind may not).
+    paths : episode files to stream to (None: kept in memory), per episode.
+    diverge_radius : metres; a lure or robot beyond it stops its episode as :class:`Unstable` (sweeps: every
+        step checked; otherwise the recorded samples and the last state).
+    tracked : the controllers see the rendered cameras through the tracker (DLI-BP-tracked).
+    metadata : each episode's record (condition, index, seed, config), written with it.
+    network : the DLI network (default: the ``[dli] weights``, loaded once).
+    groups : which episodes share a network call (the same value), in episode order; default
+        ``index // [condition] lockstep``, the runner's lockstep groups: an episode's numbers depend on its
+        group (a forward pass over K rows can differ in the last bits from one over another number of rows),
+        never on what else runs beside it.
+
+    Returns
+    -------
+    Per episode its :class:`~lurebot_sim.trajectories.Trajectories` (read back from its file when a path was
+    given) or the exception that stopped it (an :class:`Unstable` twin, a bad command).
     """
-    cond = exp["condition"]
-    fish = VirtualFish(params=BurstCoastParams.from_table(exp["fish"]))
-    env = make_env(exp, seed, fish=fish, tracked=tracked)
-    physics = env.physics
-    task = env.task
-    period = env.control_timestep()
+    n = len(indices)
+    if n == 0:
+        return []
+    exps = list(exp) if isinstance(exp, (list, tuple)) else [exp] * n
+    for name, value in (("experiments", exps), ("seeds", seeds)):
+        if len(value) != n:
+            raise ValueError(f"run_episodes: {len(value)} {name} for {n} episodes")
+    paths = list(paths) if paths is not None else [None] * n
+    metadata = list(metadata) if metadata is not None else [{} for _ in range(n)]
+    progress_files = list(progress_files) if progress_files is not None else [None] * n
+    cond = exps[0]["condition"]
+    for e in exps[1:]:
+        for key in ("duration", "record_every", "chunk"):
+            if e["condition"][key] != cond[key]:
+                raise ValueError(f"the episodes stepped together share [condition] {key}; got {cond[key]!r} and "
+                                 f"{e['condition'][key]!r}")
+        if e["dli"]["weights"] != exps[0]["dli"]["weights"]:
+            raise ValueError("the episodes stepped together share [dli] weights")
+    if groups is None:
+        groups = [int(i) // int(e["condition"].get("lockstep", 1)) for i, e in zip(indices, exps)]
+    group_sizes = {g: list(groups).count(g) for g in set(groups)}
+    network = network if network is not None else load_network(exps[0]["dli"]["weights"])
+
+    # -- every episode set up as the dm_control environment sets it up ----------------------------------------
+    t_wall, t_cpu = time.perf_counter(), time.thread_time()
+    envs, observers, parts, physics = [], [], [], []
+    for j in range(n):
+        fish = VirtualFish(params=BurstCoastParams.from_table(exps[j]["fish"]))
+        env = make_env(exps[j], seeds[j], fish=fish, tracked=tracked)
+        ts = env.reset()
+        if tracked:
+            observers.append(env.observer)
+            env = env._env  # the loop renders through the observer; the environment's own step is not used
+        p = env.physics
+        period = env.control_timestep()
+        parts += [controller_parts(exps[j], seeds[j], period, p.wheel_base(), network, pair=i)
+                  for i in range(p.n_pairs)]
+        envs.append((env, ts))
+        physics.append(p)
+    p0 = physics[0]
+    period, n_sub = envs[0][0].control_timestep(), int(round(envs[0][0].control_timestep() / p0.timestep()))
+    for env, _ in envs:
+        if env.control_timestep() != period or int(round(env.control_timestep() / env.physics.timestep())) != n_sub:
+            raise ValueError("the episodes stepped together share the control period and the physics rate")
+    pairs, n_fish = p0.n_pairs, p0.n_fish
+    links = [link_of(e) for e in exps]
+    firmware = Firmware([c for env, _ in envs for c in env.task.firmware.configs])
+    firmware.reset(np.repeat([p.time() for p in physics], pairs))
+    plant = firmware
+    delays = np.repeat([lk.command_delay for lk in links], pairs)
+    if delays.any():
+        plant = Link(firmware, delays)
+    twins = Twins(physics, plant, [env.task.fish_drivers for env, _ in envs], draw_bodies=tracked)
+    twins.join([env.task.twins for env, _ in envs])
+    latency = PoseDelay(np.repeat([lk.pose_latency for lk in links], pairs))
+    policy = make_policy(parts, groups=np.repeat(groups, pairs).tolist())
+    del parts
+    gc.collect()  # the set-up's reference cycles, freed now rather than in the loop
+
     n_steps = int(round(cond["duration"] / period))
     every = cond["record_every"]
     dt = every * period
-    policy = make_policy(exp, seed, period, physics.wheel_base(), network=network, shared=shared)
-    link = link_of(exp)
-    if link.command_delay > 0:
-        task.firmware = Link(task.firmware, link.command_delay)  # the task and the physics talk to it
-    latency = PoseDelay(link.pose_latency) if link.pose_latency else None
-    meta = dict(metadata or {})
-    meta.update({"dt": dt, "control_rate_hz": 1.0 / period, "record_every": every,
-                 "policy": policy.describe(),
-                 "always_current_pos": exp["dli"]["always_current_pos"], "var_coef": exp["dli"]["var_coef"],
-                 "physics_overrides": dict(exp["physics"]), "tracked": tracked,
-                 "capture_radius_m": float(physics.capture_radius())})
-    if not link.is_identity:
-        meta["link"] = link.to_table()
-    chunk = max(1, int(round(cond["chunk"] / dt)))
-    shapes = {**EXTRA_SHAPES, **(TRACKED_SHAPES if tracked else {})}
+    # Chunks hand samples to the writers (whose row groups do not depend on them); no chunk needs more rows
+    # than the episode has.
+    chunk = min(max(1, int(round(cond["chunk"] / dt))), n_steps // every + 1)
+    pair_shape = (lambda s: s) if pairs == 1 else (lambda s: (pairs, *s))
+    shapes = {k: pair_shape(s) for k, s in EXTRA_SHAPES.items()}
+    if tracked:
+        shapes.update({"tracked_lure": pair_shape((3,)), "tracked_robot": pair_shape((3,)),
+                       "tracked_fish": (3,) if n_fish == 1 else (n_fish, 3)})
+    agents, roles = agent_names(pairs, n_fish)
+    results: list[Any] = [None] * n
+    writers: list[Any] = [None] * n
+    pieces: list[list] = [[] for _ in range(n)]
+    metas = []
+    for j in range(n):
+        meta = dict(metadata[j])
+        meta.update({"dt": dt, "control_rate_hz": 1.0 / period, "record_every": every,
+                     "policy": policy.describe(j * pairs), "always_current_pos": exps[j]["dli"]["always_current_pos"],
+                     "var_coef": exps[j]["dli"]["var_coef"], "physics_overrides": dict(exps[j]["physics"]),
+                     "tracked": tracked, "capture_radius_m": float(physics[j].capture_radius())})
+        if pairs > 1 or n_fish > 1:
+            meta["agents"] = {"pairs": pairs, "fish": n_fish}
+        if not links[j].is_identity:
+            meta["link"] = links[j].to_table()
+        metas.append(meta)
+        if paths[j] is not None:
+            writers[j] = EpisodeWriter(paths[j], agents, dt, roles, meta, yaw=True, extra=shapes)
+    rec = _Recorder(n, chunk, len(agents), shapes)
 
-    writer = None
-    pieces: list[tuple] = []
-    if path is not None:
-        writer = EpisodeWriter(path, AGENTS, dt, ROLES, meta, yaw=True, extra=shapes)
-        sink = lambda p, y, e: writer.append(p, y, e)  # noqa: E731
-    else:
-        sink = lambda p, y, e: pieces.append((p.copy(), y.copy(), {k: v.copy() for k, v in e.items()}))  # noqa: E731
-    rec = _Recorder(chunk, sink, shapes)
+    def sink(j, p, y, e):
+        if writers[j] is not None:
+            writers[j].append(p, y, e)
+        else:
+            pieces[j].append((p.copy(), y.copy(), {k: v.copy() for k, v in e.items()}))
+
+    sims = twins.sims
+    active = sims.active
+
+    def fail(j, exc):
+        if results[j] is None:
+            results[j] = exc
+            active[j] = False
+            if writers[j] is not None:
+                writers[j].abort()
+                writers[j] = None
+
     limit = diverge_radius if diverge_radius is not None else math.inf
-    # A sweep checks every step (an unstable point should stop at once); a plain
-    # run checks the recorded samples and the final state, which costs nothing extra.
     check_every_step = diverge_radius is not None or every > 1
-    t_wall = time.perf_counter()
-    t_cpu = time.thread_time()
+    warn0 = _warnings(physics)
     try:
-        ts = env.reset()
         for step in range(n_steps):
-            if STOP.is_set():
-                raise KeyboardInterrupt("episode stopped (the command was interrupted)")
-            action = policy(ts if latency is None else _delayed(latency, ts))
-            if progress_file is not None and step % NOTE_EVERY == 0:
-                _note(progress_file, step * period)
+            t_step = step * period
+            state = twins.state
+            lure, robot, fishp = state["lure"], state["robot"], state["fish"]
+            # -- what the controllers see ------------------------------------------------------------------
+            seen = (lure, robot, fishp)
+            if tracked:
+                seen = _tracked(observers, envs, state, pairs, n_fish, active)
+            s_lure, s_robot, s_fish = latency.push(*seen) if latency.k.any() else seen
+            robot_active = np.repeat(active, pairs)
+            action = policy.act(s_lure[:, :2], _neighbours(s_lure, s_fish, pairs, n_fish), s_robot, robot_active)
+            left, right = action[:, 0], action[:, 1]
+            if step % NOTE_EVERY == 0:
+                for j in np.flatnonzero(active).tolist():
+                    if progress_files[j] is not None:
+                        _note(progress_files[j], t_step)
+            # -- the record ---------------------------------------------------------------------------------
             if step % every == 0:
-                _record(rec, physics, task, policy, action)
-                if not check_every_step:
-                    _check_row(rec, limit, step * period)
+                k = rec.next_row(sink, active)
+                _record(rec, k, state, policy.record, twins.record(), action, pairs, n_fish)
                 if tracked:
-                    k, obs = rec.k - 1, ts.observation
-                    rec.extra["tracked_lure"][k] = obs["lure_pose"][:3]
-                    rec.extra["tracked_robot"][k] = obs["robot_pose"][:3]
-                    rec.extra["tracked_fish"][k] = obs["fish_pose"][:3]
-            try:
-                ts = env.step(action)
-            except Exception as exc:
-                if type(exc).__name__ == "PhysicsError":
-                    raise Unstable(f"MuJoCo: {exc} at t = {step * period:.2f} s") from None
-                raise
-            # The task counts the slips; the record marks them on the last sample before the event.
-            if task.slipped:
-                rec.extra["slipped"][rec.k - 1] = 1.0
-            elif task.recaptured:
-                rec.extra["recaptured"][rec.k - 1] = 1.0
+                    for key, value in zip(("tracked_lure", "tracked_robot", "tracked_fish"), seen):
+                        rec.extra[key][k] = value[:, :3].reshape(n, *shapes[key])
+                if not check_every_step:
+                    for j, msg in _check_xy(lure, robot, limit, t_step, active, pairs):
+                        fail(j, Unstable(msg))
+            # -- the plant's step ---------------------------------------------------------------------------
+            bad = robot_active & ~(np.isfinite(left) & np.isfinite(right))
+            for j in np.unique(np.flatnonzero(bad) // pairs).tolist() if bad.any() else ():
+                r = j * pairs
+                fail(j, ValueError(f"action must be finite; got {[float(left[r]), float(right[r])]}"))
+            twins.command(left, right, active.copy())
+            twins.advance_fish(active, fail)
+            twins.step(n_sub, active)
+            warn = _warnings(physics)
+            new = active & (warn > warn0).any(1)
+            for j in np.flatnonzero(new).tolist() if new.any() else ():
+                names = _warning_names(warn[j] > warn0[j])
+                fail(j, Unstable(f"MuJoCo: Physics state is invalid. Warning(s) raised: {', '.join(names)} "
+                                 f"at t = {t_step:.2f} s"))
+            warn0 = warn
+            state = twins.settle()
+            # The plant counts the slips; the record marks them on the last sample before the event.
+            pairwise = (lambda x: x) if pairs == 1 else (lambda x: x.reshape(n, pairs))
+            rec.mark(pairwise(twins.slipped) & _rows(active, pairs), "slipped")
+            rec.mark(pairwise(twins.recaptured & ~twins.slipped) & _rows(active, pairs), "recaptured")
             if check_every_step or step == n_steps - 1:
-                _check_state(physics, limit, (step + 1) * period)
-        warnings = _warning_names(physics)
-        if warnings:
-            raise Unstable(f"MuJoCo warning(s) {warnings} during the episode")
-        rec.flush()
+                for j, msg in _check_xy(state["lure"], state["robot"], limit, (step + 1) * period, active, pairs):
+                    fail(j, Unstable(msg))
+            if not active.any():
+                break
+        warn = _warnings(physics)
+        for j in np.flatnonzero(active & (warn > 0).any(1)).tolist():
+            fail(j, Unstable(f"MuJoCo warning(s) {_warning_names(warn[j] > 0)} during the episode"))
+        rec.flush(sink, active)
     except BaseException:
-        if writer is not None:
-            writer.abort()
+        for w in writers:
+            if w is not None:
+                w.abort()
         raise
     finally:
-        if tracked:
-            env.close()  # its renderers hold GL contexts
+        for obs in observers:
+            obs.close()  # the renderers hold GL contexts
     wall = time.perf_counter() - t_wall
     cpu = time.thread_time() - t_cpu
-    counts = {"steps": n_steps}
-    counts.update({f"policy_{k}": int(v) for k, v in policy.counts.items()})
-    counts.update({f"fish_{k}": int(v) for k, v in fish.counts.items()})
-    counts.update({k: int(v) for k, v in task.counts().items()})
-    if tracked:
-        counts.update({f"tracker_{k}": int(v) for k, v in env.counts.items()})
-    # With K episodes side by side on one core, each episode's wall time is the group's.
-    # The CPU time of this episode's own thread does not depend on what else runs on the machine.
-    final = {"counts": counts, "wall_seconds": wall, "thread_cpu_seconds": cpu, "lockstep": lockstep,
-             "real_time_factor": lockstep * cond["duration"] / wall if wall > 0 else None,
-             "cpu_real_time_factor": cond["duration"] / cpu if cpu > 0 else None}
-    if writer is not None:
-        return read_trajectories(writer.close(final))
-    meta.update(final)
-    pos = np.concatenate([p for p, _, _ in pieces]) if pieces else np.zeros((0, 3, 2))
-    yaw = np.concatenate([y for _, y, _ in pieces]) if pieces else np.zeros((0, 3))
-    extra = {k: np.concatenate([e[k] for _, _, e in pieces]) for k in shapes} if pieces else {}
-    return Trajectories(positions=pos, dt=dt, agents=AGENTS, yaw=yaw, roles=dict(ROLES), extra=extra, metadata=meta)
+    duration = cond["duration"]
+    for j in range(n):
+        if results[j] is not None:
+            continue
+        c = {"steps": n_steps}
+        c.update({f"policy_{k}": v for k, v in _summed([policy.counts_of(j * pairs + i) for i in range(pairs)]).items()})
+        c.update({f"fish_{k}": v for k, v in _summed([d.counts for d in twins.drivers[j] if d is not None]).items()})
+        c.update(twins.counts_of(j))
+        if tracked:
+            c.update({f"tracker_{k}": int(v) for k, v in observers[j].counts.items()})
+        share = cpu / n
+        final = {"counts": c, "wall_seconds": wall, "thread_cpu_seconds": share, "lockstep": group_sizes[groups[j]],
+                 "real_time_factor": n * duration / wall if wall > 0 else None,
+                 "cpu_real_time_factor": duration / share if share > 0 else None}
+        if writers[j] is not None:
+            results[j] = read_trajectories(writers[j].close(final))
+            continue
+        meta = metas[j]
+        meta.update(final)
+        ps = pieces[j]
+        pos = np.concatenate([p for p, _, _ in ps]) if ps else np.zeros((0, len(agents), 2))
+        yaw = np.concatenate([y for _, y, _ in ps]) if ps else np.zeros((0, len(agents)))
+        extra = {k: np.concatenate([e[k] for _, _, e in ps]) for k in shapes} if ps else {}
+        results[j] = Trajectories(positions=pos, dt=dt, agents=agents, yaw=yaw, roles=dict(roles), extra=extra,
+                                  metadata=meta)
+    return results
 
 
-def _delayed(latency: PoseDelay, ts):
-    """The time step with the observation of ``latency.k`` control steps ago (the first one before there are k)."""
-    if ts.first():
-        latency.reset()
-    return ts._replace(observation=latency.push(ts.observation))
+def _summed(counts: list[dict]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in counts:
+        for k, v in c.items():
+            out[k] = out.get(k, 0) + int(v)
+    return out
 
 
-def _check_state(physics, limit, t):
-    lx, ly = physics.lure_pose()[:2]
-    rx, ry = physics.robot_pose()[:2]
-    _check_xy(lx, ly, rx, ry, limit, t)
+def _rows(active: np.ndarray, pairs: int) -> np.ndarray:
+    return active if pairs == 1 else np.repeat(active, pairs).reshape(-1, pairs)
 
 
-def _check_row(rec, limit, t):
-    k = rec.k - 1
-    (lx, ly), (rx, ry) = rec.pos[k, 0], rec.pos[k, 1]
-    _check_xy(float(lx), float(ly), float(rx), float(ry), limit, t)
+def _neighbours(lure: np.ndarray, fish: np.ndarray, pairs: int, n_fish: int) -> np.ndarray:
+    """Each robot's DLI neighbour: the fish of its episode nearest its lure (the pair's one fish)."""
+    if n_fish == 1:
+        return np.repeat(fish[:, :2], pairs, axis=0)
+    n = fish.shape[0] // n_fish
+    f = fish[:, :2].reshape(n, n_fish, 2)
+    lu = lure[:, :2].reshape(n, pairs, 2)
+    d = np.hypot(lu[:, :, None, 0] - f[:, None, :, 0], lu[:, :, None, 1] - f[:, None, :, 1])
+    near = np.argmin(np.where(np.isnan(d), np.inf, d), axis=2)
+    return f[np.arange(n)[:, None], near].reshape(-1, 2)
 
 
-def _check_xy(lx, ly, rx, ry, limit, t):
-    if not (math.isfinite(lx) and math.isfinite(ly) and math.isfinite(rx) and math.isfinite(ry)):
-        raise Unstable(f"non-finite lure or robot position at t = {t:.2f} s")
-    if math.hypot(lx, ly) > limit or math.hypot(rx, ry) > limit:
-        raise Unstable(f"diverged: lure at {math.hypot(lx, ly):.3f} m, robot at {math.hypot(rx, ry):.3f} m "
-                       f"from the centre (limit {limit} m) at t = {t:.2f} s")
+def _record(rec: _Recorder, k: int, state, r: dict, plant: dict, action: np.ndarray, pairs: int, n_fish: int):
+    """Sample ``k`` of every episode: the agents' true poses, the controller's goal and commands, the plant's record."""
+    n = rec.n
+    lure, robot, fish = state["lure"], state["robot"], state["fish"]
+    pos, yaw = rec.pos[k], rec.yaw[k]
+    m = 2 * pairs
+    pos[:, 0:m:2], pos[:, 1:m:2] = lure[:, :2].reshape(n, pairs, 2), robot[:, :2].reshape(n, pairs, 2)
+    yaw[:, 0:m:2], yaw[:, 1:m:2] = lure[:, 2].reshape(n, pairs), robot[:, 2].reshape(n, pairs)
+    pos[:, m:] = fish[:, :2].reshape(n, n_fish, 2)
+    yaw[:, m:] = fish[:, 2].reshape(n, n_fish)
+    shape = (lambda a: a.reshape(n, *a.shape[1:])) if pairs == 1 else (lambda a: a.reshape(n, pairs, *a.shape[1:]))
+    e = rec.extra
+    goal = np.stack([r["goal_x"], r["goal_y"]], axis=1)
+    e["goal"][k] = shape(goal)
+    e["desired_speed"][k] = shape(r["desired_speed"])
+    e["lure_goal_error"][k] = shape(np.fromiter(map(math.hypot, (lure[:, 0] - goal[:, 0]).tolist(),
+                                                    (lure[:, 1] - goal[:, 1]).tolist()), float, goal.shape[0]))
+    for key, value in plant.items():
+        e[key][k] = shape(value)
+    e["wheel_cmd"][k] = shape(action)
+    for key in ("v_saturated", "w_saturated", "rotating", "dli_sample", "dli_goal_sent"):
+        e[key][k] = shape(r[key])
 
 
-#: Control steps between two progress notes (10 s of simulated time).
-NOTE_EVERY = 300
+class _Truth:
+    """The part of a time step the tracked observer reads: the true observation (its fallback before a first fix)."""
+
+    def __init__(self, observation):
+        self.observation = observation
+
+
+def _tracked(observers, envs, state, pairs, n_fish, active):
+    """What the controllers see through each episode's cameras and tracker (the true state where not active)."""
+    lure, robot, fish = (state[k].copy() for k in ("lure", "robot", "fish"))
+    for j, (obs, (env, _)) in enumerate(zip(observers, envs)):
+        if not active[j]:
+            continue
+        r, f = slice(j * pairs, (j + 1) * pairs), slice(j * n_fish, (j + 1) * n_fish)
+        truth = {"robot_pose": state["robot"][r], "lure_pose": state["lure"][r],
+                 "lure_velocity": state["lure_velocity"][r], "fish_pose": state["fish"][f],
+                 "fish_velocity": env.physics.fish_velocity()}
+        seen = obs(_Truth(truth))
+        lure[r], robot[r], fish[f] = seen["lure_pose"], seen["robot_pose"], seen["fish_pose"]
+    return lure, robot, fish
+
+
+def _warnings(physics) -> np.ndarray:
+    """(episodes, mjNWARN) MuJoCo's warning counters."""
+    return np.array([[w.number for w in p.data.ptr.warning] for p in physics], np.int64)
+
+
+def _warning_names(raised: np.ndarray) -> list[str]:
+    import mujoco
+
+    names = list(mujoco.mjtWarning.__members__)
+    return [names[i] for i in range(min(len(names), raised.size)) if raised[i]]
+
+
+def _check_xy(lure, robot, limit, t, active, pairs):
+    """The position check of every active episode: (episode, message) of those with a non-finite lure or robot,
+    or one farther than ``limit`` from the centre."""
+    if np.isfinite(lure[:, :2]).all() and np.isfinite(robot[:, :2]).all() and (
+            limit == math.inf or max(np.abs(lure[:, :2]).max(), np.abs(robot[:, :2]).max()) * 1.5 < limit):
+        return []  # all finite, and inside the limit by far: |x|, |y| < limit / 1.5 (hypot <= sqrt 2 max |.|)
+    out = []
+    for j in np.flatnonzero(active).tolist():
+        for r in range(j * pairs, (j + 1) * pairs):
+            lx, ly, rx, ry = float(lure[r, 0]), float(lure[r, 1]), float(robot[r, 0]), float(robot[r, 1])
+            if not (math.isfinite(lx) and math.isfinite(ly) and math.isfinite(rx) and math.isfinite(ry)):
+                out.append((j, f"non-finite lure or robot position at t = {t:.2f} s"))
+                break
+            if math.hypot(lx, ly) > limit or math.hypot(rx, ry) > limit:
+                out.append((j, f"diverged: lure at {math.hypot(lx, ly):.3f} m, robot at {math.hypot(rx, ry):.3f} m "
+                               f"from the centre (limit {limit} m) at t = {t:.2f} s"))
+                break
+    return out
 
 
 def _note(path: Path, seconds: float) -> None:
@@ -318,21 +540,33 @@ def _note(path: Path, seconds: float) -> None:
         pass
 
 
-def _record(rec: _Recorder, physics, task, policy, action):
-    k = rec.next_row()
-    lure, robot, fish = physics.lure_pose(), physics.robot_pose(), physics.fish_pose()
-    rec.pos[k, 0] = lure[:2]
-    rec.pos[k, 1] = robot[:2]
-    rec.pos[k, 2] = fish[:2]
-    rec.yaw[k] = (lure[2], robot[2], fish[2])
-    r = policy.record
-    e = rec.extra
-    gx, gy = r.get("goal_x", math.nan), r.get("goal_y", math.nan)
-    e["goal"][k] = (gx, gy)
-    e["desired_speed"][k] = r.get("desired_speed", math.nan)
-    e["lure_goal_error"][k] = math.hypot(lure[0] - gx, lure[1] - gy)
-    for key, value in task.record(physics).items():
-        e[key][k] = value
-    e["wheel_cmd"][k] = (action[0], action[1])
-    for key in ("v_saturated", "w_saturated", "rotating", "dli_sample", "dli_goal_sent"):
-        e[key][k] = r.get(key, math.nan)
+def run_points(exps: Sequence, diverge_radius: float | None = None, record=None) -> list[list]:
+    """Every episode of several DLI-BP experiments (a sweep's points) stepped together; per experiment its results.
+
+    Each experiment's episodes are those of running it alone: its own seeds (``[experiment] seed``, episode
+    index) and metadata, each of its lockstep groups sharing the network calls of that group only.
+    ``record(exp, index, seed)`` gives an episode's metadata (default none).
+    """
+    from lurebot_sim.runner.seeds import episode_seed
+
+    flat, indices, seeds, metadata, groups, sizes = [], [], [], [], [], []
+    for k, e in enumerate(exps):
+        if e["condition"]["name"] != "dli_bp":
+            raise ValueError(f"run_points runs DLI-BP points; point {k} has [condition] name "
+                             f"{e['condition']['name']!r}")
+        lockstep = int(e["condition"]["lockstep"])
+        n = int(e["condition"]["episodes"])
+        sizes.append(n)
+        for i in range(n):
+            s = episode_seed(e.seed, i)
+            flat.append(e)
+            indices.append(i)
+            seeds.append(s)
+            metadata.append(record(e, i, s) if record is not None else {})
+            groups.append(json.dumps([k, i // lockstep]))
+    results = run_episodes(flat, indices, seeds, diverge_radius=diverge_radius, metadata=metadata, groups=groups)
+    out, at = [], 0
+    for n in sizes:
+        out.append(results[at:at + n])
+        at += n
+    return out

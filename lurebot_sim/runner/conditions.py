@@ -28,8 +28,7 @@ from typing import Any, Callable, Iterator
 
 from lurebot_sim.constants import ANALYSIS_DT
 from lurebot_sim.fish import BurstCoastParams, VirtualFish, simulate_fish
-from lurebot_sim.runner.closed_loop import load_network, run_closed_loop
-from lurebot_sim.runner.lockstep import run_lockstep
+from lurebot_sim.runner.closed_loop import load_network, run_episodes
 from lurebot_sim.runner.seeds import block_seed
 from lurebot_sim.trajectories import write_trajectories
 
@@ -192,19 +191,11 @@ def run_dli_ideal(exp, block: Block) -> list:
 
 
 def run_dli_bp(exp, block: Block) -> list:
-    """DLI-BP: the block is a lockstep group, its episodes sharing batched DLI calls.
-
-    With ``[execution] backend = "batch"`` the block is whole lockstep groups stepped in one MuJoCo batch
-    (:func:`lurebot_sim.batch.closed_loop.run_batch`), each group still sharing its own DLI calls: the
-    same episodes, bit for bit.
-    """
-    if exp["execution"]["backend"] == "batch":
-        from lurebot_sim.batch.closed_loop import run_batch
-
-        return run_batch(exp, block.indices, block.seeds, block.paths, diverge_radius=block.diverge_radius,
-                         metadata=block.metadata, progress_files=block.progress_files or None)
-    return run_lockstep(exp, block.indices, block.seeds, block.paths, diverge_radius=block.diverge_radius,
-                        progress_files=block.progress_files or None, metadata=block.metadata)
+    """DLI-BP: the block's episodes stepped together (:func:`lurebot_sim.runner.closed_loop.run_episodes`), each
+    lockstep group sharing its DLI calls. A block is one lockstep group, or with ``[execution] backend =
+    "batch"`` ``batch_episodes`` of them: the same episodes either way, bit for bit."""
+    return run_episodes(exp, block.indices, block.seeds, block.paths, diverge_radius=block.diverge_radius,
+                        metadata=block.metadata, progress_files=block.progress_files or None)
 
 
 def _dli_bp_block_size(exp) -> int:
@@ -215,13 +206,10 @@ def _dli_bp_block_size(exp) -> int:
 
 
 def run_dli_bp_tracked(exp, block: Block) -> list:
-    """DLI-BP-tracked: as DLI-BP, the policy seeing the rendered cameras through the tracker; one at a time."""
-    out = []
-    for j, (i, seed) in enumerate(zip(block.indices, block.seeds)):
-        out.append(run_closed_loop(exp, i, seed, path=block.paths[j], diverge_radius=block.diverge_radius,
-                                   tracked=True, metadata=block.metadata[j],
-                                   progress_file=block.progress_files[j] if block.progress_files else None))
-    return out
+    """DLI-BP-tracked: as DLI-BP, the controllers seeing the rendered cameras through the tracker; one at a time."""
+    return run_episodes(exp, block.indices, block.seeds, block.paths, diverge_radius=block.diverge_radius,
+                        tracked=True, metadata=block.metadata, progress_files=block.progress_files or None,
+                        groups=list(range(len(block.indices))))
 
 
 #: The registry of conditions.

@@ -29,7 +29,7 @@ from typing import Any, Callable
 
 from lurebot_sim.controllers.dli_behaviour import TABLE_BOUNDS as BEHAVIOUR_KEYS
 from lurebot_sim.controllers.dli_behaviour import BehaviourConfig
-from lurebot_sim.controllers.link import LinkConfig
+from lurebot_sim.physics.link import LinkConfig
 from lurebot_sim.controllers.pid import PIDConfig
 from lurebot_sim.fish import BurstCoastParams
 from lurebot_sim.runner.conditions import CONDITIONS

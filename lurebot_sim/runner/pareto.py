@@ -240,10 +240,11 @@ def cycle_cost(exp, seed: int = 0, seconds: float = 20.0) -> dict[str, float]:
     count). Returns the median over all cycles (a cycle without a DLI call), the mean
     (the DLI's call every 0.12 s included) and the median of the cycles with a DLI call, in µs.
     """
-    from lurebot_sim.runner.closed_loop import make_env, make_policy
+    from lurebot_sim.runner.closed_loop import controller_parts, load_network, make_env, make_policy
 
     env = make_env(exp, seed)
-    policy = make_policy(exp, seed, env.control_timestep(), env.physics.wheel_base())
+    network = load_network(exp["dli"]["weights"])
+    policy = make_policy([controller_parts(exp, seed, env.control_timestep(), env.physics.wheel_base(), network)])
     ts = env.reset()
     n = int(round(seconds / env.control_timestep()))
     times, with_dli = [], []
@@ -251,7 +252,7 @@ def cycle_cost(exp, seed: int = 0, seconds: float = 20.0) -> dict[str, float]:
         t0 = time.thread_time_ns()
         action = policy(ts)
         times.append((time.thread_time_ns() - t0) / 1e3)
-        with_dli.append(bool(policy.record.get("dli_sample")))
+        with_dli.append(bool(policy.record["dli_sample"][0]))
         ts = env.step(action)
     t = np.array(times)
     w = np.array(with_dli)

@@ -469,10 +469,10 @@ def evaluate_point(exp_dict: dict[str, Any], point: Point, context: dict[str, An
 
 
 def evaluate_points(exp_dict: dict[str, Any], points: list[Point], context: dict[str, Any]) -> list[dict[str, Any]]:
-    """:func:`evaluate_point` for several DLI-BP points at once, their episodes stepped in one MuJoCo batch
-    (``lurebot_sim.batch.closed_loop.run_points``: each point's episodes are those it has alone); one row per
+    """:func:`evaluate_point` for several DLI-BP points at once, their episodes stepped together
+    (``lurebot_sim.runner.closed_loop.run_points``: each point's episodes are those it has alone); one row per
     point, in order. ``wall_s`` is the batch's wall time shared equally among its points."""
-    from lurebot_sim.batch.closed_loop import run_points
+    from lurebot_sim.runner.closed_loop import run_points
     from lurebot_sim.runner.conditions import CONDITIONS
 
     single_thread()

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lurebot_sim.controllers.pid import BOBI_PUBLISHED_GAINS, WHEEL_BASE, GoalPID, PIDConfig, PIDGains, wrap_angle
+from lurebot_sim.angles import wrap_angle
+from lurebot_sim.controllers.pid import BOBI_PUBLISHED_GAINS, WHEEL_BASE, GoalPID, PIDConfig, PIDGains
 
 T = 1.0 / 30.0
 B2 = WHEEL_BASE / 2
@@ -124,8 +125,8 @@ def test_rotate_in_place_hysteresis():
     assert out.rotating and out.v == 0.0 and out.w > 0
     assert out.left == pytest.approx(-out.right)
     assert pid.step((0.0, 0.0, -1.1)).rotating                # between: keep rotating
-    assert pid.step((0.0, 0.0, -1.0)).rotating is False       # <= 1.0: drive again
-    assert pid.step((0.0, 0.0, -1.2)).rotating is False       # between: keep driving
+    assert not pid.step((0.0, 0.0, -1.0)).rotating[0]         # <= 1.0: drive again
+    assert not pid.step((0.0, 0.0, -1.2)).rotating[0]         # between: keep driving
     assert pid.counts["pid_rotate_in_place"] == 2
 
 
@@ -226,7 +227,7 @@ def test_missing_pose_before_any_fix_stops():
     pid = GoalPID()
     pid.set_goal((0.1, 0.0))
     out = pid.step((np.nan, np.nan, np.nan))
-    assert out.left == 0.0 and out.right == 0.0 and math.isnan(out.distance_error)
+    assert out.left == 0.0 and out.right == 0.0 and np.isnan(out.distance_error).all()
     assert pid.counts["pid_pose_missing"] == 1
     assert pid.step((0.0, 0.0, 0.0)).v == pytest.approx(0.096)
 
@@ -248,3 +249,53 @@ def test_outputs_respect_limits_and_mixing(gx, gy, yaw, u, kp_w):
         assert out.w * out.angular_error >= 0
         if abs(out.angular_error) > 1.3:
             assert out.v == 0.0
+
+
+def test_the_rows_of_several_robots_are_each_robots_pid_alone_and_every_counter_is_reached():
+    """Poses (fresh, repeated, missing), goals (new, repeated, inside the deadband, none) and saturations for
+    four robots of other settings: every row is what a PID of that robot alone computes, and each of the law's
+    twelve counters (anti-windup, the low speed limit and the stale hold among them) is reached."""
+    rng = np.random.default_rng(3)
+    configs = [PIDConfig.apriori(),
+               PIDConfig.position(gains=PIDGains(ki_v=0.5, ki_w=0.8), v_max=0.1, w_max=2.0),
+               PIDConfig.apriori(derivative_kick=True, deadband=0.02, max_extrapolation=0.05),
+               PIDConfig.position(gains=PIDGains(ki_v=2.0), v_min=0.05, v_max=0.3)]
+    n = len(configs)
+    alone = [GoalPID(c) for c in configs]
+    together = GoalPID(configs)
+    pose = rng.uniform(-0.2, 0.2, (n, 3))
+    goal = np.zeros((n, 2))
+    has = np.zeros(n, bool)
+    for k in range(3000):
+        r = rng.random(n)
+        pose = np.where((r < 0.7)[:, None], pose + rng.normal(0, 0.01, (n, 3)), pose)   # else: stale
+        seen = pose.copy()
+        seen[rng.random(n) < 0.05] = np.nan                                             # missing
+        if rng.random() < 0.15:
+            new = rng.random(n) < 0.6
+            goal = np.where(new[:, None], rng.uniform(-0.2, 0.2, (n, 2)), goal)
+            near = rng.random(n) < 0.2
+            goal = np.where(near[:, None], pose[:, :2] + 0.001, goal)                  # inside the deadband
+            has |= new | near
+            speed = rng.uniform(0, 0.2, n)
+            for i, p in enumerate(alone):
+                if has[i]:
+                    p.set_goal(goal[i], speed[i])
+            together.set_goal(goal, speed, mask=has.copy())
+        if k % 500 == 499:   # a robot told to forget its goal stops
+            drop = rng.random(n) < 0.5
+            together.clear_goal(drop)
+            for i in np.flatnonzero(drop):
+                alone[i].clear_goal()
+            has &= ~drop
+        out = together.step(seen)
+        for i, p in enumerate(alone):
+            s = p.step(seen[i])
+            for field in ("left", "right", "v", "w", "distance_error", "angular_error", "rotating", "in_deadband",
+                          "extrapolated", "v_saturated", "w_saturated"):
+                a, b = getattr(out, field)[i], getattr(s, field)[0]
+                assert a == b or (math.isnan(a) and math.isnan(b)), (k, i, field, a, b)
+    for i, p in enumerate(alone):
+        assert together.counts_of(i) == p.counts_of(0)
+    missed = [k for k, v in together.counts.items() if v.sum() == 0]
+    assert not missed, f"counters never reached: {missed}"

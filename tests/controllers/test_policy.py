@@ -30,11 +30,38 @@ class StepAhead:
                                rejected=np.array([2]), fallback=np.array([0]))
 
 
+def _taken(beh, out, calls):
+    """What a one-robot behaviour's sample did, as the robot's record reads it."""
+    sent = bool(out["sent"][0])
+    return SimpleNamespace(time=beh.sample_time, predicted=int(beh.counts["dli_calls"][0]) > calls, sent=sent,
+                           goal=beh.goal[0].copy() if sent else None,
+                           desired_speed=float(beh.speed[0]) if sent else math.nan,
+                           rejected=int(out["rejected"][0]), fallback=int(out["fallback"][0]),
+                           rescuing=bool(beh.rescuing[0]))
+
+
+def update(beh, t, focal, neighbour):
+    """One camera frame of a one-robot behaviour; the sample it took (None when none fell due)."""
+    calls = int(beh.counts["dli_calls"][0])
+    out = beh.update(t, np.atleast_2d(focal), np.atleast_2d(neighbour))
+    return _taken(beh, out, calls) if out["sample"][0] else None
+
+
+def sample(beh, t, focal, neighbour):
+    """One DLI sample of a one-robot behaviour at time ``t``, outside its camera-frame timing."""
+    calls = int(beh.counts["dli_calls"][0])
+    out = {"sample": np.zeros(1, bool), "sent": np.zeros(1, bool), "rejected": np.zeros(1, np.int64),
+           "fallback": np.zeros(1, np.int64)}
+    beh._sample(t, np.atleast_2d(np.asarray(focal, float)), np.atleast_2d(np.asarray(neighbour, float)),
+                np.ones(1, bool), out)
+    return _taken(beh, out, calls)
+
+
 def feed(beh, n_frames, focal=lambda t: (0.0, 0.0), neighbour=lambda t: (0.05, 0.0)):
     out = []
     for k in range(n_frames):
         t = k * FRAME
-        s = beh.update(t, focal(t), neighbour(t))
+        s = update(beh, t, focal(t), neighbour(t))
         if s is not None:
             out.append((k, s))
     return out
@@ -72,7 +99,7 @@ def test_previous_goal_feedback_and_lure_rescue():
     beh = DLIBehaviour(StepAhead(), BehaviourConfig(always_current_pos=False, rescue_distance=0.065, rescue_after=5))
     goals = {}
     for i in range(24):
-        s = beh._sample(0.12 * i, np.zeros(2), np.array([0.05, 0.0]))
+        s = sample(beh, 0.12 * i, np.zeros(2), np.array([0.05, 0.0]))
         goals[i] = s
     # Sample 5 is the first prediction (from the measured lure); then each goal is the last one + 1 cm.
     for i in range(5, 17):
@@ -117,7 +144,7 @@ def walk_away(history):
     out = []
     for i in range(30):
         lure = np.array([-0.1 + 0.006 * min(i, 5), 0.0])
-        out.append((lure, beh._sample(0.12 * i, lure, np.array([0.0, 0.05]))))
+        out.append((lure, sample(beh, 0.12 * i, lure, np.array([0.0, 0.05]))))
     return beh, pred, out
 
 
@@ -158,7 +185,7 @@ def test_spliced_rescue_puts_a_jump_beyond_the_step_limit_into_the_window():
 def test_current_position_mode_uses_the_measured_lure():
     beh = DLIBehaviour(StepAhead(), BehaviourConfig(always_current_pos=True))
     for i in range(12):
-        s = beh._sample(0.12 * i, np.zeros(2), np.array([0.05, 0.0]))
+        s = sample(beh, 0.12 * i, np.zeros(2), np.array([0.05, 0.0]))
     assert s.goal == pytest.approx([0.01, 0.0])
     assert s.desired_speed == pytest.approx(0.01 / 0.12)
     assert beh.counts["dli_rejected_draws"] == 2 * 7 and beh.counts["dli_calls"] == 7
@@ -167,11 +194,11 @@ def test_current_position_mode_uses_the_measured_lure():
 def test_goal_outside_the_tank_is_not_sent():
     beh = DLIBehaviour(StepAhead(step=(0.1, 0.0)), BehaviourConfig(always_current_pos=True, goal_margin=0.01))
     for i in range(6):
-        s = beh._sample(0.12 * i, np.array([0.12, 0.0]), np.zeros(2))
+        s = sample(beh, 0.12 * i, np.array([0.12, 0.0]), np.zeros(2))
     assert s.sent and s.goal == pytest.approx([0.22, 0.0])
-    s = beh._sample(0.72, np.array([0.15, 0.0]), np.zeros(2))   # 0.25 >= R - margin
+    s = sample(beh, 0.72, np.array([0.15, 0.0]), np.zeros(2))   # 0.25 >= R - margin
     assert not s.sent and s.goal is None
-    assert beh.goal == pytest.approx([0.22, 0.0])                # the last goal stays
+    assert beh.goal[0] == pytest.approx([0.22, 0.0])             # the last goal stays
     assert beh.counts["dli_goal_outside_tank"] == 1 and beh.counts["dli_goals_sent"] == 1
 
 
@@ -179,7 +206,7 @@ def test_missing_track_skips_the_prediction():
     pred = StepAhead()
     beh = DLIBehaviour(pred, BehaviourConfig(always_current_pos=True))
     for i in range(6):
-        s = beh._sample(0.12 * i, np.zeros(2), np.array([np.nan, np.nan]) if i == 3 else np.zeros(2))
+        s = sample(beh, 0.12 * i, np.zeros(2), np.array([np.nan, np.nan]) if i == 3 else np.zeros(2))
     assert not s.predicted and beh.counts["dli_skipped_missing"] == 1 and not pred.calls
 
 
@@ -193,7 +220,7 @@ def test_var_coef_reaches_the_predictor_and_bad_values_are_named():
     with pytest.raises(ValueError, match="frames_per_call"):
         BehaviourConfig(frames_per_call=0)
     with pytest.raises(ValueError, match="increase"):
-        beh.update(0.0, (0, 0), (0, 0))
+        update(beh, 0.0, (0, 0), (0, 0))
 
 
 def test_with_the_real_predictor_class():
@@ -209,7 +236,7 @@ def test_with_the_real_predictor_class():
     sent = []
     for i in range(40):
         t = 0.12 * i
-        s = beh._sample(t, np.array([0.1 * math.cos(t), 0.1 * math.sin(t)]), np.array([0.0, 0.05]))
+        s = sample(beh, t, np.array([0.1 * math.cos(t), 0.1 * math.sin(t)]), np.array([0.0, 0.05]))
         if s.sent:
             sent.append(s)
     assert len(sent) == 40 - (HISTORY - 1)
@@ -228,7 +255,7 @@ def episode(policy, poses, extra=None):
         obs = {"robot_pose": np.asarray(pose, float), "lure_pose": np.asarray(pose, float)[:2],
                "fish_pose": np.array([0.05, 0.0, 0.0]), **(extra or {})}
         ts = dm_env.restart(obs) if k == 0 else dm_env.transition(0.0, obs)
-        actions.append(policy(ts))
+        actions.append(policy(ts)[0])  # the one robot's command
     return actions
 
 
@@ -238,14 +265,14 @@ def test_goal_policy_matches_the_pid_and_fills_the_record():
     ref.set_goal((0.1, 0.05))
     poses = [(0.001 * k, 0.0, 0.01 * k) for k in range(5)]
     for a, p in zip(episode(pol, poses), poses):
-        assert a == pytest.approx(ref.step(p).action)
+        assert a == pytest.approx(ref.step(p).action[0])
     assert set(pol.record) == set(RECORD_FIELDS)
     assert pol.record["goal_x"] == 0.1 and pol.record["dli_sample"] == 0.0
     # A new episode resets the PID (no derivative from the last episode's error).
     a = episode(pol, [(0.0, 0.0, 0.0)])[0]
     fresh = GoalPID(PIDConfig.position())
     fresh.set_goal((0.1, 0.05))
-    assert a == pytest.approx(fresh.step((0.0, 0.0, 0.0)).action)
+    assert a == pytest.approx(fresh.step((0.0, 0.0, 0.0)).action[0])
 
 
 def test_goal_policy_path_updates_at_its_period():

@@ -55,7 +55,7 @@ def test_straight_line_lag_tracker_vs_pid(u):
             if name == "pid":
                 pid.set_goal(r, u)
                 out = pid.step(pose)
-                v, w = out.v, out.w
+                v, w = float(out.v[0]), float(out.w[0])
             else:
                 v, w = (full if name == "full" else half).command(pose, r, (u, 0.0))
             poses[name] = advance(pose, v, w)
@@ -209,7 +209,7 @@ def run_policy(latency_steps, compensate, u=0.04, n=180):
         seen = history[-1 - latency_steps]
         obs = {"robot_pose": np.array(seen), "lure_pose": np.array(pose[:2]), "fish_pose": np.array([0.0, 0.1])}
         ts = dm_env.restart(obs) if k == 0 else dm_env.transition(0.0, obs)
-        v, w = vw(*pol(ts))
+        v, w = vw(*pol(ts)[0])
         pose = advance(pose, v, w)
         history.append(pose)
         out.append(pose)
@@ -224,7 +224,7 @@ def test_policy_follows_the_dli_path_in_time_and_compensates_latency():
     none, pol = run_policy(0, 0, u)
     comp, _ = run_policy(3, 1, u)
     late, _ = run_policy(3, 0, u)
-    path = pol.path
+    path = pol.robots[0].path
     t_end = 179 * T
     assert path.at(t_end + T)[2] == pytest.approx(u)
     # On the path at its speed (the last pose is one period after the last command's time).

@@ -11,7 +11,7 @@ from lurebot_sim.dli.dataset import DLI_DT, TANK_RADIUS, build_dataset, rotate_b
 from lurebot_sim.dli.model import DLIModel, DLIWeightsError, load_weights, save_weights
 from lurebot_sim.dli.network import (LOG_SIGMA_MAX, LOG_SIGMA_MIN, ActLSTM, Architecture, DLINet, gaussian_nll,
                                      soft_clamp)
-from lurebot_sim.dli.train import TrainConfig, evaluate, train
+from lurebot_sim.dli.training import TrainConfig, evaluate, train
 from lurebot_sim.trajectories import Trajectories
 
 
@@ -360,7 +360,7 @@ def test_a_rollout_score_overrides_the_validation_loss_for_selection(small_set):
 
 
 def test_rollout_score_is_a_mean_hellinger_and_reproducible():
-    from lurebot_sim.dli.train import rollout_score
+    from lurebot_sim.dli.training import rollout_score
 
     ref = [_wander(s, n=600) for s in range(2)]
     score = rollout_score(ref, n_episodes=2, minutes=0.5, seed=0)

@@ -50,9 +50,9 @@ def test_dm_control_task_random_seeds_the_episode():
     b = _poses(env)
     np.testing.assert_array_equal(a, b)
     # A RandomState handed to the task (dm_control's own convention) is its randomness too.
-    from lurebot_sim.task.biohybrid import BiohybridPair
+    from lurebot_sim.task.biohybrid import BiohybridTask
 
-    t1, t2 = BiohybridPair(random=np.random.RandomState(9)), BiohybridPair(random=np.random.RandomState(9))
+    t1, t2 = BiohybridTask(random=np.random.RandomState(9)), BiohybridTask(random=np.random.RandomState(9))
     assert t1.rng.uniform() == t2.rng.uniform()
 
 

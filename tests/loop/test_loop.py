@@ -42,7 +42,7 @@ def test_step_response_equals_the_pid_code_on_an_ideal_robot():
     x, xs = 0.0, []
     for _ in range(120):
         xs.append(x)
-        x += T * pid.step((x, 0.0, 0.0)).v
+        x += T * float(pid.step((x, 0.0, 0.0)).v[0])
     t, y = step_response(LoopModel(delay=0.0), "distance", duration=119 * T)
     assert np.array(xs) == pytest.approx(0.02 * y, abs=1e-10)
 

@@ -50,20 +50,20 @@ def test_cameras_cover_the_tank_at_bobi_resolution(model):
     assert 2 * half / 512 == pytest.approx(0.001232759, rel=1e-4)
     assert 2 * half > 2 * scene.TANK_RADIUS
     bottom = model.camera("bottom")
-    assert bottom.pos[2] < model.body("lurebot").pos[2]
+    assert bottom.pos[2] < model.body("lurebot0").pos[2]
 
 
 def test_water_options_are_water(model):
     assert model.opt.density == pytest.approx(997, rel=0.01)
     assert model.opt.viscosity == pytest.approx(8.9e-4, rel=0.05)
-    g = model.geom("lure_hull")
+    g = model.geom("lure_hull0")
     assert model.geom_fluid[g.id, 0] == 1  # ellipsoid fluid model on
 
 
 def test_lure_and_fish_are_fish_sized_and_dark(model):
     # The lure: one rigid body, dark. The fish: a chain of mocap bodies (head + tail segments), straight
     # at rest, lighter than the lure (its contrast to the floor is the one measured on real footage).
-    chains = {"lure": (("lure",), 0.3), "fish": (("fish", "fish_tail1", "fish_tail2", "fish_fin"), 0.5)}
+    chains = {"lure": (("lure0",), 0.3), "fish": (("fish0", "fish_tail_a0", "fish_tail_b0", "fish_fin0"), 0.5)}
     for name, (bodies, darkest) in chains.items():
         head = model.body(bodies[0]).id
         yaw = 2 * math.atan2(model.body_quat[head][3], model.body_quat[head][0])
@@ -100,10 +100,10 @@ def test_gap_override_moves_the_robot_not_the_lure():
     ph = Physics.from_overrides(magnet_gap=0.016, wheel_radius=0.015)
     assert ph.magnet_gap() == pytest.approx(0.016)
     assert ph.wheel_radius() == pytest.approx(0.015)
-    assert ph.model.body("lure").pos[2] == pytest.approx(build_model().body("lure").pos[2])
+    assert ph.model.body("lure0").pos[2] == pytest.approx(build_model().body("lure0").pos[2])
     # the wheels still stand on the plate
     plate = ph.model.body("robot_plate").pos[2]
-    assert ph.model.body("lurebot").pos[2] - plate == pytest.approx(0.015)
+    assert ph.model.body("lurebot0").pos[2] - plate == pytest.approx(0.015)
 
 
 def test_physics_rate_scales_step_and_contact_time_constants():
@@ -154,8 +154,8 @@ def test_malformed_file_names_the_file(tmp_path):
 
 
 def test_missing_body_is_named(tmp_path):
-    path = _write_variant(tmp_path, lambda n, t: t.replace('name="fish"', 'name="guppy"') if n == "fish.xml" else t)
-    with pytest.raises(ValueError, match="body 'fish'"):
+    path = _write_variant(tmp_path, lambda n, t: t.replace('name="lure"', 'name="bait"') if n == "lure.xml" else t)
+    with pytest.raises(ValueError, match="body 'lure0'"):
         build_model(path)
 
 
@@ -184,7 +184,7 @@ def test_cameras_render_lure_and_fish_dark_on_light_floor_and_leds_from_below():
     def px(x, y):
         return int(round(255.5 - y / mpp)), int(round(255.5 + x / mpp))
 
-    for x, y, _ in (ph.lure_pose(), ph.fish_pose()):
+    for x, y, _ in (ph.lure_pose()[0], ph.fish_pose()[0]):
         r, c = px(x, y)
         assert top[r - 1:r + 2, c - 1:c + 2].mean() < 132  # BOBI's threshold
     r, c = px(0.15, -0.15)
@@ -196,3 +196,50 @@ def test_cameras_render_lure_and_fish_dark_on_light_floor_and_leds_from_below():
     assert (mid[1] - 319.5) * 0.0022 == pytest.approx(0.05, abs=0.003)
     assert (mid[0] - 239.5) * 0.0022 == pytest.approx(0.05, abs=0.003)
     assert math.atan2(red[0] - green[0], red[1] - green[1]) == pytest.approx(0.5, abs=0.25)
+
+
+def test_the_composed_pair_is_the_scene_files_own_model():
+    """Composing one pair and one fish changes names only: every number of the compiled model is the one
+    MuJoCo compiles from scene.xml and its includes."""
+    own = mujoco.MjModel.from_xml_path(str(scene_path()))
+    composed = build_model()
+    checked = 0
+    for attr in dir(own):
+        if attr.startswith("_") or attr.startswith("name"):
+            continue
+        a = getattr(own, attr)
+        if isinstance(a, np.ndarray) and a.dtype.kind in "fiub":
+            np.testing.assert_array_equal(getattr(composed, attr), a, err_msg=attr)
+            checked += 1
+    assert checked > 100
+
+
+@pytest.mark.parametrize("pairs,fish", [(3, 4), (1, 6), (2, 0)])
+def test_any_number_of_agents_is_named_and_steps_without_warnings(pairs, fish):
+    model = build_model(pairs=pairs, fish=fish)
+    scene.validate_model(model)
+    assert scene.model_counts(model) == (pairs, fish) and model.nu == 2 * pairs
+    for i in range(pairs):
+        for kind, names in scene.PAIR_NAMES.items():
+            for n in names:
+                assert mujoco.mj_name2id(model, getattr(mujoco.mjtObj, f"mjOBJ_{kind.upper()}"), f"{n}{i}") >= 0
+    # Each pair's robot sits on the one plate, under its own lure; the parameters reach every pair.
+    tuned = build_model(pairs=pairs, fish=fish, magnet_gap=0.018, wheel_radius=0.012, lure_friction=0.2)
+    for i in range(pairs):
+        assert tuned.geom(f"lure_hull{i}").friction[0] == pytest.approx(0.2)
+        assert tuned.geom(f"left_wheel{i}").size[0] == pytest.approx(0.012)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(1)
+    lo, hi = model.actuator_ctrlrange.T
+    for k in range(1500):
+        if k % 30 == 0:
+            data.ctrl[:] = rng.uniform(lo, hi)
+        mujoco.mj_step(model, data)
+    assert [w.number for w in data.warning] == [0] * len(data.warning)
+
+
+def test_agent_counts_out_of_range_are_named():
+    with pytest.raises(ValueError, match="pairs must be an integer"):
+        build_model(pairs=0)
+    with pytest.raises(ValueError, match="fish must be an integer"):
+        build_model(fish=1000)

@@ -27,8 +27,8 @@ def test_a_look_changes_the_top_image_and_the_observer_still_tracks(calibration)
         ts = env.step(np.zeros(2))
     truth = ts.observation
     for key in ("robot_pose", "lure_pose", "fish_pose"):
-        assert np.hypot(*(a[key][:2] - truth[key][:2])) < 1.5e-3, key
-        assert np.hypot(*(b[key][:2] - truth[key][:2])) < 5e-3, key  # the look's noise and shape jitter
+        assert np.hypot(*(a[key][0, :2] - truth[key][0, :2])) < 1.5e-3, key
+        assert np.hypot(*(b[key][0, :2] - truth[key][0, :2])) < 5e-3, key  # the look's noise and shape jitter
     # The looked frames differ from the plain ones (floor grey, noise): the observers saw different images.
     assert not np.array_equal(plain.top.finish(plain.top.render_pinhole()),
                               looked.top.finish(looked.top.render_pinhole()))

@@ -136,7 +136,7 @@ def test_observer_returns_the_environment_keys_close_to_the_truth(calibration):
         assert np.all(np.isfinite(obs[key]))
     # the robot and the lure are at rest: the delayed tracked poses equal the current truth within a mm
     for key in ("robot_pose", "lure_pose", "fish_pose"):
-        assert np.hypot(*(obs[key][:2] - truth[key][:2])) < 1.5e-3, key
+        assert np.hypot(*(obs[key][0, :2] - truth[key][0, :2])) < 1.5e-3, key
     assert observer.counts["frames"] == 12
     assert observer.counts["top_frames"] == 12
     observer.close()
@@ -145,16 +145,16 @@ def test_observer_returns_the_environment_keys_close_to_the_truth(calibration):
 def test_observer_follows_a_moving_robot_and_lure(calibration):
     env = lurebot_sim.load(seed=5, time_limit=float("inf"))
     ts = env.reset()
-    start = np.array(ts.observation["robot_pose"][:2])
+    start = np.array(ts.observation["robot_pose"][0, :2])
     observer = TrackedObserver(env, calibration=calibration, latency_frames=0)
     errs = []
     for k in range(40):
         obs = observer(ts)
         if k >= 5:
             for key in ("robot_pose", "lure_pose"):
-                errs.append(np.hypot(*(obs[key][:2] - ts.observation[key][:2])))
+                errs.append(np.hypot(*(obs[key][0, :2] - ts.observation[key][0, :2])))
         ts = env.step(np.array([0.03, 0.04]))  # a gentle arc (wheel speeds, m/s)
-    assert np.hypot(*(ts.observation["robot_pose"][:2] - start)) > 0.02, "the robot must have moved"
+    assert np.hypot(*(ts.observation["robot_pose"][0, :2] - start)) > 0.02, "the robot must have moved"
     assert max(errs) < 2e-3, max(errs)
     observer.close()
 

@@ -21,7 +21,7 @@ def model():
 
 def test_chain_is_decoration_mocap_massless_and_collides_with_nothing(model):
     for name in SEGMENTS:
-        b = model.body(name).id
+        b = model.body(f"{name}0").id
         assert model.body_mocapid[b] >= 0, name
         assert model.body_mass[b] == 0.0
         geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == b]
@@ -36,17 +36,17 @@ def test_straight_chain_reproduces_the_rest_pose_of_the_mjcf(model):
     assert body.n_tail == 3
     assert body.length == pytest.approx(0.035, abs=1e-9)
     d = mujoco.MjData(model)
-    head = model.body("fish").id
+    head = model.body("fish0").id
     yaw = 2 * math.atan2(model.body_quat[head][3], model.body_quat[head][0])
     body.pose(d.mocap_pos, d.mocap_quat, *model.body_pos[head][:2], yaw)
     for name, m in zip(SEGMENTS, body.mocap):
-        assert np.allclose(d.mocap_pos[m], model.body_pos[model.body(name).id], atol=1e-12), name
-        assert np.allclose(d.mocap_quat[m], model.body_quat[model.body(name).id], atol=1e-8), name
+        assert np.allclose(d.mocap_pos[m], model.body_pos[model.body(f"{name}0").id], atol=1e-12), name
+        assert np.allclose(d.mocap_quat[m], model.body_quat[model.body(f"{name}0").id], atol=1e-8), name
 
 
 def test_tip_follows_the_closed_form_travelling_wave(model):
     """Small amplitude: the chain's tip is displaced sideways by y(Ξ) of the wave (sign and scale)."""
-    body = FishBody(model, TailBeat(amplitude=0.01))
+    body = FishBody(model, beat=TailBeat(amplitude=0.01))
     d = mujoco.MjData(model)
     b, L, xi = body.beat, body.length, body.xi
     for tau in (0.0, 0.02, 0.05, 0.08):
@@ -66,7 +66,7 @@ def test_bainbridge_frequency():
 
 
 def test_turn_leaves_the_tail_on_the_old_heading_then_straightens(model):
-    body = FishBody(model, TailBeat(amplitude=0.0))
+    body = FishBody(model, beat=TailBeat(amplitude=0.0))
     assert body.angles(0.5, 0.0, 0.2) == pytest.approx(np.zeros(3), abs=1e-3)  # first kick: no turn known
     a = body.angles(0.0, 0.6, 0.2)  # a new kick, turning 0.6 rad left
     assert np.all(a < 0) and a[-1] == pytest.approx(-0.6 * (0.5 * (body.xi[-1] + body.xi[-2]) / body.xi[-1]))
@@ -79,7 +79,7 @@ def _run(driver, steps=90):
     env = lurebot_sim.load(seed=3, fish_driver=driver, initial_robot_pose=(0.05, 0.0, 0.3))
     env.reset()
     qs, tails = [], []
-    fin = env.physics.model.ptr.body_mocapid[env.physics.model.ptr.body("fish_fin").id]
+    fin = env.physics.model.ptr.body_mocapid[env.physics.model.ptr.body("fish_fin0").id]
     for k in range(steps):
         env.step([0.05 + 0.02 * math.sin(k / 7), 0.06])
         qs.append(env.physics.data.qpos.copy())

@@ -41,11 +41,17 @@ def test_force_is_minus_gradient_of_dipole_energy():
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05), st.floats(0.002, 0.05))
-def test_scalar_twin_equals_vector_form(dx, dy, dz):
-    k = magnet.coupling_constant(0.375, 0.02)
-    f = magnet.dipole_force(0.375, 0.02, [dx, dy, dz])
-    np.testing.assert_allclose(magnet.dipole_force_scalar(k, dx, dy, dz),
-                               f, rtol=1e-12, atol=1e-12 * float(np.linalg.norm(f)))
+def test_the_law_is_the_closed_form_dipole_force(dx, dy, dz):
+    """The compiled law (the one the substeps call) against F = C [x (1 - 5z²/r²), y (1 - 5z²/r²),
+    z (3 - 5z²/r²)], C = 3 μ0 m_r m_l / (4 π r⁵), evaluated here on its own."""
+    m_r, m_l = 0.375, 0.02
+    r2 = dx * dx + dy * dy + dz * dz
+    c = 3 * magnet.MU0_OVER_4PI * m_r * m_l / r2 ** 2.5  # mu0 / 4 pi of the 2019 SI
+    q = 5 * dz * dz / r2
+    expected = np.array([c * dx * (1 - q), c * dy * (1 - q), c * dz * (3 - q)])
+    got = magnet.dipole_law(magnet.coupling_constant(m_r, m_l), dx, dy, dz)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * float(np.linalg.norm(expected)))
+    np.testing.assert_array_equal(magnet.dipole_force(m_r, m_l, [dx, dy, dz]), got)  # the same law on arrays
 
 
 def test_lateral_force_shape():

@@ -12,7 +12,7 @@ import lurebot_sim
 
 def _blow_up(env):
     # A velocity MuJoCo refuses (mjWARN_BADQVEL): it resets the state and counts the warning.
-    env.physics.data.qvel[env.physics._lv] = 1e12
+    env.physics.data.qvel[env.physics.lure_dof()] = 1e12
 
 
 def test_a_warning_in_a_step_raises_physics_error_naming_it():

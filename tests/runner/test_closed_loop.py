@@ -34,7 +34,7 @@ def run_policy(policy, start, seconds, **overrides):
     rows = []
     for k in range(int(round(seconds / T))):
         action = policy(ts)
-        rows.append((k * T, *ph.robot_pose(), *ph.lure_pose()[:2], *ph.robot_velocity()))
+        rows.append((k * T, *ph.robot_pose()[0], *ph.lure_pose()[0][:2], *ph.robot_velocity()[0]))
         ts = env.step(action)
     return np.array(rows), env
 
@@ -144,8 +144,8 @@ def test_dli_policy_drives_the_twin():
         goals, robot = [], []
         for _ in range(n):
             ts = env.step(policy(ts))
-            goals.append((policy.record["goal_x"], policy.record["goal_y"]))
-            robot.append(env.physics.robot_pose()[:2])
+            goals.append((policy.record["goal_x"][0], policy.record["goal_y"][0]))
+            robot.append(env.physics.robot_pose()[0][:2])
         goals = np.array(goals)
         c = policy.counts
         samples = c["dli_samples"]

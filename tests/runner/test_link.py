@@ -1,12 +1,13 @@
-"""The closed loop's host->robot link and pose latency: exact delays, single path = batch path, identity default."""
+"""The closed loop's host->robot link and pose latency: exact delays, episodes together = each alone, identity
+default."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from lurebot_sim.controllers.firmware import Firmware, FirmwareConfig
-from lurebot_sim.controllers.link import BatchLink, Link, LinkConfig, PoseDelay
+from lurebot_sim.physics.firmware import Firmware, FirmwareConfig
+from lurebot_sim.physics.link import Link, LinkConfig, PoseDelay
 from lurebot_sim.runner.config import ConfigError, validate
 from lurebot_sim.tables import TableError
 
@@ -33,69 +34,86 @@ def test_link_table_is_checked_and_absent_by_default():
         LinkConfig.from_table({"pose_latency": True})
 
 
-def test_pose_delay_returns_the_observation_k_pushes_old():
-    for k in (0, 1, 3):
-        d = PoseDelay(k)
-        out = [d.push(i) for i in range(10)]
-        assert out == [max(i - k, 0) for i in range(10)]
+def test_pose_delay_returns_each_robots_poses_k_pushes_old():
+    d = PoseDelay([0, 1, 3])
+    out = [d.push(np.full(3, float(i)))[0] for i in range(10)]
+    for i, row in enumerate(out):
+        np.testing.assert_array_equal(row, [i, max(i - 1, 0), max(i - 3, 0)])
+
+
+def _twin(seed=0):
+    import lurebot_sim
+
+    env = lurebot_sim.load(seed=seed, time_limit=float("inf"), initial_robot_pose=(-0.1, 0.0, 0.0))
+    env.reset()
+    return env.physics
+
+
+COMMANDS = [(0.0, 0.3, -0.2), (1 / 30, 0.1, 0.4), (2 / 30, -0.5, 0.5), (3 / 30, 0.2, 0.2)]
 
 
 def test_a_delayed_command_is_the_firmware_commanded_at_its_arrival():
-    """Link(delay) commanded at t acts exactly as a plain firmware commanded at t + delay (at the next tick)."""
-    cfg = FirmwareConfig()
+    """Through the plant's substeps: a link of delay d commanded at t moves the twin exactly as a plain firmware
+    commanded at t + d (handed over at the first tick at or after it), bit for bit."""
     for delay in (0.004, 0.015, 0.03):
-        linked, plain = Link(Firmware(cfg), delay), Firmware(cfg)
-        linked.reset(0.0)
-        plain.reset(0.0)
-        commands = [(0.0, 0.3, -0.2), (1 / 30, 0.1, 0.4), (2 / 30, -0.5, 0.5)]
-        to_link, to_plain = list(commands), [(t + delay, left, right) for t, left, right in commands]
-        a, b = [], []
-        for i in range(1, 15):
-            t = i * 0.01
-            while to_link and to_link[0][0] <= t:  # sent by the host before this tick
+        linked, plain = _twin(), _twin()
+        fw_l, fw_p = Firmware(FirmwareConfig()), Firmware(FirmwareConfig())
+        link = Link(fw_l, delay)
+        link.reset(0.0)
+        fw_p.reset(0.0)
+        linked.attach_firmware(link)
+        plain.attach_firmware(fw_p)
+        to_link = list(COMMANDS)
+        to_plain = [(t + delay, left, right) for t, left, right in COMMANDS]
+        moved = None
+        for i in range(60):  # 0.2 s, one substep at a time
+            t = linked.time()
+            while to_link and to_link[0][0] <= t + 1e-9:   # sent by the host now
                 tc, left, right = to_link.pop(0)
-                linked.command(left, right, tc)
-            while to_plain and to_plain[0][0] <= t + 1e-9:  # arrived at the robot before this tick
+                link.command(left, right, tc)
+            while to_plain and to_plain[0][0] <= t + 1e-9:  # arrived at the robot by now
                 ta, left, right = to_plain.pop(0)
-                plain.command(left, right, ta)
-            a.append(linked.tick(t))
-            b.append(plain.tick(t))
-        assert a == b, delay
-        assert linked.counts == {k: v for k, v in plain.counts.items()}
+                fw_p.command(left, right, ta)
+            linked.step(1)
+            plain.step(1)
+            np.testing.assert_array_equal(linked.data.qpos, plain.data.qpos)
+            if moved is None and fw_l.left[0] != 0.0:
+                moved = linked.time()
+        assert fw_l.counts_of(0) == fw_p.counts_of(0)
         # The delay is visible: the first command moves the wheels only from the tick at or after its arrival.
-        first = next(i for i, x in enumerate(a) if x != (0.0, 0.0))
-        assert (first + 1) * 0.01 >= delay - 1e-12 and first * 0.01 < delay + 1e-12
+        assert moved is not None and moved >= delay
 
 
-def test_batch_link_rows_are_single_links():
-    from lurebot_sim.controllers.batch import BatchFirmware
+@pytest.mark.bitwise
+def test_twins_with_other_delays_stepped_together_are_each_twin_alone():
+    from lurebot_sim.physics.plant import Sims
 
     delays = [0.0, 0.012, 0.025]
-    singles = [Link(Firmware(), d) for d in delays]
-    batch = BatchLink(BatchFirmware([FirmwareConfig()] * 3), delays)
-    for s in singles:
-        s.reset(0.0)
-    batch.reset(np.zeros(3))
+    alone = [_twin(i) for i in range(3)]
+    links = [Link(Firmware(FirmwareConfig()), d) for d in delays]
+    for p, lk in zip(alone, links):
+        lk.reset(0.0)
+        p.attach_firmware(lk)
+    together = [_twin(i) for i in range(3)]
+    sims = Sims(together)
+    link = Link(Firmware([FirmwareConfig()] * 3), delays)
+    link.reset(np.zeros(3))
     rng = np.random.default_rng(0)
-    t, tick = 0.0, 0.0
-    for step in range(60):
-        t = step / 300
-        if step % 10 == 0:
-            left, right = rng.uniform(-0.4, 0.4, 3), rng.uniform(-0.4, 0.4, 3)
-            batch.command(left, right, np.full(3, t))
-            for j, s in enumerate(singles):
-                s.command(left[j], right[j], t)
-        due = np.array([t >= s.next_tick - 1e-9 for s in singles])
-        np.testing.assert_array_equal(due, t >= batch.next_tick - 1e-9)
-        if due.any():
-            bl, br = batch.tick(np.full(3, t), due)
-            for j, s in enumerate(singles):
-                if due[j]:
-                    assert s.tick(t) == (bl[j], br[j])
+    for step in range(45):
+        left, right = rng.uniform(-0.4, 0.4, 3), rng.uniform(-0.4, 0.4, 3)
+        link.command(left, right, sims.time())
+        for j, p in enumerate(alone):
+            links[j].command(left[j], right[j], p.time())
+            p.step(10)
+        sims.step(10, link)
+        for j, p in enumerate(alone):
+            np.testing.assert_array_equal(together[j].data.qpos, p.data.qpos)
+    for j, lk in enumerate(links):
+        assert link.firmware.counts_of(j) == lk.firmware.counts_of(0)
 
 
 def _record_inputs(monkeypatch):
-    """Make the single path's policy log the observations it is given."""
+    """Make the closed loop's policy log the lure positions it is given."""
     from lurebot_sim.runner import closed_loop
 
     seen = []
@@ -103,17 +121,14 @@ def _record_inputs(monkeypatch):
 
     def logging_policy(*args, **kwargs):
         policy = make(*args, **kwargs)
-        call = policy.__call__
+        act = policy.act
 
-        class Logged:
-            def __getattr__(self, name):
-                return getattr(policy, name)
+        def logged(focal, *rest, **kw):
+            seen.append(np.array(focal[0], copy=True))
+            return act(focal, *rest, **kw)
 
-            def __call__(self, ts):
-                seen.append(np.asarray(ts.observation["lure_pose"][:2]).copy())
-                return call(ts)
-
-        return Logged()
+        policy.act = logged
+        return policy
 
     monkeypatch.setattr(closed_loop, "make_policy", logging_policy)
     return seen
@@ -137,19 +152,17 @@ def test_a_pose_latency_of_k_cycles_shifts_the_controllers_input_by_k_cycles(mon
 
 
 @pytest.mark.bitwise
-def test_the_batch_path_is_the_single_path_with_a_link_and_a_latency(tmp_path):
+def test_episodes_with_a_link_and_a_latency_stepped_together_are_each_alone(tmp_path):
     pytest.importorskip("torch")
-    from lurebot_sim.batch.closed_loop import run_batch
-    from lurebot_sim.runner.lockstep import run_lockstep
+    from lurebot_sim.runner.closed_loop import run_episodes
     from lurebot_sim.runner.seeds import episode_seeds
 
-    exp = _exp({"command_delay": 0.017, "pose_latency": 2}, duration=4.0)
+    exp = _exp({"command_delay": 0.017, "pose_latency": 2}, duration=4.0, lockstep=1)
     seeds = episode_seeds(exp.seed, 2)
-    single = run_lockstep(exp, [0, 1], seeds, [None, None])
-    batch = run_batch(exp, [0, 1], seeds)
-    plain = run_lockstep(_exp(None, duration=4.0), [0, 1], seeds, [None, None])
-    skip = {"wall_seconds", "thread_cpu_seconds", "real_time_factor", "cpu_real_time_factor", "backend",
-            "batch_size", "source"}
+    single = run_episodes(exp, [0], seeds[:1]) + run_episodes(exp, [1], seeds[1:])
+    batch = run_episodes(exp, [0, 1], seeds)
+    plain = run_episodes(_exp(None, duration=4.0, lockstep=1), [0, 1], seeds)
+    skip = {"wall_seconds", "thread_cpu_seconds", "real_time_factor", "cpu_real_time_factor", "source"}
     for s, b, p in zip(single, batch, plain):
         assert not isinstance(s, BaseException), s
         assert not isinstance(b, BaseException), b

@@ -94,10 +94,9 @@ def test_the_package_imports_in_one_direction():
 
 def test_the_runner_imports_downwards():
     g = _graph()
-    assert "lurebot_sim.runner.closed_loop" in g["lurebot_sim.runner.lockstep"]
-    assert "lurebot_sim.runner.lockstep" in g["lurebot_sim.runner.conditions"]
+    assert "lurebot_sim.runner.closed_loop" in g["lurebot_sim.runner.conditions"]
     assert "lurebot_sim.runner.conditions" in g["lurebot_sim.runner.episodes"]
-    for low in ("lurebot_sim.runner.closed_loop", "lurebot_sim.runner.lockstep"):
+    for low in ("lurebot_sim.runner.closed_loop",):
         assert not g[low] & {"lurebot_sim.runner.episodes", "lurebot_sim.runner.conditions",
                              "lurebot_sim.runner.config", "lurebot_sim.runner"}, low
 

@@ -20,10 +20,10 @@ class TestDmEnvContract(test_utils.EnvironmentTestMixin, unittest.TestCase):
 def test_specs_and_timestep_types():
     env = lurebot_sim.load(seed=0, time_limit=0.2)
     spec = env.action_spec()
-    assert spec.shape == (2,) and np.all(spec.minimum == -1.0) and np.all(spec.maximum == 1.0)
+    assert spec.shape == (1, 2) and np.all(spec.minimum == -1.0) and np.all(spec.maximum == 1.0)
     obs_spec = env.observation_spec()
     assert list(obs_spec) == ["robot_pose", "lure_pose", "lure_velocity", "fish_pose", "fish_velocity"]
-    assert [obs_spec[k].shape for k in obs_spec] == [(3,), (3,), (2,), (3,), (2,)]
+    assert [obs_spec[k].shape for k in obs_spec] == [(1, 3), (1, 3), (1, 2), (1, 3), (1, 2)]
     ts = env.reset()
     assert ts.step_type == dm_env.StepType.FIRST and ts.reward is None
     steps = 0
@@ -41,10 +41,10 @@ def _rollout(seed, n=120):
     env = lurebot_sim.load(seed=seed)
     ts = env.reset()
     rng = np.random.default_rng(99)
-    out = [np.concatenate(list(ts.observation.values()))]
+    out = [np.concatenate([v.ravel() for v in ts.observation.values()])]
     for _ in range(n):
         ts = env.step(rng.uniform(-0.6, 0.6, 2))
-        out.append(np.concatenate(list(ts.observation.values())))
+        out.append(np.concatenate([v.ravel() for v in ts.observation.values()]))
     return np.array(out), env
 
 
@@ -70,13 +70,13 @@ def test_episode_starts_with_lure_coupled_over_the_robot():
     env = lurebot_sim.load(seed=5)
     for _ in range(3):
         env.reset()
-        assert env.physics.lure_coupled()
-        assert np.hypot(*env.physics.lure_robot_offset()) < 1e-9
-        assert np.hypot(*env.physics.robot_pose()[:2]) <= 0.18
+        assert env.physics.lure_coupled()[0]
+        assert np.hypot(*env.physics.lure_robot_offset()[0]) < 1e-9
+        assert np.hypot(*env.physics.robot_pose()[0, :2]) <= 0.18
 
 
-@pytest.mark.parametrize("action,match", [([0.1], "shape"), ([[0.1, 0.1]], "shape"), ([np.nan, 0.0], "finite"),
-                                          ([0.1, np.inf], "finite")])
+@pytest.mark.parametrize("action,match", [([0.1], "shape"), ([[0.1, 0.1], [0.1, 0.1]], "shape"),
+                                          ([np.nan, 0.0], "finite"), ([0.1, np.inf], "finite")])
 def test_bad_action_is_rejected(action, match):
     env = lurebot_sim.load(seed=0)
     env.reset()
@@ -89,7 +89,7 @@ def test_out_of_bound_action_is_capped_and_counted():
     env.reset()
     for _ in range(30):
         env.step([2.0, 2.0])
-    assert env.physics.wheel_setpoints() == pytest.approx([1.0, 1.0])
+    assert env.physics.wheel_setpoints()[0] == pytest.approx([1.0, 1.0])
     assert env.task.counts()["firmware_capped_commands"] == 30
 
 
@@ -139,27 +139,29 @@ def test_fish_driver_is_reset_advanced_and_sees_the_lure():
     ts = env.reset()
     assert fish.calls[0][0] == "reset"
     for _ in range(10):
-        lure_before = env.physics.lure_pose()
+        lure_before = env.physics.lure_pose()[0]
         ts = env.step([0.2, 0.25])
         kind, t, seen = fish.calls[-1]
-        assert kind == "advance"
-        np.testing.assert_allclose(seen.position, lure_before[:2])
+        assert kind == "advance" and len(seen) == 1  # the pair's fish sees the one lure
+        np.testing.assert_allclose(seen[0].position, lure_before[:2])
     # the fish is posed where the driver said, at the environment's time
     t = env.physics.time()
     a = fish.phase + t
-    np.testing.assert_allclose(ts.observation["fish_pose"][:2], 0.1 * np.array([math.cos(a), math.sin(a)]), atol=1e-12)
-    np.testing.assert_allclose(ts.observation["fish_velocity"], 0.1 * np.array([-math.sin(a), math.cos(a)]), atol=1e-12)
-    assert math.cos(ts.observation["fish_pose"][2] - (a + math.pi / 2)) == pytest.approx(1.0)
+    np.testing.assert_allclose(ts.observation["fish_pose"][0, :2], 0.1 * np.array([math.cos(a), math.sin(a)]),
+                               atol=1e-12)
+    np.testing.assert_allclose(ts.observation["fish_velocity"][0], 0.1 * np.array([-math.sin(a), math.cos(a)]),
+                               atol=1e-12)
+    assert math.cos(ts.observation["fish_pose"][0, 2] - (a + math.pi / 2)) == pytest.approx(1.0)
 
 
 def test_parked_fish_stays_put():
     env = lurebot_sim.load(seed=0, parked_fish_pose=(0.1, -0.05, 0.5))
     ts = env.reset()
-    np.testing.assert_allclose(ts.observation["fish_pose"], [0.1, -0.05, 0.5], atol=1e-12)
+    np.testing.assert_allclose(ts.observation["fish_pose"], [[0.1, -0.05, 0.5]], atol=1e-12)
     for _ in range(5):
         ts = env.step([0.1, 0.1])
-    np.testing.assert_allclose(ts.observation["fish_pose"], [0.1, -0.05, 0.5], atol=1e-12)
-    np.testing.assert_allclose(ts.observation["fish_velocity"], [0.0, 0.0])
+    np.testing.assert_allclose(ts.observation["fish_pose"], [[0.1, -0.05, 0.5]], atol=1e-12)
+    np.testing.assert_allclose(ts.observation["fish_velocity"], [[0.0, 0.0]])
 
 
 def test_diagnostics_and_counts():
@@ -167,8 +169,8 @@ def test_diagnostics_and_counts():
     env.reset()
     env.step([0.1, 0.1])
     d = env.task.diagnostics(env.physics)
-    assert set(d) >= {"lure_offset", "coupled", "magnet_force", "wheel_speeds", "wheel_setpoints"}
-    assert d["coupled"] and d["magnet_force"][2] < 0  # pulled down
+    assert set(d) >= {"lure_robot_offset", "coupled", "magnet_force", "wheel_speeds", "wheel_setpoints"}
+    assert d["coupled"][0] == 1.0 and d["magnet_force"][0, 2] < 0  # held, and pulled down
     c = env.task.counts()
     assert c["firmware_commands"] == 1 and c["firmware_ticks"] == 3
 
@@ -180,10 +182,40 @@ def test_gymnasium_through_shimmy():
     env = DmControlCompatibilityV0(lurebot_sim.load(seed=0, time_limit=0.5))
     obs, info = env.reset(seed=0)
     assert set(obs) == {"robot_pose", "lure_pose", "lure_velocity", "fish_pose", "fish_velocity"}
-    assert isinstance(env.action_space, gymnasium.spaces.Box) and env.action_space.shape == (2,)
+    assert isinstance(env.action_space, gymnasium.spaces.Box) and env.action_space.shape == (1, 2)
     steps, truncated = 0, False
     while not truncated:
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert env.observation_space.contains({k: v.astype(env.observation_space[k].dtype) for k, v in obs.items()})
         steps += 1
     assert steps == 15 and not terminated
+
+
+def test_a_tank_of_several_pairs_and_fish_swims_every_fish_watching_everyone():
+    """Two robots and three fish (each its own driver): every fish is shown both lures and the two other fish,
+    the observations have one row per agent, and the same seed gives the same episode."""
+    def run(seed):
+        fish = [CircleFish() for _ in range(3)]
+        env = lurebot_sim.load(seed=seed, pairs=2, fish=3, fish_driver=fish)
+        ts = env.reset()
+        for _ in range(20):
+            before = env.physics.fish_pose(), env.physics.lure_pose()
+            ts = env.step(np.array([[0.1, 0.12], [-0.05, 0.05]]))
+        return env, ts, fish, before
+
+    env, ts, fish, (fish_before, lure_before) = run(4)
+    assert {k: v.shape for k, v in ts.observation.items()} == {
+        "robot_pose": (2, 3), "lure_pose": (2, 3), "lure_velocity": (2, 2), "fish_pose": (3, 3),
+        "fish_velocity": (3, 2)}
+    for f in fish:
+        kind, _, seen = f.calls[-1]
+        assert kind == "advance" and len(seen) == 2 + 2
+    # fish 0 saw the two lures, then fish 1 and 2, where they were when the step began
+    seen = fish[0].calls[-1][2]
+    np.testing.assert_allclose([s.position for s in seen], np.concatenate([lure_before[:, :2], fish_before[1:, :2]]),
+                               atol=1e-12)
+    again = run(4)[1]
+    for k in ts.observation:
+        np.testing.assert_array_equal(ts.observation[k], again.observation[k])
+    with pytest.raises(ValueError, match="one fish_driver per fish"):
+        lurebot_sim.load(seed=0, fish=3, fish_driver=[CircleFish()])

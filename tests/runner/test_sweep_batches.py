@@ -53,7 +53,7 @@ def test_points_per_batch_fills_whole_points():
 
 
 def test_a_batched_sweep_gives_the_single_paths_table_with_an_unstable_point(tmp_path, monkeypatch):
-    import lurebot_sim.batch.closed_loop as cl
+    import lurebot_sim.runner.closed_loop as cl
 
     batches = []
     real = cl.run_points
@@ -79,7 +79,7 @@ def test_a_batched_optuna_sweep_asks_a_batch_of_trials_and_resumes(tmp_path, mon
     point gets alone on the single path; the startup trials (TPE's independent draws) are those of the unbatched
     search; a search killed after one batch resumes and asks only the missing trials."""
     pytest.importorskip("optuna")
-    import lurebot_sim.batch.closed_loop as cl
+    import lurebot_sim.runner.closed_loop as cl
     from lurebot_sim.runner.sweep import Point, evaluate_point, param_column, prepare_context
 
     batches = []

@@ -1,4 +1,4 @@
-"""DLI-BP through the batch against the single-environment path: the same episodes, bit for bit."""
+"""DLI-BP episodes stepped together: each episode is the one it is with its lockstep group alone, bit for bit."""
 
 from __future__ import annotations
 
@@ -12,15 +12,12 @@ pytestmark = pytest.mark.bitwise
 
 pytest.importorskip("torch")
 
-from lurebot_sim.batch.closed_loop import run_batch  # noqa: E402
-from lurebot_sim.runner.closed_loop import run_closed_loop  # noqa: E402
+from lurebot_sim.runner.closed_loop import run_closed_loop, run_episodes  # noqa: E402
 from lurebot_sim.runner.config import validate  # noqa: E402
-from lurebot_sim.runner.lockstep import run_lockstep  # noqa: E402
 from lurebot_sim.runner.seeds import episode_seeds  # noqa: E402
 
 #: Metadata that measures the run, not the episode.
-TIMING = {"wall_seconds", "thread_cpu_seconds", "real_time_factor", "cpu_real_time_factor", "backend", "batch_size",
-          "source"}
+TIMING = {"wall_seconds", "thread_cpu_seconds", "real_time_factor", "cpu_real_time_factor", "source"}
 
 
 def _exp(duration=8.0, lockstep=1, physics=None, pid=None, dli=None, name="batch_check"):
@@ -44,17 +41,17 @@ def _same(a, b, what):
     assert ma == mb, f"{what}: metadata"
 
 
-def test_lockstep_groups_through_the_batch_are_the_single_path_bit_for_bit(tmp_path):
-    """Four episodes in two lockstep groups of two: one batch of four gives the runner's four episodes."""
+def test_lockstep_groups_stepped_together_are_each_group_alone(tmp_path):
+    """Four episodes in two lockstep groups of two: stepped together, each is what its group gives alone."""
     exp = _exp(lockstep=2)
     seeds = episode_seeds(exp.seed, 4)
     (tmp_path / "single").mkdir()
     (tmp_path / "batch").mkdir()
     paths = [tmp_path / "single" / f"ep{i}" for i in range(4)]
-    single = (run_lockstep(exp, [0, 1], seeds[:2], [None, paths[1]])
-              + run_lockstep(exp, [2, 3], seeds[2:], [None, paths[3]]))
+    single = (run_episodes(exp, [0, 1], seeds[:2], [None, paths[1]])
+              + run_episodes(exp, [2, 3], seeds[2:], [None, paths[3]]))
     paths = [tmp_path / "batch" / f"ep{i}" for i in range(4)]
-    batch = run_batch(exp, [0, 1, 2, 3], seeds, paths=[None, paths[1], None, paths[3]])
+    batch = run_episodes(exp, [0, 1, 2, 3], seeds, paths=[None, paths[1], None, paths[3]])
     for i, (s, b) in enumerate(zip(single, batch)):
         assert not isinstance(s, BaseException), s
         assert not isinstance(b, BaseException), b
@@ -76,7 +73,7 @@ def test_a_sweep_of_different_points_in_one_batch(tmp_path):
             _exp(duration=6.0, dli={"rescue_history": "spliced", "rescue_after": 0})]
     seeds = [11, 12, 13, 14, 15]
     idx = list(range(len(exps)))
-    batch = run_batch(exps, idx, seeds, groups=idx)
+    batch = run_episodes(exps, idx, seeds, groups=idx)
     for i, (e, s) in enumerate(zip(exps, seeds)):
         single = run_closed_loop(e, i, s)
         _same(single, batch[i], f"sweep point {i}")
@@ -86,10 +83,10 @@ def test_an_unstable_episode_leaves_the_batch_and_the_others_go_on():
     """A divergence limit inside the tank stops the episodes that cross it, as it stops the single path."""
     exp = _exp(duration=6.0)
     seeds = [21, 22, 23]
-    free = run_batch(exp, [0, 1, 2], seeds, groups=[0, 1, 2])
+    free = run_episodes(exp, [0, 1, 2], seeds, groups=[0, 1, 2])
     reach = [float(np.nanmax(np.hypot(ep.positions[:, :2, 0], ep.positions[:, :2, 1]))) for ep in free]
     limit = float(np.median(reach))  # one episode beyond it, one within it
-    batch = run_batch(exp, [0, 1, 2], seeds, diverge_radius=limit, groups=[0, 1, 2])
+    batch = run_episodes(exp, [0, 1, 2], seeds, diverge_radius=limit, groups=[0, 1, 2])
     single = []
     for i, s in enumerate(seeds):
         try:
@@ -109,14 +106,15 @@ def test_an_unstable_episode_leaves_the_batch_and_the_others_go_on():
 def test_bad_batches_are_refused():
     a, b = _exp(duration=6.0), _exp(duration=4.0)
     with pytest.raises(ValueError, match="duration"):
-        run_batch([a, b], [0, 1], [1, 2])
+        run_episodes([a, b], [0, 1], [1, 2])
     with pytest.raises(ValueError, match="seeds"):
-        run_batch(a, [0, 1], [1])
-    assert math.isfinite(run_batch(a, [0], [3])[0].metadata["real_time_factor"])
+        run_episodes(a, [0, 1], [1])
+    assert math.isfinite(run_episodes(a, [0], [3])[0].metadata["real_time_factor"])
 
 
 def test_the_runner_with_the_batch_backend_writes_the_same_episode_files(tmp_path):
-    """[execution] backend = "batch": blocks of whole lockstep groups in one batch, the same files as threads."""
+    """[execution] backend = "batch": blocks of whole lockstep groups stepped together, the same files as blocks of
+    one lockstep group."""
     from lurebot_sim.runner.episodes import run_condition
     from lurebot_sim.runner.executors import SerialExecutor
     from lurebot_sim.trajectories import read_trajectories
@@ -134,7 +132,6 @@ def test_the_runner_with_the_batch_backend_writes_the_same_episode_files(tmp_pat
         files[backend] = [read_trajectories(p) for p in paths]
     assert len(files["single"]) == len(files["batch"]) == 5
     for i, (s, b) in enumerate(zip(files["single"], files["batch"])):
-        assert b.metadata["backend"] == "batch" and b.metadata["batch_size"] == (4 if i < 4 else 1)
         assert b.metadata["lockstep"] == s.metadata["lockstep"]
         cs, cb = (dict(x.metadata.pop("config")) for x in (s, b))
         es, eb = cs["tables"].pop("execution"), cb["tables"].pop("execution")

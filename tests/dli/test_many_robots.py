@@ -1,4 +1,5 @@
-"""The batch's DLI stages against the single path's: the grouped network call and the vectorised draw, bit for bit."""
+"""The DLI for many robots at once: a call shared by several groups gives each group its own call's bits, and the
+robots' draw (each its own generator) is each robot's ``sample_step``, bit for bit."""
 
 from __future__ import annotations
 
@@ -11,12 +12,12 @@ pytestmark = pytest.mark.bitwise
 torch = pytest.importorskip("torch")
 
 from lurebot_sim.constants import ANALYSIS_DT, TANK_RADIUS  # noqa: E402
-from lurebot_sim.controllers.batch import BatchBehaviour, GroupedNet  # noqa: E402
-from lurebot_sim.controllers.dli_behaviour import BehaviourConfig  # noqa: E402
+from lurebot_sim.controllers.dli_behaviour import BehaviourConfig, DLIBehaviour  # noqa: E402
 from lurebot_sim.dli.dataset import window_features  # noqa: E402
 from lurebot_sim.dli.model import DLIModel  # noqa: E402
 from lurebot_sim.dli.network import Architecture, DLINet  # noqa: E402
-from lurebot_sim.dli.rollout import DLIPredictor, _counts, sample_step  # noqa: E402
+from lurebot_sim.dli.draw import sample_step  # noqa: E402
+from lurebot_sim.dli.rollout import DLIPredictor, _counts  # noqa: E402
 
 
 def _model(arch=None, seed=0) -> DLIModel:
@@ -30,28 +31,26 @@ def _windows(rng, b, spread=1.0):
     return window_features(focal, neighbour, ANALYSIS_DT, TANK_RADIUS)
 
 
-@pytest.mark.parametrize("arch, fused", [
-    (None, True),                                                        # the published shape
-    (Architecture(layers=[{"kind": "lstm", "units": 64, "activation": "tanh", "return_sequences": True},
-                          {"kind": "dense", "units": 30, "activation": "elu"},
-                          {"kind": "lstm", "units": 32, "activation": "sigmoid", "return_sequences": False}]), True),
-    (Architecture(layers=[{"kind": "lstm", "units": 48, "activation": "relu", "return_sequences": False}]), False),
-    (Architecture(layers=[{"kind": "lstm", "units": 32, "activation": "elu", "return_sequences": False},
-                          {"kind": "dense", "units": 7, "activation": "tanh"}]), True),
-    (Architecture(frame="focal"), True),                                # the published shape in the focal frame
-    (Architecture(layers=[{"kind": "lstm", "units": 48, "activation": "relu", "return_sequences": False}],
-                  frame="focal"), False),
+@pytest.mark.parametrize("arch", [
+    None,                                                                # the published shape
+    Architecture(layers=[{"kind": "lstm", "units": 64, "activation": "tanh", "return_sequences": True},
+                         {"kind": "dense", "units": 30, "activation": "elu"},
+                         {"kind": "lstm", "units": 32, "activation": "sigmoid", "return_sequences": False}]),
+    Architecture(layers=[{"kind": "lstm", "units": 48, "activation": "relu", "return_sequences": False}]),
+    Architecture(layers=[{"kind": "lstm", "units": 32, "activation": "elu", "return_sequences": False},
+                         {"kind": "dense", "units": 7, "activation": "tanh"}]),
+    Architecture(frame="focal"),                                         # the published shape in the focal frame
+    Architecture(layers=[{"kind": "lstm", "units": 48, "activation": "relu", "return_sequences": False}],
+                 frame="focal"),
 ])
-def test_grouped_network_call_gives_each_group_its_own_calls_bits(arch, fused):
-    """One call for several groups = one DLIModel.predict per group (the single path's lockstep groups)."""
+def test_a_call_of_several_groups_gives_each_group_its_own_calls_bits(arch):
+    """One call for several groups (a batch of lockstep groups) = one call per group."""
     model = _model(arch)
-    net = GroupedNet(model)
-    assert net.fused is fused
     rng = np.random.default_rng(4)
     for sizes in ([4, 4, 4], [3, 1, 2], [5]):
         for _ in range(6):
             x = _windows(rng, sum(sizes), spread=rng.choice([0.5, 1.0, 1.25]))
-            mu, sigma = net.predict_groups(x, sizes)
+            mu, sigma = model.predict_groups(x, sizes)
             at = 0
             for s in sizes:
                 m1, s1 = model.predict(np.concatenate([x[at:at + s]]))
@@ -61,7 +60,7 @@ def test_grouped_network_call_gives_each_group_its_own_calls_bits(arch, fused):
 
 
 @pytest.mark.parametrize("frame", ["world", "focal"])
-def test_vectorised_draw_is_each_robots_sample_step(frame):
+def test_the_robots_draw_is_each_robots_sample_step(frame):
     """Rejections, the mean fallback and the clipped fallback, per robot settings: each row is sample_step's."""
     model = _model(Architecture(frame=frame))
     rng = np.random.default_rng(9)
@@ -72,7 +71,7 @@ def test_vectorised_draw_is_each_robots_sample_step(frame):
     configs = [BehaviourConfig(var_coef=v) for v in var]
     preds = [DLIPredictor(model, var_coef=v, max_tries=t, max_step=s) for v, t, s in zip(var, tries, steps)]
     seeds = rng.integers(2**32, size=k)
-    behaviour = BatchBehaviour(configs, preds, [np.random.default_rng(s) for s in seeds], groups=[0] * k)
+    behaviour = DLIBehaviour(preds, configs, [np.random.default_rng(s) for s in seeds], groups=[0] * k)
     singles = [DLIPredictor(model, var_coef=v, max_tries=t, max_step=s) for v, t, s in zip(var, tries, steps)]
     own = [np.random.default_rng(s) for s in seeds]
     fallbacks = set()
@@ -111,8 +110,8 @@ def test_vectorised_draw_is_each_robots_sample_step(frame):
     assert fallbacks == {0, 1, 2}
 
 
-def test_a_batch_needs_one_network():
+def test_the_robots_share_one_network():
     configs = [BehaviourConfig(), BehaviourConfig()]
     preds = [DLIPredictor(_model(seed=0)), DLIPredictor(_model(seed=1))]
     with pytest.raises(ValueError, match="one DLI network"):
-        BatchBehaviour(configs, preds, [np.random.default_rng(0), np.random.default_rng(1)])
+        DLIBehaviour(preds, configs, [np.random.default_rng(0), np.random.default_rng(1)])
