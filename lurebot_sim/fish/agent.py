@@ -39,6 +39,7 @@ from collections import deque
 import numpy as np
 
 from lurebot_sim.agents import AgentState
+from lurebot_sim.fish.glide import glide
 from lurebot_sim.fish.model import COUNT_NAMES, UTURN_COUNT, KickRule, Neighbour
 from lurebot_sim.fish.params import BurstCoastParams
 from lurebot_sim.trajectories.core import Trajectories
@@ -152,14 +153,11 @@ class VirtualFish:
         """The fish at ``time`` within its current glide, in SI units."""
         if not self._t0 <= time <= self._t0 + self._tau:
             raise ValueError(f"time {time!r} is outside the current glide [{self._t0}, {self._t0 + self._tau}] s")
-        tau0 = self.params.tau0
-        decay = math.exp(-(time - self._t0) / tau0)
-        s = self._v * tau0 * (1.0 - decay)
-        c, si = math.cos(self._phi), math.sin(self._phi)
-        speed = self._v * decay / _CM
+        x, y, speed = glide(time - self._t0, self._x0, self._y0, self._phi, self._v, self.params.tau0)
+        speed = speed / _CM
         return AgentState(
-            position=np.array([(self._x0 + s * c) / _CM, (self._y0 + s * si) / _CM]),
-            velocity=np.array([speed * c, speed * si]),
+            position=np.array([x / _CM, y / _CM]),
+            velocity=np.array([speed * math.cos(self._phi), speed * math.sin(self._phi)]),
             heading=self._phi,
             peak_speed=self._v / _CM,
         )
@@ -237,10 +235,7 @@ class VirtualFish:
         return out
 
     def _kick(self, t: float, neighbour, obs_time: float) -> None:
-        tau0 = self.params.tau0
-        s = self._v * tau0 * (1.0 - math.exp(-(t - self._t0) / tau0))
-        x = self._x0 + s * math.cos(self._phi)
-        y = self._y0 + s * math.sin(self._phi)
+        x, y, _ = glide(t - self._t0, self._x0, self._y0, self._phi, self._v, self.params.tau0)
         phi, v, tau = self._rule.kick(x, y, self._phi, self._v, self._seen(neighbour, t, obs_time, x, y))
         self._t0, self._x0, self._y0, self._phi, self._v, self._tau = t, x, y, phi, v, tau
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lurebot_sim.angles import wrap_angle
+from lurebot_sim.fish.glide import glide, glide_length
 from lurebot_sim.fish.params import BurstCoastParams
 
 _HALF_PI = 0.5 * math.pi
@@ -215,13 +216,13 @@ class KickRule:
         tau = taus.array[taus.i:taus.i + k]
         phi_new = heading + noise * gauss.array[gauss.i:gauss.i + k]
         tau0 = p.tau0
-        reach = v * tau0 * (1.0 - np.exp(-tau / tau0)) + p.kick_margin
+        reach = glide_length(v, tau, tau0) + p.kick_margin   # the kick's glide, and the margin
         ex = x + reach * np.cos(phi_new)
         ey = y + reach * np.sin(phi_new)
         r2 = ex * ex + ey * ey
         inside = r2 <= limit2
         for j in np.flatnonzero(np.abs(r2 - limit2) <= 1e-9 * limit2).tolist():
-            rj = float(v[j]) * tau0 * (1.0 - math.exp(-float(tau[j]) / tau0)) + p.kick_margin
+            rj = glide(float(tau[j]), 0.0, 0.0, 0.0, float(v[j]), tau0)[0] + p.kick_margin
             pj = float(phi_new[j])
             exj, eyj = x + rj * math.cos(pj), y + rj * math.sin(pj)
             inside[j] = exj * exj + eyj * eyj <= limit2
@@ -316,7 +317,7 @@ class KickRule:
                 g = gauss.values[gauss.i]
                 gauss.i += 1
                 phi_new = base + dphi + noise * g
-                reach = v * tau0 * (1.0 - math.exp(-tau / tau0)) + p.kick_margin
+                reach = glide(tau, 0.0, 0.0, 0.0, v, tau0)[0] + p.kick_margin
                 ex = x + reach * math.cos(phi_new)
                 ey = y + reach * math.sin(phi_new)
                 if ex * ex + ey * ey <= limit2:
@@ -333,5 +334,5 @@ class KickRule:
         r = math.hypot(x, y)
         phi_new = math.atan2(-y, -x) if r > 0.0 else phi
         max_reach = p.radius + r - p.kick_margin
-        v_cap = max_reach / (tau0 * (1.0 - math.exp(-tau / tau0)))
+        v_cap = max_reach / glide(tau, 0.0, 0.0, 0.0, 1.0, tau0)[0]   # the glide of unit peak speed
         return wrap_angle(phi_new), min(v, v_cap), tau

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lurebot_sim.fish.glide import glide, glide_length, glides
 from lurebot_sim.fish.model import KickRule, Neighbour
 from lurebot_sim.fish.params import BurstCoastParams
 from lurebot_sim.trajectories.core import Trajectories
@@ -45,7 +46,7 @@ class KickLog:
     @property
     def length(self) -> np.ndarray:
         """Distance covered by each glide, cm."""
-        return self.v * self.tau0 * (1.0 - np.exp(-self.tau / self.tau0))
+        return glide_length(self.v, self.tau, self.tau0)
 
     @property
     def n_kicks(self) -> int:
@@ -108,8 +109,8 @@ def simulate_kicks(n_fish: int = 2, duration: float = 60.0, seed=None,
     log_f, log_t, log_x, log_y, log_p, log_v, log_tau = [], [], [], [], [], [], []
 
     def position(j, t):
-        s = vv[j] * tau0 * (1.0 - math.exp(-(t - t0[j]) / tau0))
-        return x0[j] + s * math.cos(ph[j]), y0[j] + s * math.sin(ph[j])
+        x, y, _ = glide(t - t0[j], x0[j], y0[j], ph[j], vv[j], tau0)
+        return x, y
 
     def do_kick(i, t):
         xi, yi = position(i, t)
@@ -182,13 +183,9 @@ def glide_positions(kicks: KickLog, times: np.ndarray) -> tuple[np.ndarray, np.n
                 f"times span [{times.min()}, {times.max()}] s leaves the simulated span of fish {i}: "
                 f"[{start[0]}, {start[-1] + kicks.tau[k[-1]]}] s")
         idx = k[np.searchsorted(start, times, side="right") - 1]
-        decay = np.exp(-(times - kicks.t0[idx]) / kicks.tau0)
-        s = kicks.v[idx] * kicks.tau0 * (1.0 - decay)
-        phi = kicks.phi[idx]
-        pos[:, i, 0] = kicks.x0[idx] + s * np.cos(phi)
-        pos[:, i, 1] = kicks.y0[idx] + s * np.sin(phi)
-        heading[:, i] = phi
-        speed[:, i] = kicks.v[idx] * decay
+        pos[:, i, 0], pos[:, i, 1], speed[:, i] = glides(times - kicks.t0[idx], kicks.x0[idx], kicks.y0[idx],
+                                                         kicks.phi[idx], kicks.v[idx], kicks.tau0)
+        heading[:, i] = kicks.phi[idx]
     return pos, heading, speed
 
 
