@@ -13,9 +13,8 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
-__version__ = "0.1.0"
-
 from lurebot_sim._lazy import lazy_exports  # noqa: E402  (after MUJOCO_GL is set)
+from lurebot_sim._version import __version__  # noqa: E402
 
 _EXPORTS = {
     "load": "lurebot_sim.task",

@@ -2,7 +2,8 @@
 
 Each room contributes a module with ``SECTION`` (a title) and
 ``run(quick: bool) -> list[Row]``. Times are medians over repeats; ratios are
-measured in the same process, back to back, so machine drift cancels.
+measured in the same process, back to back, so machine drift cancels
+(:mod:`lurebot_sim.timing`).
 """
 
 from __future__ import annotations
@@ -10,14 +11,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import statistics
 import sys
-import time
-from dataclasses import asdict, dataclass
-from typing import Callable
+from dataclasses import asdict
 
 SECTIONS = [
-    "lurebot_sim.physics.bench",
+    "lurebot_sim.task.bench",
     "lurebot_sim.fish.bench",
     "lurebot_sim.dli.bench",
     "lurebot_sim.analysis.bench",
@@ -28,48 +26,10 @@ SECTIONS = [
 ]
 
 
-@dataclass
-class Row:
-    name: str
-    value: float
-    unit: str
-    note: str = ""
-
-
-def median_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> float:
-    """Median wall time of ``fn()`` in seconds over ``repeats`` calls after ``warmup`` calls."""
-    for _ in range(warmup):
-        fn()
-    samples = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - t)
-    return statistics.median(samples)
-
-
-def paired_ratio(fn_a: Callable[[], object], fn_b: Callable[[], object], repeats: int = 5) -> tuple[float, float, float]:
-    """Run A and B in turn ``repeats`` times; return (median A s, median B s, median of A/B pair ratios)."""
-    fn_a()
-    fn_b()
-    ta, tb, ratios = [], [], []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn_a()
-        a = time.perf_counter() - t
-        t = time.perf_counter()
-        fn_b()
-        b = time.perf_counter() - t
-        ta.append(a)
-        tb.append(b)
-        ratios.append(a / b)
-    return statistics.median(ta), statistics.median(tb), statistics.median(ratios)
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="small sizes (seconds, for smoke tests)")
     parser.add_argument("--only", nargs="*", default=None, metavar="SECTION",
-                        help="run only sections whose module name contains one of these words (physics, fish, dli, analysis, trajectories, loop, runner, perception)")
+                        help="run only sections whose module name contains one of these words (task, fish, dli, analysis, trajectories, loop, runner, perception)")
     parser.add_argument("--json", default=None, metavar="FILE", help="also write the rows as JSON")
 
 

@@ -17,7 +17,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "run": ("lurebot_sim.runner.run_cli", "run an experiment TOML (a condition or a sweep) and write episode files"),
     "report": ("lurebot_sim.analysis.report_cli", "compare conditions from episode files and write the analysis report"),
     "train-dli": ("lurebot_sim.dli.train_cli", "train the DLI on trajectories (reproduces the shipped weights)"),
-    "calibrate-fish": ("lurebot_sim.fish.calibrate_cli",
+    "calibrate-fish": ("lurebot_sim.calibration.fish_cli",
                        "fit the virtual fish's parameters to recorded pairs, cross-validated over experiments"),
     "fidelity": ("lurebot_sim.dli.fidelity_cli", "DLI simulated pairs vs virtual fish pairs: Hellinger distances and plots"),
     "track": ("lurebot_sim.perception.track_cli", "track a video file, or render and track an episode and score it"),
@@ -25,7 +25,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "compare-controllers": ("lurebot_sim.runner.pareto", "lure controllers side by side on DLI-BP: physics gap with "
                             "its floor, lure error, slips, CPU per cycle"),
     "bench": ("lurebot_sim.bench", "benchmarks measured side by side on this machine"),
-    "calibrate-twin": ("lurebot_sim.physics.calibrate_twin",
+    "calibrate-twin": ("lurebot_sim.calibration.twin",
                        "fit the twin's unknowns (magnets, lure, robot, link delay, loop latency) so that its DLI-BP "
                        "reproduces the real rig's published shifts (or recorded pose logs); writes a twin preset"),
 }
@@ -33,7 +33,7 @@ VERBS: dict[str, tuple[str, str]] = {
 
 def build_parser(verbs: dict[str, tuple[str, str]] = VERBS) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lurebot-sim", description=__doc__.splitlines()[0])
-    from lurebot_sim import __version__
+    from lurebot_sim._version import __version__
 
     parser.add_argument("--version", action="version", version=f"lurebot-sim {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB")

@@ -6,13 +6,13 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+from lurebot_sim._version import __version__
+
 
 def code_version() -> dict[str, Any]:
     """The package version and, in a git checkout, the commit (``+dirty`` with uncommitted changes)."""
-    import lurebot_sim
-
-    out: dict[str, Any] = {"lurebot_sim": lurebot_sim.__version__, "commit": None}
-    root = Path(lurebot_sim.__file__).resolve().parent.parent
+    out: dict[str, Any] = {"lurebot_sim": __version__, "commit": None}
+    root = Path(__file__).resolve().parent.parent
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                               timeout=5)

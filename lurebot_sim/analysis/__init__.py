@@ -3,8 +3,7 @@ errors, floors (the null distribution at the compared sizes), split-half baselin
 
 from __future__ import annotations
 
-import importlib
-
+from lurebot_sim._lazy import lazy_exports
 from lurebot_sim.analysis.compare import (
     ALPHA,
     N_BOOT,
@@ -44,7 +43,7 @@ from lurebot_sim.analysis.observables import (
 )
 
 # The report pulls in matplotlib; load it only when asked for.
-_LAZY = {"write_report": "lurebot_sim.analysis.report", "Section": "lurebot_sim.analysis.report",
+_EXPORTS = {"write_report": "lurebot_sim.analysis.report", "Section": "lurebot_sim.analysis.report",
          "Report": "lurebot_sim.analysis.report", "plot_pdfs": "lurebot_sim.analysis.plots",
          "plot_correlations": "lurebot_sim.analysis.plots", "plot_hellinger_matrix": "lurebot_sim.analysis.plots",
          "plot_hellinger_bars": "lurebot_sim.analysis.plots"}
@@ -54,13 +53,8 @@ __all__ = [
     "Comparison", "EpisodeObservables", "Floor", "HellingerMatrix", "Observable", "ObservableSet", "SplitHalf",
     "analysed_agents", "as_set", "bootstrap_weights", "compare", "cut_into_blocks", "episode_observables",
     "hellinger", "hellinger_matrix", "kinematics", "matrix_rows", "pair_angles", "permutation_floor",
-    "split_episode", "split_half", "summary_rows", "unit_duration", "wrap_angle", "write_csv", *_LAZY,
+    "split_episode", "split_half", "summary_rows", "unit_duration", "wrap_angle", "write_csv", *_EXPORTS,
 ]
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'lurebot_sim.analysis' has no attribute {name!r}")
+__getattr__, _, _ = lazy_exports("lurebot_sim.analysis", _EXPORTS, globals())

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lurebot_sim.bench import Row, median_time
+from lurebot_sim.timing import Row, median_time
 
 SECTION = "analysis (observables, bootstrap, episode files)"
 

@@ -20,9 +20,9 @@ from scipy import fft as sfft
 from lurebot_sim.angles import wrap_angle
 from lurebot_sim.constants import ANALYSIS_DT, TANK_RADIUS
 from lurebot_sim.trajectories import Trajectories, resample
+from lurebot_sim.trajectories.core import ANALYSED_ROLES
 
 MAX_LAG = 30.0  # s
-ANALYSED_ROLES = ("fish", "dli", "lure")
 
 
 @dataclass(frozen=True)
@@ -71,8 +71,8 @@ CORRELATION_SCALE = {"C_X": 1e4, "C_V": 1e4, "C_theta_w": 1.0}  # SI -> display
 
 
 def analysed_agents(traj: Trajectories) -> list[int]:
-    """Indices of the agents the observables describe: every agent except those with role ``robot``."""
-    return [i for i, a in enumerate(traj.agents) if traj.roles.get(a, "fish") in ANALYSED_ROLES]
+    """Indices of the agents the observables describe (:meth:`Trajectories.analysed_agents`)."""
+    return traj.analysed_agents()
 
 
 def velocities(positions: np.ndarray, dt: float) -> np.ndarray:

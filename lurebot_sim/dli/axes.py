@@ -81,7 +81,7 @@ def main(argv=None) -> int:
 
     from lurebot_sim.dli.dataset import build_dataset
     from lurebot_sim.dli.model import load_weights
-    from lurebot_sim.fish.calibrate import load_experiments
+    from lurebot_sim.fish.targets import load_experiments
 
     experiments = load_experiments(args.data, fps=args.fps)
     if args.experiments:

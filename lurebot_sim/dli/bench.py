@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from lurebot_sim.bench import Row, paired_ratio
+from lurebot_sim.timing import Row, paired_ratio
 
 SECTION = "DLI (behaviour model)"
 

@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     from lurebot_sim.dli.model import load_weights
     from lurebot_sim.dli.rollout import simulate_dli_pairs
     from lurebot_sim.trajectories.observe import observe_like
-    from lurebot_sim.fish.calibrate import load_experiments, simulate
+    from lurebot_sim.fish.targets import load_experiments, simulate
     from lurebot_sim.fish.params import BurstCoastParams
 
     experiments = load_experiments(args.data, fps=args.fps)

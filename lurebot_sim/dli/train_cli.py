@@ -116,7 +116,7 @@ def load_split(args: argparse.Namespace) -> tuple[list, list | None, list | None
                   "seeding": "episode k uses child k of numpy SeedSequence(seed)",
                   "fish_params": params.to_dict()}
         return eps, None, None, record
-    from lurebot_sim.fish.calibrate import load_experiments
+    from lurebot_sim.fish.targets import load_experiments
 
     experiments = load_experiments(args.source, log=lambda s: print(s, flush=True), fps=getattr(args, "fps", None))
     known = [x.name for x in experiments]

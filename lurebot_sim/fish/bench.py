@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from lurebot_sim.bench import Row, median_time
+from lurebot_sim.timing import Row, median_time
 from lurebot_sim.fish.agent import simulate_stepped_pair
 from lurebot_sim.fish.simulate import simulate_fish
 

@@ -128,7 +128,7 @@ def main(argv=None) -> int:
     import tomllib
     from pathlib import Path
 
-    from lurebot_sim.fish import calibrate as cal
+    from lurebot_sim.fish import targets as cal
     from lurebot_sim.fish.params import BurstCoastParams
 
     ap = argparse.ArgumentParser(prog="python -m lurebot_sim.fish.pair_structure",

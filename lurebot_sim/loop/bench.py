@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lurebot_sim import constants
-from lurebot_sim.bench import Row, median_time, paired_ratio
+from lurebot_sim.timing import Row, median_time, paired_ratio
 
 SECTION = "control stack (PID, DLI policy) per control step"
 
@@ -30,7 +30,7 @@ def _dli_predictor():
 def run(quick: bool) -> list[Row]:
     import dm_env
 
-    import lurebot_sim
+    from lurebot_sim.task import load
     from lurebot_sim.controllers.dli_behaviour import BehaviourConfig
     from lurebot_sim.controllers.pid import GoalPID, PIDConfig
     from lurebot_sim.controllers.policy import DLIPolicy, GoalPolicy
@@ -68,7 +68,7 @@ def run(quick: bool) -> list[Row]:
     rows.append(Row("DLIPolicy call", median_time(drive(dli_policy), repeats) / n * 1e6, "us",
                     f"per control step, DLI every 0.12 s at batch 1 ({source})"))
 
-    env = lurebot_sim.load(seed=0, time_limit=float("inf"))
+    env = load(seed=0, time_limit=float("inf"))
     steps = n // 3
 
     def env_only():

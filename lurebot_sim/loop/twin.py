@@ -52,9 +52,9 @@ class StepRun:
 
 
 def _load(seed: int, duration: float, pose, overrides: dict[str, Any]):
-    import lurebot_sim
+    from lurebot_sim.task import load
 
-    return lurebot_sim.load(seed=seed, initial_robot_pose=pose, time_limit=duration + 1.0, **overrides)
+    return load(seed=seed, initial_robot_pose=pose, time_limit=duration + 1.0, **overrides)
 
 
 def twin_step(pid: PIDConfig, channel: str = "distance", size: float = 0.05, duration: float = 8.0,

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from lurebot_sim.bench import Row, median_time
+from lurebot_sim.timing import Row, median_time
 
 SECTION = "perception (cameras, tracker)"
 
@@ -105,9 +105,9 @@ def run(quick: bool = False) -> list[Row]:
 
     # What a first try with dm_control's own render path costs (its context, MSAA from the model).
     try:
-        import lurebot_sim
+        from lurebot_sim.task import load
 
-        env = lurebot_sim.load(seed=0)
+        env = load(seed=0)
         env.reset()
         env.physics.render(512, 512, camera_id="top")
         t = median_time(lambda: env.physics.render(512, 512, camera_id="top"), repeats=reps // 2)

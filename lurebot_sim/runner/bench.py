@@ -15,8 +15,8 @@ import time
 
 
 from lurebot_sim import constants
-from lurebot_sim.bench import Row
-from lurebot_sim.physics.bench import scripted_wheel_commands
+from lurebot_sim.timing import Row
+from lurebot_sim.task.bench import scripted_wheel_commands
 
 SECTION = "runner: DLI-BP closed loop vs physics-only episode"
 
@@ -74,7 +74,7 @@ def _warm(_):
 
 
 def run(quick: bool = False) -> list[Row]:
-    import lurebot_sim
+    from lurebot_sim.task import load
     from lurebot_sim.runner.episodes import run_episode, run_task
     from lurebot_sim.runner.executors import LocalExecutor, default_workers, run_all, single_thread
     from lurebot_sim.runner.closed_loop import run_episodes
@@ -86,7 +86,7 @@ def run(quick: bool = False) -> list[Row]:
     group = 4
     n = int(round(seconds / constants.CONTROL_TIMESTEP))
     commands = scripted_wheel_commands(n)
-    env = lurebot_sim.load(seed=0, time_limit=float("inf"), initial_robot_pose=(0.0, -0.1, 0.0))
+    env = load(seed=0, time_limit=float("inf"), initial_robot_pose=(0.0, -0.1, 0.0))
 
     def physics_only():
         env.reset()

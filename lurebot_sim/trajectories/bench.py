@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lurebot_sim.bench import Row, median_time
+from lurebot_sim.timing import Row, median_time
 
 SECTION = "trajectories (reading and preprocessing recordings)"
 

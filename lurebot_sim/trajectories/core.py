@@ -88,11 +88,19 @@ class Trajectories:
     def times(self) -> np.ndarray:
         return self.t0 + self.dt * np.arange(self.n_samples)
 
+    def analysed_agents(self) -> list[int]:
+        """Indices of the agents the observables describe: every agent whose role is in
+        :data:`ANALYSED_ROLES` (the robot under the tank is not one of them)."""
+        return [i for i, a in enumerate(self.agents) if self.roles.get(a, "fish") in ANALYSED_ROLES]
+
     def agent_index(self, name: str) -> int:
         try:
             return self.agents.index(name)
         except ValueError:
             raise KeyError(f"no agent {name!r}; agents are {self.agents}") from None
+
+
+ANALYSED_ROLES = ("fish", "dli", "lure")
 
 
 def agent_names(agents, n: int, path) -> tuple[str, ...]:

@@ -155,7 +155,7 @@ def observe_like(episodes: list[Trajectories], reference: list[Trajectories]) ->
     shortest segment; an episode at a camera's rate is preprocessed whole). A reference
     without a record (virtual fish pairs) leaves ``episodes`` as they are. Agents with the
     role ``robot`` are left out of an observed episode (the agents the observables describe,
-    :func:`lurebot_sim.analysis.observables.analysed_agents`): a recording holds the fish only,
+    :meth:`Trajectories.analysed_agents`): a recording holds the fish only,
     and the robot under the tank must not take part in the stillness and partner tests.
 
     Counts: those of :mod:`lurebot_sim.trajectories.observe` summed over the episodes, and
@@ -180,9 +180,7 @@ def observe_like(episodes: list[Trajectories], reference: list[Trajectories]) ->
 
 def _without_robots(ep: Trajectories) -> Trajectories:
     """``ep`` with only the agents the observables describe (positions only: what a recording holds)."""
-    from lurebot_sim.analysis.observables import analysed_agents  # analysis imports this package
-
-    keep = analysed_agents(ep)
+    keep = ep.analysed_agents()
     if len(keep) == ep.n_agents:
         return ep
     agents = tuple(ep.agents[i] for i in keep)

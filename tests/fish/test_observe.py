@@ -7,7 +7,7 @@ import pytest
 
 from lurebot_sim.constants import ANALYSIS_DT
 from lurebot_sim.fish import BurstCoastParams, simulate_fish
-from lurebot_sim.fish import calibrate as cal
+from lurebot_sim.fish import targets as cal
 from lurebot_sim.trajectories import Trajectories, preprocess
 
 FPS = 30.0

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lurebot_sim.physics import calibrate_twin as ct
+from lurebot_sim.calibration import twin as ct
 from lurebot_sim.physics.twin_presets import PresetError, load_preset, preset_names
 from lurebot_sim.runner.config import ConfigError, load_experiment, validate
 
@@ -52,8 +52,8 @@ def test_the_calibrations_dli_tables_are_the_shipped_experiments():
 
 
 def test_every_unknown_range_is_admissible_and_holds_the_current_twin():
-    from lurebot_sim.controllers.firmware import TABLE_BOUNDS as FIRMWARE
-    from lurebot_sim.controllers.link import TABLE_BOUNDS as LINK
+    from lurebot_sim.physics.firmware import TABLE_BOUNDS as FIRMWARE
+    from lurebot_sim.physics.link import TABLE_BOUNDS as LINK
     from lurebot_sim.physics import PARAMETERS
 
     defaults = ct.unknown_defaults()
@@ -139,7 +139,7 @@ def test_recorded_logs_become_a_target_of_their_own_statistics(tmp_path):
 
 def test_controller_settings_of_the_fitted_dli_bp_are_parsed_checked_and_reach_the_episodes(capsys):
     from lurebot_sim.cli import main
-    from lurebot_sim.physics.calibrate_twin import base_experiment, parse_settings
+    from lurebot_sim.calibration.twin import base_experiment, parse_settings
 
     fixed = parse_settings(["pid.derivative_kick=true", "dli.frames_per_call=4"])
     assert fixed == {"pid.derivative_kick": True, "dli.frames_per_call": 4}
@@ -156,7 +156,7 @@ def test_diagnose_applies_the_set_settings_to_every_row(tmp_path, monkeypatch):
     import json
 
     from lurebot_sim.cli import main
-    from lurebot_sim.physics import calibrate_twin as ct
+    from lurebot_sim.calibration import twin as ct
 
     seen = []
 

@@ -20,7 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from lurebot_sim.fish import calibrate as cal
+from lurebot_sim.calibration import fish as cal
 from lurebot_sim.provenance import code_version
 
 

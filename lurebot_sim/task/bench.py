@@ -19,9 +19,9 @@ import mujoco
 import numpy as np
 
 from lurebot_sim import constants
-from lurebot_sim.bench import Row, paired_ratio
+from lurebot_sim.timing import Row, paired_ratio
 
-SECTION = "physics: twin step vs bare mj_step"
+SECTION = "twin: env.step and Physics.step vs bare mj_step"
 
 
 def scripted_wheel_commands(n):
@@ -35,14 +35,14 @@ def scripted_wheel_commands(n):
 
 
 def run(quick: bool = False) -> list[Row]:
-    import lurebot_sim
+    from lurebot_sim.task import load
 
     seconds = 5.0 if quick else 30.0
     repeats = 3 if quick else 7
     n = int(round(seconds * 30))
     commands = scripted_wheel_commands(n)
 
-    env = lurebot_sim.load(seed=0, time_limit=float("inf"), initial_robot_pose=(0.0, -0.1, 0.0))
+    env = load(seed=0, time_limit=float("inf"), initial_robot_pose=(0.0, -0.1, 0.0))
     physics = env.physics
     model, data = physics.model.ptr, mujoco.MjData(physics.model.ptr)
     nsub = int(round(env.control_timestep() / model.opt.timestep))

@@ -1,9 +1,12 @@
 """The virtual fish fitted to recorded pairs: simulation-based optimisation of named :class:`BurstCoastParams` fields.
 
+The data and the observation are :mod:`lurebot_sim.fish.targets`; the study machinery is
+:mod:`lurebot_sim.calibration.study`.
+
 The objective is the mean Hellinger distance over the six distribution
 observables of :mod:`lurebot_sim.analysis` (V, r_w, |θ_w|, d, |φ|, ψ) between
 simulated pairs and the recorded ones, the simulated pairs observed as the
-recorded ones were (:func:`observe`: sampled at the camera's frame rate, then
+recorded ones were (:func:`lurebot_sim.fish.targets.observe`: sampled at the camera's frame rate, then
 the recordings' centroid window, resampling, still-fish test and segment rules).
 Optuna's TPE or CMA-ES sampler proposes parameters; every trial simulates the same amount of pairs from the same seed
 (common random numbers, so two trials differ by their parameters, not by their
@@ -21,15 +24,24 @@ import dataclasses
 import hashlib
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from lurebot_sim.constants import ANALYSIS_DT
+from lurebot_sim.calibration.study import completed, open_study, run_trials
 from lurebot_sim.fish.params import BurstCoastParams
-from lurebot_sim.fish.simulate import simulate_fish_episodes
+from lurebot_sim.fish.targets import (  # noqa: F401  (the data side, named here for the verb)
+    SIM_HOURS,
+    Experiment,
+    Observation,
+    distances,
+    histograms,
+    load_experiments,
+    observe,
+    simulate,
+)
 from lurebot_sim.trajectories import Trajectories
 
 #: Search range of every field that can be fitted: (low, high, log scale). Units of BurstCoastParams (cm, s, rad).
@@ -66,205 +78,8 @@ DEFAULT_FIT: tuple[str, ...] = ("tau0", "v_scale", "v_shape", "p_neighbour_speed
                                 "gamma_wall", "wall_range", "gamma_att", "att_d0", "gamma_ali", "gamma_noise",
                                 "v_max", "tau_shape", "tau_mean", "wall_uturn", "wall_uturn_follow",
                                 "wall_uturn_front")
-#: Simulated pairs per trial (hours), in episodes of this many minutes, each after this burn-in (s).
-SIM_HOURS = 2.0
-EPISODE_MINUTES = 30.0
-BURN_IN = 30.0
 #: Samplers of :func:`fit`.
 SAMPLERS = ("tpe", "cmaes")
-
-
-# --------------------------------------------------------------------------- observables
-
-def histograms(episodes: Sequence[Trajectories]) -> dict[str, np.ndarray]:
-    """Pooled histograms of the six observables over ``episodes`` (the analysis' bins)."""
-    from lurebot_sim.analysis import OBS_KEYS, ObservableSet
-
-    # The correlations are not part of the objective: the shortest lag keeps their cost negligible.
-    s = ObservableSet.from_trajectories(list(episodes), max_lag=ANALYSIS_DT, keep_values=False)
-    return {k: s.hist[k].sum(axis=0) for k in OBS_KEYS}
-
-
-def distances(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, float]:
-    """Hellinger distance per observable between two pooled histograms, plus their ``mean``."""
-    from lurebot_sim.analysis import OBS_KEYS, hellinger
-
-    h = {k: float(hellinger(a[k], b[k])) for k in OBS_KEYS}
-    h["mean"] = float(np.mean([h[k] for k in OBS_KEYS]))
-    return h
-
-
-@dataclass(frozen=True)
-class Observation:
-    """How recorded pairs were observed, so that simulated pairs are observed the same way.
-
-    ``fps`` is the camera's frame rate and ``preprocess`` the settings of
-    :func:`lurebot_sim.trajectories.preprocess` the recordings went through
-    (centroid window, resampling to the analysis step, the still-fish test, the
-    segment rules). ``fps=None`` means the recordings are episodes sampled directly
-    at the analysis step (no preprocessing): simulated fish are then sampled the same.
-    """
-
-    fps: float | None = None
-    preprocess: dict[str, Any] | None = None
-
-    def __post_init__(self):
-        if (self.fps is None) != (self.preprocess is None):
-            raise ValueError(f"an observation needs both a frame rate and preprocessing settings, or neither; "
-                             f"got fps={self.fps!r}, preprocess={self.preprocess!r}")
-        if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
-            raise ValueError(f"observation fps must be a positive number; got {self.fps!r}")
-        if self.preprocess is not None:
-            from lurebot_sim.trajectories.preprocess import PreprocessParams
-
-            PreprocessParams.from_dict(self.preprocess)  # names and values checked here
-
-    @classmethod
-    def default(cls, fps: float = 30.0) -> "Observation":
-        """A camera at ``fps`` and the default preprocessing."""
-        from lurebot_sim.trajectories.preprocess import PreprocessParams
-
-        return cls(float(fps), dataclasses.asdict(PreprocessParams()))
-
-    @classmethod
-    def of_experiments(cls, experiments: Sequence["Experiment"]) -> "Observation":
-        """The observation the experiments went through; an error if they did not all go through the same."""
-        seen = {}
-        for x in experiments:
-            rec = x.source.get("preprocess")
-            if isinstance(rec, dict) and "params" in rec:
-                fps = rec.get("frame_rate", rec.get("input", {}).get("frame_rate"))
-                if fps is None:
-                    raise ValueError(f"experiment {x.name!r}: its preprocessing record has no frame rate")
-                seen[x.name] = cls(float(fps), dict(rec["params"]))
-            else:
-                seen[x.name] = cls()
-        kinds = set(seen.values())
-        if len(kinds) > 1:
-            detail = "; ".join(f"{n}: {o.describe()}" for n, o in seen.items())
-            raise ValueError(f"the experiments were not all observed the same way ({detail}); "
-                             f"simulated fish can be observed only one way per fit")
-        return kinds.pop()
-
-    def __hash__(self):
-        return hash((self.fps, tuple(sorted((self.preprocess or {}).items()))))
-
-    def describe(self) -> str:
-        if self.fps is None:
-            return f"sampled at {ANALYSIS_DT} s, no preprocessing"
-        p = self.preprocess
-        still = ("still fish kept" if p["still_distance"] is None else
-                 f"still fish (< {p['still_distance']:g} BL in {p['still_window']:g} s) removed")
-        return (f"{self.fps:g} frames/s, centroid window {p['window']:g} s, resampled to {p['dt']:g} s, {still}, "
-                f"segments >= {p['min_segment']:g} s")
-
-    def to_record(self) -> dict[str, Any]:
-        return {"fps": self.fps if self.fps is not None else "none (sampled at the analysis step)",
-                "preprocess": self.preprocess if self.preprocess is not None else "none",
-                "description": self.describe()}
-
-
-def observe(raw: Trajectories, settings: dict[str, Any] | None = None,
-            counts: dict[str, int] | None = None) -> Trajectories:
-    """A simulated episode sampled at the camera's rate, observed as the recordings were
-    (:func:`lurebot_sim.trajectories.observe.observe_simulation`, whose counts it adds into ``counts``)."""
-    from lurebot_sim.trajectories.observe import observe_simulation
-
-    return observe_simulation(raw, settings, counts)
-
-
-def simulate(params: BurstCoastParams, hours: float = SIM_HOURS, seed: int = 0,
-             episode_minutes: float = EPISODE_MINUTES, observation: Observation | None = None,
-             counts: dict[str, int] | None = None) -> list[Trajectories]:
-    """``hours`` of virtual fish pairs in episodes of ``episode_minutes`` after a burn-in, observed as ``observation`` says.
-
-    Without an observation (or with ``Observation()``) the fish are sampled at the
-    analysis step; with a camera's frame rate they are sampled at it and go through
-    :func:`observe` (the recordings' preprocessing), so that both sides are seen alike.
-    """
-    n = max(1, round(hours * 60.0 / episode_minutes))
-    if observation is None or observation.fps is None:
-        return simulate_fish_episodes(n, duration=episode_minutes * 60.0, dt=ANALYSIS_DT, seed=seed,
-                                      params=params, burn_in=BURN_IN)
-    raw = simulate_fish_episodes(n, duration=episode_minutes * 60.0, dt=1.0 / observation.fps, seed=seed,
-                                 params=params, burn_in=BURN_IN)
-    return [observe(e, observation.preprocess, counts) for e in raw]
-
-
-# --------------------------------------------------------------------------- data
-
-@dataclass
-class Experiment:
-    """One recorded experiment: its name and its segments (pair trajectories at the analysis step)."""
-
-    name: str
-    episodes: list[Trajectories]
-    source: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def hours(self) -> float:
-        return sum(e.duration for e in self.episodes) / 3600.0
-
-
-def experiment_name(path: Path) -> str:
-    """A file's name without its suffixes (``one.txt.gz`` -> ``one``)."""
-    name = path.name
-    while Path(name).suffix:
-        name = Path(name).stem
-    return name
-
-
-def load_experiments(paths: Sequence[str | Path], log: Callable[[str], None] | None = None,
-                     fps: float | None = None) -> list[Experiment]:
-    """One :class:`Experiment` per file (a folder gives every file in it), preprocessed for the observables.
-
-    Files are read with :func:`lurebot_sim.read_trajectories` (``fps`` goes to the
-    importers of formats that do not record their frame rate); an import goes
-    through the project's preprocessing (:func:`lurebot_sim.trajectories.preprocess`:
-    jumps and swaps, short gaps, centroid windows, the analysis step), whose
-    segments stay apart (NaN between them). This project's episode files are used as they are.
-    """
-    from lurebot_sim.trajectories import detect_format, read_trajectories
-
-    files: list[Path] = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            found = sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith("."))
-            if not found:
-                raise FileNotFoundError(f"no files in {p}")
-            files += found
-        elif p.is_file():
-            files.append(p)
-        else:
-            raise FileNotFoundError(f"no experiment file or folder at {p}")
-    out = []
-    for f in files:
-        fmt = detect_format(f)
-        traj = read_trajectories(f) if fmt == "episode" or fps is None else read_trajectories(f, fps=fps)
-        segments, record = _prepare(traj, fmt)
-        name = experiment_name(f)
-        if any(e.name == name for e in out):
-            raise ValueError(f"two experiments are named {name!r} ({f}); experiment names must be unique")
-        out.append(Experiment(name, segments, {"path": str(f), **record}))
-        if log:
-            log(f"  {name}: {sum(s.duration for s in segments) / 3600:.2f} h in {len(segments)} segment(s)")
-    return out
-
-
-def _prepare(traj: Trajectories, fmt: str) -> tuple[list[Trajectories], dict[str, Any]]:
-    """The episode at the analysis step, and a record of what was done to get it."""
-    from lurebot_sim.trajectories import preprocess
-
-    if fmt == "episode":
-        if abs(traj.dt - ANALYSIS_DT) > 1e-9:
-            raise ValueError(f"{traj.metadata.get('source', {}).get('path', 'episode')}: dt = {traj.dt} s; "
-                             f"episode files must be at the analysis step {ANALYSIS_DT} s (preprocess them first)")
-        return [traj], {"format": fmt, "preprocess": traj.metadata.get("preprocess", "none (an episode file)")}
-    out, report = preprocess(traj)
-    summary = {"name": report["name"], "version": report["version"], "params": report["params"],
-               "frame_rate": report["input"]["frame_rate"],
-               "counts": report["counts"], "usable_fraction": report["output"]["usable_fraction"]}
-    return [out], {"format": fmt, "assumptions": traj.metadata.get("assumptions"), "preprocess": summary}
 
 
 # --------------------------------------------------------------------------- one fit
@@ -299,16 +114,6 @@ def check_names(names: Sequence[str]) -> tuple[str, ...]:
     if not names:
         raise ValueError("no field to fit")
     return names
-
-
-def _storage(path: Path | None):
-    import optuna
-
-    if path is None:
-        return None
-    path.parent.mkdir(parents=True, exist_ok=True)
-    backend = optuna.storages.journal.JournalFileBackend(str(path))
-    return optuna.storages.JournalStorage(backend)
 
 
 def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[str] = DEFAULT_FIT, *,
@@ -360,7 +165,6 @@ def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[
         settings["sampler"] = sampler
     if step is not None:
         settings["step"] = step
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     start = {n: min(max(getattr(base, n), FIT_RANGES[n][0]), FIT_RANGES[n][1]) for n in names}
     if sampler == "tpe":
         opt_sampler = optuna.samplers.TPESampler(seed=sampler_seed, multivariate=True,
@@ -375,12 +179,7 @@ def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[
             warnings.simplefilter("ignore", FutureWarning)
             opt_sampler = optuna.samplers.CmaEsSampler(x0=start, sigma0=step, seed=sampler_seed, n_startup_trials=0,
                                                        warn_independent_sampling=False)
-    study = optuna.create_study(study_name=study_name, storage=_storage(Path(storage) if storage else None),
-                                sampler=opt_sampler, direction="minimize", load_if_exists=True)
-    if study.user_attrs.get("settings") not in (None, settings):
-        raise ValueError(f"study {study_name!r} in {storage} was started with other settings "
-                         f"({study.user_attrs['settings']}); remove it or choose another work folder")
-    study.set_user_attr("settings", settings)
+    study = open_study(storage, study_name, settings, opt_sampler, first=start)
 
     def trial_params(values: dict[str, float]) -> BurstCoastParams:
         return dataclasses.replace(base, **values)
@@ -394,31 +193,8 @@ def fit(target: dict[str, np.ndarray] | Sequence[Trajectories], names: Sequence[
             trial.set_user_attr(k, v)
         return h["mean"]
 
-    complete_state = optuna.trial.TrialState.COMPLETE
-    done = [t.value for t in study.trials if t.state == complete_state]
-    if not study.trials:
-        study.enqueue_trial(start)
-    t0 = time.perf_counter()
-    seconds_before = float(study.user_attrs.get("seconds", 0.0))
-    failed_now = 0
-    while len(done) < n_trials:
-        trial = study.ask()
-        try:
-            value = objective(trial)
-        except (ValueError, RuntimeError, FloatingPointError):
-            # A parameter set the model refuses or cannot simulate: recorded as failed and counted.
-            study.tell(trial, state=optuna.trial.TrialState.FAIL)
-            failed_now += 1
-            if failed_now > n_trials:
-                raise RuntimeError(f"study {study_name!r}: {failed_now} failed trials; the ranges of "
-                                   f"{list(names)} do not give a simulable fish") from None
-        else:
-            study.tell(trial, value)
-            done.append(value)
-            if progress:
-                progress(len(done), n_trials, min(done))
-        study.set_user_attr("seconds", seconds_before + time.perf_counter() - t0)
-    complete = [t for t in study.trials if t.state == complete_state][:n_trials]
+    run_trials(study, objective, n_trials, progress=progress)
+    complete = completed(study)[:n_trials]
     top = min(complete, key=lambda t: t.value)
     history = list(np.minimum.accumulate([t.value for t in complete]))
     n_failed = sum(t.state == optuna.trial.TrialState.FAIL for t in study.trials)

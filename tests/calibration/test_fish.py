@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from lurebot_sim.fish import BurstCoastParams
-from lurebot_sim.fish import calibrate as cal
-from lurebot_sim.fish.calibrate_cli import dumps_toml
+from lurebot_sim.calibration import fish as cal
+from lurebot_sim.calibration.fish_cli import dumps_toml
 
 TRUTH = {"v_scale": 28.0, "gamma_wall": 0.12}
 
@@ -157,7 +157,7 @@ def test_the_cmaes_sampler_improves_on_its_start_and_is_part_of_the_study_settin
 
 
 def test_a_start_file_starts_each_fold_from_the_fit_of_its_own_test_group(tmp_path, target):
-    from lurebot_sim.fish.calibrate_cli import start_values
+    from lurebot_sim.calibration.fish_cli import start_values
 
     fish = {**dict(BurstCoastParams.calovi2018().__dict__), "gamma_ali": 0.2}
     doc = {"fish": fish, "cross_validation": {"fold": [

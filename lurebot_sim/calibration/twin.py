@@ -22,7 +22,8 @@ The unknowns (:data:`UNKNOWNS`) are the twin's estimated parameters
 and its reason. Machinery: Optuna's TPE sampler, because the objective is a
 noisy, simulation-based distance between distributions with no gradient, some
 unknowns are integers (the latency in control cycles), and a resumable study
-(its journal file) is what the runner's sweeps use already; MuJoCo's
+(its journal file, :mod:`lurebot_sim.calibration.study`) is what the runner's sweeps and the fish's
+calibration use too; MuJoCo's
 system-identification tools fit trajectories of one rollout by least squares,
 which is not this problem (and this MuJoCo has no ``mujoco.sysid``).
 The first trial is always the current twin (the "before" point). Identifiability
@@ -42,6 +43,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+
+from lurebot_sim.calibration.study import StudySettingsError, completed, open_study, run_trials
 
 # --------------------------------------------------------------------------- the Paper's numbers
 
@@ -338,13 +341,6 @@ def score(bp: Stats, ref: Stats, target: Target) -> dict:
 # --------------------------------------------------------------------------- the study
 
 
-def _storage(path: Path):
-    import optuna
-    from optuna.storages.journal import JournalFileBackend
-
-    return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
-
-
 def settings_of(args, target: Target) -> dict:
     return {"target": target.kind, "target_source": target.source, "episodes": args.episodes,
             "duration": args.duration, "fit_seed": args.fit_seed, "sp_episodes": args.sp_episodes,
@@ -363,7 +359,7 @@ def identifiability(study, top: int) -> dict:
     """Per parameter: best value, SD and range of the ``top`` best trials (as a fraction of the range), importance."""
     import optuna
 
-    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    done = completed(study)
     done.sort(key=lambda t: t.value)
     best = done[:max(2, min(top, len(done)))]
     note = ""
@@ -417,28 +413,17 @@ def fit(args) -> int:
     journal = out / "study.journal"
     if args.fresh and journal.exists():
         journal.unlink()
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(study_name="calibrate_twin", storage=_storage(journal), direction="minimize",
-                                load_if_exists=True,
-                                sampler=optuna.samplers.TPESampler(seed=args.sampler_seed, multivariate=True,
-                                                                   n_startup_trials=args.startup))
-    old = study.user_attrs.get("settings")
-    if old is None:
-        from lurebot_sim.provenance import code_version
-
-        study.set_user_attr("settings", settings)
-        study.set_user_attr("code_version", code_version())  # the code the trials ran with
-        study.enqueue_trial(unknown_defaults())  # trial 0: the twin as it is ("before")
-    elif old != json.loads(json.dumps(settings)):
-        diff = [k for k in settings if json.loads(json.dumps(settings[k])) != old.get(k)]
-        print(f"error: {journal} holds a study made with other settings ({', '.join(diff)}); rerun with --fresh "
-              f"to start over, or give another --out", file=sys.stderr)
+    try:
+        study = open_study(journal, "calibrate_twin", settings, first=unknown_defaults(),  # trial 0: the twin as it is
+                           sampler=optuna.samplers.TPESampler(seed=args.sampler_seed, multivariate=True,
+                                                              n_startup_trials=args.startup))
+    except StudySettingsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    ended = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL, optuna.trial.TrialState.PRUNED)
-    finished = [t for t in study.trials if t.state in ended]  # an interrupted trial (RUNNING) is run again
-    todo = max(0, args.trials - len(finished))
+    finished = completed(study)
     if finished:
-        print(f"resuming: {len(finished)} trial(s) in {journal}, {todo} to go", flush=True)
+        print(f"resuming: {len(finished)} trial(s) in {journal}, {max(0, args.trials - len(finished))} to go",
+              flush=True)
 
     def run_trial(trial):
         values = {u.name: u.suggest(trial) for u in UNKNOWNS}
@@ -447,20 +432,18 @@ def fit(args) -> int:
             bp, _, _ = run_twin(values, episodes=args.episodes, duration=args.duration, seed=args.fit_seed,
                                 network=network, fixed=args.fixed)
         except (RuntimeError, ValueError) as exc:
-            trial.set_user_attr("error", f"{type(exc).__name__}: {exc}")
             print(f"trial {trial.number}: failed ({type(exc).__name__}: {str(exc)[:160]})", flush=True)
-            raise optuna.TrialPruned(str(exc)) from None
+            raise
         s = score(bp, ref, target)
         trial.set_user_attr("score", json.loads(json.dumps(s)))
         trial.set_user_attr("wall_s", time.perf_counter() - t)
-        best = min([s["objective"]] + [x.value for x in study.trials if x.value is not None])
+        best = min([s["objective"]] + [x.value for x in completed(study)])
         print(_line(f"trial {trial.number + 1}/{args.trials} ({time.perf_counter() - t:.0f} s, best {best:.2f}):", s),
               flush=True)
         return s["objective"]
 
-    if todo:
-        study.optimize(run_trial, n_trials=todo, catch=())
-    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    run_trials(study, run_trial, args.trials)
+    done = completed(study)
     if not done:
         print("error: no trial finished", file=sys.stderr)
         return 1

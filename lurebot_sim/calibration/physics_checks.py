@@ -1,4 +1,4 @@
-"""Measured figures of the twin's physics, and the long endurance run; ``python -m lurebot_sim.physics.validate``.
+"""Measured figures of the twin's physics, and the long endurance run; ``python -m lurebot_sim.calibration.physics_checks``.
 
 ``figures`` prints the kinematic checks, the steady lag at 10 cm/s against its
 force balance, the breakaway acceleration under acceleration steps (dry and in
@@ -18,16 +18,17 @@ import time
 import mujoco
 import numpy as np
 
-import lurebot_sim
+from lurebot_sim.task import load
 from lurebot_sim import constants
 from lurebot_sim.physics import magnet
+from lurebot_sim.physics.physics import Physics
 
 DRY = dict(water_density=0.0, water_viscosity=0.0)
 
 
 def straight_speed_ratio(v: float, **overrides) -> float:
     """Robot speed over commanded speed on a straight line at ``v`` m/s (the twin with ``overrides``)."""
-    env = lurebot_sim.load(seed=0, initial_robot_pose=(-0.2, 0.0, 0.0), **overrides)
+    env = load(seed=0, initial_robot_pose=(-0.2, 0.0, 0.0), **overrides)
     env.reset()
     for _ in range(15):
         env.step([v, v])
@@ -39,7 +40,7 @@ def straight_speed_ratio(v: float, **overrides) -> float:
 
 
 def rotation_rate_ratio(v: float) -> float:
-    env = lurebot_sim.load(seed=0, initial_robot_pose=(0.0, 0.0, 0.0))
+    env = load(seed=0, initial_robot_pose=(0.0, 0.0, 0.0))
     env.reset()
     ph = env.physics
     j = ph.model.name2id("robot_yaw0", "joint")
@@ -63,7 +64,7 @@ def model_drag(ph, velocity) -> float:
 
 def steady_lag(v: float, **overrides) -> tuple[float, float]:
     """(simulated, predicted) steady lag in metres with the robot driving straight at ``v``."""
-    env = lurebot_sim.load(seed=0, initial_robot_pose=(-0.2, 0.0, 0.0), **overrides)
+    env = load(seed=0, initial_robot_pose=(-0.2, 0.0, 0.0), **overrides)
     env.reset()
     ph = env.physics
     for _ in range(int(0.3 / v * 30)):
@@ -89,7 +90,7 @@ def breakaway(step: float = 0.05, lo: float = 1.0, hi: float = 8.0, target_speed
     held = lo - step
     ph = None
     for a in np.arange(lo, hi + 1e-9, step):
-        env = lurebot_sim.load(seed=0, initial_robot_pose=(-0.2, 0.0, 0.0), max_acceleration=float(a), **overrides)
+        env = load(seed=0, initial_robot_pose=(-0.2, 0.0, 0.0), max_acceleration=float(a), **overrides)
         env.reset()
         ph = env.physics
         lost = False
@@ -112,7 +113,7 @@ def max_following_speed(step: float = 0.02, **overrides) -> float:
     """The fastest speed (m/s) the lure still follows across the tank's diagonal, at the firmware's ramp."""
     best = 0.0
     for v in np.arange(0.1, 1.0 + 1e-9, step):
-        env = lurebot_sim.load(seed=0, initial_robot_pose=(-0.15, -0.15, math.pi / 4), **overrides)
+        env = load(seed=0, initial_robot_pose=(-0.15, -0.15, math.pi / 4), **overrides)
         env.reset()
         ph = env.physics
         while ph.robot_pose()[0][0] < 0.15 and ph.lure_coupled()[0]:
@@ -129,7 +130,7 @@ def turning_limit(v: float, step: float = 1.0) -> tuple[float, float]:
     for w in np.arange(step, 30.0 + 1e-9, step):
         if v / w > 0.12:  # keep the circle inside the tank
             continue
-        env = lurebot_sim.load(seed=0, initial_robot_pose=(-0.1, -0.12, 0.0))
+        env = load(seed=0, initial_robot_pose=(-0.1, -0.12, 0.0))
         env.reset()
         ph = env.physics
         half = w * ph.wheel_base() / 2
@@ -145,7 +146,7 @@ def turning_limit(v: float, step: float = 1.0) -> tuple[float, float]:
 
 def endurance(hours: float = 1.0, seed: int = 0, progress: bool = True) -> dict:
     """Simulated ``hours`` of varying wheel commands; returns what the run saw."""
-    env = lurebot_sim.load(seed=seed, time_limit=float("inf"))
+    env = load(seed=seed, time_limit=float("inf"))
     env.reset()
     ph = env.physics
     rng = np.random.default_rng(seed)
@@ -185,7 +186,7 @@ def endurance(hours: float = 1.0, seed: int = 0, progress: bool = True) -> dict:
 def water_side_effects() -> list[str]:
     """What the water does beyond the lure's drag: the lure's added mass (the ellipsoid fluid model's
     virtual mass × density) and the inertia-box drag the global density/viscosity put on the robot."""
-    ph = lurebot_sim.physics.Physics.from_overrides()
+    ph = Physics.from_overrides()
     m = ph.model.ptr
     g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "lure_hull0")
     mass, inertia = ph.lure_mass(), m.body_inertia[int(ph.layout.lure_body[0])]
@@ -211,7 +212,7 @@ def water_side_effects() -> list[str]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m lurebot_sim.physics.validate", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m lurebot_sim.calibration.physics_checks", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="what", required=True)
     sub.add_parser("figures", help="kinematics, steady lag, breakaway, following speed")
     sub.add_parser("water", help="the lure's added mass and the water drag on the robot")
@@ -238,7 +239,7 @@ def main(argv=None) -> int:
           f"predicted (step, force law + mass + friction) {pred:.2f} m/s^2 ({(slip / pred - 1) * 100:+.1f} %)")
     slip_w, held_w, _ = breakaway(target_speed=0.5)
     print(f"breakaway, water, steps toward 0.5 m/s: holds {held_w:.2f}, slips {slip_w:.2f} m/s^2")
-    env = lurebot_sim.load(seed=0)
+    env = load(seed=0)
     ph = env.physics
     a_qs, rho = magnet.breakaway_acceleration(*ph.magnet_moments(), ph.magnet_gap(), ph.lure_friction(),
                                               ph.lure_mass(), ph.lure_net_weight())
