@@ -194,6 +194,12 @@ def _tick(time, due, s, tripped, c, counts):
 
 
 def _column(values, n) -> np.ndarray:
+    """``values`` as a contiguous (n,) float array (a scalar repeated); an array that already is one is used as it
+    is (the compiled functions only read their inputs)."""
+    if type(values) is np.ndarray and values.shape == (n,) and values.dtype == np.float64 and values.flags.c_contiguous:
+        return values
+    if isinstance(values, (float, int)):
+        return np.full(n, float(values))
     return np.broadcast_to(np.asarray(values, float), (n,)).copy()
 
 
@@ -233,6 +239,8 @@ class Firmware:
         self.state = np.zeros((STATE_ROWS, self.n))
         self.count_rows = np.zeros((len(COUNT_KEYS), self.n), np.int64)
         self.tripped = np.zeros(self.n, bool)
+        self._all = np.ones(self.n, bool)
+        self._none = np.zeros(self.n, bool)  # no robot behind a link's queue
         self.reset(0.0)
 
     @property
@@ -274,7 +282,7 @@ class Firmware:
         """
         n = self.n
         left, right = _column(left, n), _column(right, n)
-        mask = np.ones(n, bool) if mask is None else np.asarray(mask, bool)
+        mask = self._all if mask is None else np.asarray(mask, bool)
         if not _command(mask, left, right, _column(time, n), self.state, self.tripped, self.consts,
                         self.count_rows):
             bad = np.flatnonzero(mask & ~(np.isfinite(left) & np.isfinite(right)))

@@ -111,9 +111,10 @@ class Physics(engine.Physics):
         # dm_control's check_invalid_state, without a context manager per call (its cost shows at
         # this rate); only when a warning was raised does its own context manager decide and report.
         warnings = self._warnings
-        before = warnings.copy()
+        before = warnings.tobytes()
         self._sims.step(nstep, self._firmware)
-        if (warnings > before).any():
+        if warnings.tobytes() != before:  # the counters only grow: a change is a warning raised
+            before = np.frombuffer(before, warnings.dtype)
             raised = warnings.copy()
             warnings[:] = before  # a view of MjData's counters: replay the step's change through dm_control
             with self.check_invalid_state():
@@ -123,10 +124,11 @@ class Physics(engine.Physics):
         """Every pair's and fish's pose in one pass (:meth:`lurebot_sim.physics.plant.Sims.observe`)."""
         return self._sims.observe()
 
-    def observation(self) -> collections.OrderedDict:
+    def observation(self, state: dict[str, np.ndarray] | None = None) -> collections.OrderedDict:
         """``robot_pose``, ``lure_pose`` (M, 3), ``lure_velocity`` (M, 2), ``fish_pose`` (N, 3), ``fish_velocity``
-        (N, 2), in one pass over the state."""
-        s = self._sims.observe()
+        (N, 2), in one pass over the state (or from ``state``, :meth:`state` of the current step)."""
+        s = self._sims.observe() if state is None else {k: state[k].copy() for k in ("robot", "lure", "lure_velocity",
+                                                                              "fish")}
         obs = collections.OrderedDict()
         obs["robot_pose"] = s["robot"]
         obs["lure_pose"] = s["lure"]

@@ -268,6 +268,55 @@ def _step(nsub, mj, model, data, qpos, xfrc, ctrl, nq, nx, nu, time, dt, active,
             _call(mj[_STEP1], model[j], data[j])
 
 
+# -- MuJoCo alone on the same substeps (the benchmarks' floor) ----------------------------------------------
+
+#: Numbers a tape holds per simulation and substep: the lure's and the robot's xfrc_applied rows, the servo targets.
+def tape_width(layout: "Layout") -> int:
+    return layout.pairs * 12 + layout.nu
+
+
+@njit(cache=True, nogil=True)
+def _tape(k, active, xfrc, ctrl, nx, nu, sim, pair, tape):
+    """Substep ``k`` of the simulations: what the law wrote before MuJoCo's step (NaN for an inactive one)."""
+    for j in range(tape.shape[1]):
+        if not active[j]:
+            tape[k, j, 0] = np.nan
+            continue
+        u = _doubles(ctrl[j], nu)
+        w = tape.shape[2] - nu
+        for c in range(nu):
+            tape[k, j, w + c] = u[c]
+    for r in range(sim.shape[0]):
+        j = sim[r]
+        if not active[j]:
+            continue
+        xf = _doubles(xfrc[j], nx)
+        i = r - j * (sim.shape[0] // tape.shape[1])
+        for c in range(6):
+            tape[k, j, 12 * i + c] = xf[pair[r, XA] + c]
+            tape[k, j, 12 * i + 6 + c] = xf[pair[r, XB] + c]
+
+
+@njit(cache=True, nogil=True)
+def replay(mj, model, data, xfrc, ctrl, nx, nu, pair, pairs, tape):
+    """MuJoCo's ``mj_step`` alone over a tape (:class:`Taping`): each substep writes the taped forces and
+    servo targets, then steps. The same simulated time and contacts as the taped run, without the law."""
+    for k in range(tape.shape[0]):
+        for j in range(tape.shape[1]):
+            if np.isnan(tape[k, j, 0]):
+                continue
+            xf = _doubles(xfrc[j], nx)
+            u = _doubles(ctrl[j], nu)
+            for i in range(pairs):
+                for c in range(6):
+                    xf[pair[i, XA] + c] = tape[k, j, 12 * i + c]
+                    xf[pair[i, XB] + c] = tape[k, j, 12 * i + 6 + c]
+            w = tape.shape[2] - nu
+            for c in range(nu):
+                u[c] = tape[k, j, w + c]
+            _call(mj[_STEP], model[j], data[j])
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _wrap_trig(a):
     """``atan2(sin a, cos a)``: a hinge's observed yaw, in (-pi, pi]."""
@@ -370,6 +419,10 @@ class Sims:
 
     def time(self) -> np.ndarray:
         """(S,) the simulations' clocks."""
+        if self.n == 1:
+            t = np.empty(1)
+            t[0] = self._data[0].time
+            return t
         return np.array([d.time for d in self._data])
 
     def step(self, nsub: int, firmware=None, active: np.ndarray | None = None) -> None:
@@ -384,7 +437,7 @@ class Sims:
                                                           firmware.count_rows)
         queue = _NO_QUEUE if link is None else (link.delayed, link.arrival, link.values, link.ends)
         if link is None and firmware is not None:
-            queue = (np.zeros(firmware.n, bool),) + _NO_QUEUE[1:]
+            queue = (firmware._none,) + _NO_QUEUE[1:]
         lay = self.layout
         _step(nsub, MJ_STEP, self.model, self.data, self.qpos, self.xfrc, self.ctrl, lay.nq, 6 * lay.nbody, lay.nu,
               self.time(), self.dt, active, self.sim, self.pair, self.magnet, self.robot_turns, self.inv_r,

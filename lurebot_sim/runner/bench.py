@@ -16,7 +16,7 @@ import time
 
 from lurebot_sim import constants
 from lurebot_sim.timing import Row
-from lurebot_sim.task.bench import scripted_wheel_commands
+from lurebot_sim.task.bench import Taping, scripted_wheel_commands
 
 SECTION = "runner: DLI-BP closed loop vs physics-only episode"
 
@@ -73,6 +73,59 @@ def _warm(_):
     return True
 
 
+def campaign_slice(weights: str, episodes: int, seconds: float, repeats: int) -> tuple[float, float, float]:
+    """``episodes`` DLI-BP episodes of ``seconds`` in one lockstep batch (the campaign's worker runs 12 x
+    1650 s this way, episode files written), beside MuJoCo alone stepping the same substeps with the same
+    forces and contacts. Returns (loop CPU s, MuJoCo-alone CPU s, median of the paired ratios)."""
+    from lurebot_sim.runner.closed_loop import run_episodes
+
+    exp = _exp(weights, seconds, episodes=episodes, lockstep=episodes)
+    seeds = [1234 + i for i in range(episodes)]
+
+    def loop():
+        with tempfile.TemporaryDirectory() as d:
+            res = run_episodes(exp, list(range(episodes)), seeds, paths=[f"{d}/{i}.parquet" for i in range(episodes)])
+        bad = [r for r in res if isinstance(r, BaseException)]
+        if bad:
+            raise bad[0]
+
+    substeps = int(round(seconds / constants.CONTROL_TIMESTEP)) * 10 + 10
+    with Taping(episodes, substeps) as taping:
+        loop()
+    taping.replay()  # compiles the replay before the clock starts
+    a, b, r = [], [], []
+    for _ in range(repeats):
+        t = time.thread_time()
+        loop()
+        a.append(time.thread_time() - t)
+        t = time.thread_time()
+        taping.replay()
+        b.append(time.thread_time() - t)
+        r.append(a[-1] / b[-1])
+    return statistics.median(a), statistics.median(b), statistics.median(r)
+
+
+def campaign_rows(weights: str, quick: bool) -> list[Row]:
+    """The 11 h campaign's CPU beside MuJoCo alone, from two slices of its unit of work (a lockstep batch of
+    episodes): their difference is the cost of simulated time, the short one's the set-up."""
+    eps, short, long_, repeats = (4, 2.0, 10.0, 2) if quick else (12, 10.0, 60.0, 3)
+    loop_s, mj_s, _ = campaign_slice(weights, eps, short, repeats)
+    loop_l, mj_l, r_l = campaign_slice(weights, eps, long_, repeats)
+    per_s_loop, per_s_mj = (loop_l - loop_s) / (long_ - short), (mj_l - mj_s) / (long_ - short)
+    episode = 1650.0  # the campaign's episodes: 24 x 1650 s in two batches of 12
+    batches = CAMPAIGN_SECONDS / (eps * episode)
+    campaign = batches * (loop_s + per_s_loop * (episode - short))
+    mujoco = batches * (mj_s + per_s_mj * (episode - short))
+    return [
+        Row(f"DLI-BP batch of {eps} / MuJoCo alone, per simulated second", per_s_loop / per_s_mj, "x",
+            f"CPU; slices of {short:.0f} and {long_:.0f} s. MuJoCo alone: mj_step over the loop's taped substeps "
+            "(the same forces, contacts and simulated time)"),
+        Row(f"the {long_:.0f} s slice itself / MuJoCo alone", r_l, "x", "median of paired runs, set-up included"),
+        Row("11 h campaign CPU / MuJoCo alone", campaign / mujoco, "x",
+            f"projected: {campaign:.0f} vs {mujoco:.0f} CPU s (target <= 1.3)"),
+    ]
+
+
 def run(quick: bool = False) -> list[Row]:
     from lurebot_sim.task import load
     from lurebot_sim.runner.episodes import run_episode, run_task
@@ -118,6 +171,7 @@ def run(quick: bool = False) -> list[Row]:
             f"wall; {group * seconds / c_ls:.0f}x per CPU-second. Batched DLI calls ([condition] lockstep = {group})"),
         Row("DLI-BP (lockstep) / physics-only cost", (c_ls / group) / c_phys, "x", "CPU seconds per simulated second"),
     ]
+    rows += campaign_rows(weights, quick)
 
     # All cores: lockstep groups spread over one process per core, the pool warmed before timing.
     workers = default_workers()

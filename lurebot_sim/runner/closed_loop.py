@@ -332,7 +332,8 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
 
     limit = diverge_radius if diverge_radius is not None else math.inf
     check_every_step = diverge_radius is not None or every > 1
-    warn0 = _warnings(physics)
+    counters = [p.data.ptr.warning.number for p in physics]
+    warn0 = _warnings(counters)
     try:
         for step in range(n_steps):
             t_step = step * period
@@ -368,7 +369,7 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
             twins.command(left, right, active.copy())
             twins.advance_fish(active, fail)
             twins.step(n_sub, active)
-            warn = _warnings(physics)
+            warn = _warnings(counters)
             new = active & (warn > warn0).any(1)
             for j in np.flatnonzero(new).tolist() if new.any() else ():
                 names = _warning_names(warn[j] > warn0[j])
@@ -385,7 +386,7 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
                     fail(j, Unstable(msg))
             if not active.any():
                 break
-        warn = _warnings(physics)
+        warn = _warnings(counters)
         for j in np.flatnonzero(active & (warn > 0).any(1)).tolist():
             fail(j, Unstable(f"MuJoCo warning(s) {_warning_names(warn[j] > 0)} during the episode"))
         rec.flush(sink, active)
@@ -497,9 +498,9 @@ def _tracked(observers, envs, state, pairs, n_fish, active):
     return lure, robot, fish
 
 
-def _warnings(physics) -> np.ndarray:
-    """(episodes, mjNWARN) MuJoCo's warning counters."""
-    return np.array([[w.number for w in p.data.ptr.warning] for p in physics], np.int64)
+def _warnings(counters: list[np.ndarray]) -> np.ndarray:
+    """(episodes, mjNWARN) MuJoCo's warning counters, from each episode's view of them (``data.warning.number``)."""
+    return np.array(counters, np.int64)
 
 
 def _warning_names(raised: np.ndarray) -> list[str]:

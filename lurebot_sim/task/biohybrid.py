@@ -128,6 +128,7 @@ class BiohybridTask(base.Task):
         if drivers and len({id(d) for d in drivers}) != len(drivers):
             raise ValueError("each fish needs its own fish_driver object")
         self.fish_drivers = list(drivers) or [None] * self.fish
+        self._settled = None  # the state after_step read, for the observation that follows it
         self._initial_robot = _poses("initial_robot_pose", initial_robot_pose, self.pairs)
         self._initial_lure = _poses("initial_lure_pose", initial_lure_pose, self.pairs)
         self._parked = _poses("parked_fish_pose", parked_fish_pose, self.fish)
@@ -194,6 +195,7 @@ class BiohybridTask(base.Task):
                     physics.set_fish_state(j, AgentState(np.array([x, y]), np.zeros(2), h), restart=True)
         self.twins = Twins([physics], self.firmware, [self.fish_drivers])
         self.twins.start([self.rng])
+        self._settled = None
 
     def before_step(self, action, physics: Physics) -> None:
         a = action if isinstance(action, np.ndarray) and action.dtype == np.float64 else np.asarray(action, dtype=float)
@@ -201,14 +203,21 @@ class BiohybridTask(base.Task):
             raise ValueError(f"action must be [left, right] wheel speeds in m/s for each of the {self.pairs} "
                              f"robot(s), shape ({self.pairs}, 2); got shape {a.shape}")
         a = a.reshape(self.pairs, 2)
-        if not np.isfinite(a).all():
+        # A NaN or an infinity anywhere makes the sum non-finite (the sum alone is the cheap test).
+        if not math.isfinite(a.sum()) and not np.isfinite(a).all():
             raise ValueError(f"action must be finite; got {a.tolist()}")
         self.twins.command(a[:, 0], a[:, 1])
         # The fish move over the coming control period seeing the lures as they are now.
         self.twins.advance_fish()
 
     def after_step(self, physics: Physics) -> None:
-        self.twins.settle()
+        self._settled = self.twins.settle()
+
+    def get_observation(self, physics: Physics):
+        # In Environment.step the observation follows after_step with nothing in between: the state read
+        # there is the observation's (one pass over the state per step instead of two).
+        state, self._settled = self._settled, None
+        return physics.observation(state)
 
     @property
     def slipped(self) -> np.ndarray:
@@ -223,9 +232,6 @@ class BiohybridTask(base.Task):
     def action_spec(self, physics: Physics) -> specs.BoundedArray:
         cap = self.firmware.config.speed_cap
         return specs.BoundedArray((self.pairs, 2), np.float64, minimum=-cap, maximum=cap, name="wheel_speeds")
-
-    def get_observation(self, physics: Physics):
-        return physics.observation()
 
     def get_reward(self, physics: Physics) -> float:
         return 0.0

@@ -83,8 +83,9 @@ class Twins:
         self.capture = np.repeat([p.capture_radius() for p in self.physics], self.pairs)
         rows = self.sims.rows
         self.coupled = np.ones(rows, bool)
-        self.slipped = np.zeros(rows, bool)
-        self.recaptured = np.zeros(rows, bool)
+        self._no_event = np.zeros(rows, bool)  # a step without slips or re-captures (read-only, shared)
+        self._no_event.flags.writeable = False
+        self.slipped = self.recaptured = self._no_event
         self.counts = {k: np.zeros(rows, np.int64) for k in COUNT_KEYS}
         self.state: dict[str, np.ndarray] = {}
 
@@ -95,8 +96,7 @@ class Twins:
         (from its twin's generator ``rng[j]``) beside what it sees; returns the state."""
         self.state = self.sims.observe()
         self.coupled = coupled(self.state["offset"], self.capture)
-        self.slipped[:] = False
-        self.recaptured[:] = False
+        self.slipped = self.recaptured = self._no_event
         for c in self.counts.values():
             c[:] = 0
         time = self.sims.time()
@@ -123,7 +123,9 @@ class Twins:
 
     def command(self, left, right, active: np.ndarray | None = None) -> None:
         """The robots' wheel-speed commands (m/s, one per robot) sent now, at their twins' clocks."""
-        time = np.repeat(self.sims.time(), self.pairs)
+        time = self.sims.time()
+        if self.pairs > 1:
+            time = np.repeat(time, self.pairs)
         mask = None if active is None else np.repeat(active, self.pairs)
         self.firmware.command(left, right, time, mask=mask)
 
@@ -158,12 +160,16 @@ class Twins:
         this step's events), the counts; returns the state."""
         self.state = state = self.sims.observe()
         now = coupled(state["offset"], self.capture)
-        self.slipped = self.coupled & ~now
-        self.recaptured = now & ~self.coupled
-        self.counts["slips"] += self.slipped
-        self.counts["recaptures"] += self.recaptured
+        was, counts = self.coupled, self.counts
+        if (now == was).all():
+            self.slipped, self.recaptured = self._no_event, self._no_event
+        else:
+            self.slipped = was & ~now
+            self.recaptured = now & ~was
+            counts["slips"] += self.slipped
+            counts["recaptures"] += self.recaptured
         self.coupled = now
-        self.counts["lure_lifted_steps"] += state["lure_height"] > LIFT_THRESHOLD
+        counts["lure_lifted_steps"] += state["lure_height"] > LIFT_THRESHOLD
         return state
 
     def record(self) -> dict[str, np.ndarray]:

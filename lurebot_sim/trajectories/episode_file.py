@@ -22,6 +22,8 @@ naming the file and what is wrong (:func:`episode_problem`).
 
 from __future__ import annotations
 
+import functools
+
 import json
 import os
 from pathlib import Path
@@ -42,6 +44,11 @@ UNITS = {"t": "s", "x": "m", "y": "m", "yaw": "rad", "dt": "s"}
 
 def package_versions() -> dict[str, str]:
     """Versions of the packages that shape the numbers in an episode (those installed)."""
+    return dict(_package_versions())
+
+
+@functools.cache
+def _package_versions() -> tuple[tuple[str, str], ...]:
     import importlib.metadata as md
     import platform
 
@@ -51,7 +58,7 @@ def package_versions() -> dict[str, str]:
             out[name] = md.version(name)
         except md.PackageNotFoundError:
             pass
-    return out
+    return tuple(out.items())
 
 
 def _jsonable(obj: Any) -> Any:
