@@ -43,3 +43,7 @@ class FishDriver(Protocol):
 
     def advance(self, time: float, neighbour: AgentState) -> AgentState:
         """Advance the fish to ``time`` (non-decreasing) given the neighbour's latest state; return the fish's state then."""
+
+    # Optional: ``coast(time, n_plain) -> (x, y, vx, vy, heading, peak_speed) | None``, the state ``advance``
+    # would give at ``time`` when the fish decides nothing before it (the twin then skips building its view of
+    # the neighbours); None when it must be advanced (:meth:`lurebot_sim.fish.agent.VirtualFish.coast`).

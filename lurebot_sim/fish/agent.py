@@ -147,6 +147,27 @@ class VirtualFish:
         self._time = float(time)
         return self.state(self._time)
 
+    def coast(self, time: float, n_plain: int) -> tuple[float, float, float, float, float, float] | None:
+        """``advance(time, ...)`` when nothing the fish decides falls before ``time``: no kick due and no speed
+        of its first ``n_plain`` neighbours (those without bursts: a twin's lures) to register. Then the
+        neighbours are not needed, and the state comes back as floats (x, y, vx, vy, heading in SI, peak
+        speed in m/s), the numbers :meth:`advance` gives; otherwise None (call :meth:`advance`).
+
+        A neighbour's old speeds are dropped from the window lazily, at the next :meth:`advance`: they are read
+        only at a kick, after that call has dropped every one older than the window, as each step would have.
+        """
+        if self._rule is None or not time >= self._time or self._t0 + self._tau <= time:
+            return None
+        due = self._next_sample
+        for k in range(min(n_plain, len(due))):
+            if time >= due[k] - 1e-9:
+                return None
+        self._time = float(time)
+        x, y, speed = glide(time - self._t0, self._x0, self._y0, self._phi, self._v, self.params.tau0)
+        speed = speed / _CM
+        return (x / _CM, y / _CM, speed * math.cos(self._phi), speed * math.sin(self._phi), self._phi,
+                self._v / _CM)
+
     # -- state --------------------------------------------------------------------------
 
     def state(self, time: float) -> AgentState:

@@ -314,15 +314,21 @@ class Physics(engine.Physics):
                              f"got position={state.position!r}, velocity={state.velocity!r}, heading={state.heading!r}")
         chain = self._fish_bodies[j]
         heading = float(state.heading)
-        self._fish_velocity[j] = vl
         if not body:
-            chain.pose_head(self._mocap_pos, self._mocap_quat, pl[0], pl[1], heading)
+            self.set_fish_pose(j, pl[0], pl[1], heading, vl[0], vl[1])
             return
+        self._fish_velocity[j] = vl
         if restart:
             chain.restart()
         kick_speed = state.peak_speed if state.peak_speed is not None else float(np.hypot(v[0], v[1]))
         bend = chain.angles(kick_age, heading, kick_speed)
         chain.pose(self._mocap_pos, self._mocap_quat, pl[0], pl[1], heading, bend)
+
+    def set_fish_pose(self, j: int, x: float, y: float, heading: float, vx: float, vy: float) -> None:
+        """Pose mocap fish ``j``'s head at (x, y, heading) and remember its velocity (finite floats, unchecked:
+        :meth:`set_fish_state` checks a driver's state)."""
+        self._fish_velocity[j] = (vx, vy)
+        self._fish_bodies[j].pose_head(self._mocap_pos, self._mocap_quat, x, y, heading)
 
     # -- model facts ---------------------------------------------------------------------------
 

@@ -77,6 +77,8 @@ class Twins:
         if len(fish) != self.n or any(len(f) != self.fish for f in fish):
             raise ValueError(f"give {self.fish} fish driver(s) (or None) for each of the {self.n} twin(s)")
         self.drivers = [list(f) for f in fish]
+        #: Each driver's shortcut for a step in which it decides nothing (``coast``, optional in the protocol).
+        self._coast = [[getattr(d, "coast", None) for d in f] for f in self.drivers]
         #: Each fish's state as its driver last gave it (the state now, between steps).
         self.fish_states: list[list[AgentState | None]] = [[None] * self.fish for _ in range(self.n)]
         self.draw_bodies = draw_bodies
@@ -145,7 +147,17 @@ class Twins:
                 for f, driver in enumerate(drivers):
                     if driver is not None:
                         t = float(time[j]) + CONTROL_TIMESTEP
-                        self._pose(j, f, driver.advance(t, self._neighbours(j, f)), t)
+                        # A fish that neither kicks nor registers a lure's speed in this step needs no view of
+                        # its neighbours: its glide alone (an unrendered twin: the head's pose alone).
+                        quiet = None if self.draw_bodies or self._coast[j][f] is None else \
+                            self._coast[j][f](t, self.pairs)
+                        if quiet is None:
+                            self._pose(j, f, driver.advance(t, self._neighbours(j, f)), t)
+                        else:
+                            x, y, vx, vy, heading, peak = quiet
+                            self.fish_states[j][f] = AgentState(np.array([x, y]), np.array([vx, vy]), heading,
+                                                                peak_speed=peak)
+                            self.physics[j].set_fish_pose(f, x, y, heading, vx, vy)
             except (ValueError, RuntimeError, ArithmeticError) as exc:
                 if fail is None:
                     raise
