@@ -188,17 +188,43 @@ def _blobs(diff: np.ndarray, margin: float, mask: np.ndarray, dilate: int, min_a
     return out
 
 
+class NoAnimalsError(ValueError):
+    """The video shows no animal to track, or fewer than the count asked for (the message says what was found)."""
+
+
 def autoconfigure(sampled: list[np.ndarray], n_targets: int, consecutive: list[np.ndarray] | None = None,
-                  overrides: dict | None = None, fps: float = 30.0, source: str | None = None) -> AutoConfig:
+                  overrides: dict | None = None, fps: float = 30.0, source: str | None = None,
+                  video: str | None = None) -> AutoConfig:
     """Derive the tracker's settings from ``sampled`` grayscale frames (see the module docstring).
 
-    ``overrides`` (a dict of :class:`TrackerConfig` fields) win over derived values;
-    ``source`` names where they came from in error messages.
+    Parameters
+    ----------
+    sampled, consecutive : list of ndarray
+        Grayscale frames spread through the video, and its first consecutive frames.
+    n_targets : int
+        The number of animals in view.
+    overrides : dict, optional
+        :class:`TrackerConfig` fields that win over derived values; ``source`` names
+        where they came from in error messages.
+    video : str, optional
+        The video's name, for error messages.
+
+    Raises
+    ------
+    NoAnimalsError
+        When the sampled frames show no animal (a blank or uniform video: in most
+        sampled frames nothing departs from the background), or at most fewer animals
+        than ``n_targets`` in every sampled frame (counted by blob area, so touching
+        animals count as several); both name ``video`` and say what was found.
+    ValueError
+        Fewer than 3 frames, or a bad override.
     """
+    vname = video or source or "video"
     if n_targets < 1:
-        raise ValueError(f"n_targets must be >= 1; got {n_targets}")
+        raise ValueError(f"{vname}: n_targets must be >= 1; got {n_targets}")
     if len(sampled) < 3:
-        raise ValueError(f"need at least 3 frames to build a background; got {len(sampled)}")
+        raise ValueError(f"{vname}: need at least 3 frames to build a background; got {len(sampled)} "
+                         "(a still image or a video this short cannot be tracked)")
     overrides = dict(overrides or {})
     overrides.pop("n_targets", None)  # the count is an input, not a setting to override
     known = {f.name for f in fields(TrackerConfig)}
@@ -246,11 +272,23 @@ def autoconfigure(sampled: list[np.ndarray], n_targets: int, consecutive: list[n
     else:
         counts["single_area_from_largest_blobs"] = 1
         single = [x for b in blobs for x in sorted(b, reverse=True)[:n_targets]]
-    if not single:
-        raise ValueError(f"{source or 'video'}: no animal found in the sampled frames (background difference "
-                         f"threshold {margin:.1f} grey levels; noise sigma {sigma:.2f})")
+    # Animals that are there are seen in most frames; a blank video's noise makes blobs in few.
+    if not single or np.median(n_blobs) == 0:
+        seen = int((n_blobs > 0).sum())
+        raise NoAnimalsError(
+            f"{vname}: no animals to track: {seen} of {len(blobs)} sampled frames show anything departing from "
+            f"the background by more than {margin:.1f} grey levels (noise sigma {sigma:.2f}); is this the right "
+            "video (animals that move, in view)?")
     areas = np.array([x[0] for x in single])
     a1 = float(overrides.get("single_area_px", np.median(areas)))
+    # animals per sampled frame, a blob of k animals' area counting k (touching animals merge)
+    per_frame = np.array([sum(max(1, int(round(x[0] / a1))) for x in b if x[0] >= 0.25 * a1) for b in blobs])
+    most = int(per_frame.max()) if len(per_frame) else 0
+    if most < n_targets:
+        raise NoAnimalsError(
+            f"{vname}: found at most {most} animals per frame in {len(blobs)} sampled frames (median "
+            f"{float(np.median(per_frame)):g}; one animal = {a1:.0f} px), asked for {n_targets}; give the number of "
+            f"animals in view (--n-targets {int(round(np.median(per_frame)))}?)")
     near = np.array([x[1] for x in single if 0.7 * a1 <= x[0] <= 1.3 * a1] or [x[1] for x in single])
     body = float(overrides.get("body_length_px", np.sqrt(12.0) * np.median(near)))
 
@@ -311,6 +349,7 @@ def autoconfigure(sampled: list[np.ndarray], n_targets: int, consecutive: list[n
             "single_area_px_median": float(np.median(areas)), "single_area_px_iqr": [
                 float(np.percentile(areas, 25)), float(np.percentile(areas, 75))],
             "frames_with_n_blobs": int(len(exact)), "blob_count_histogram": blob_counts.tolist(),
+            "animals_per_frame_max": most, "animals_per_frame_median": float(np.median(per_frame)),
             "body_length_px": body, "step_p99_px": p99, "step_samples": len(steps),
             "background_level": float(np.median(bg[mask > 0])),
         },

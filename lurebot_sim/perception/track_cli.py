@@ -120,7 +120,7 @@ def configure_tracker(path, tracker: dict | None, max_frames: int | None = None,
     try:
         n = _check_type("n_targets", tracker.get("n_targets", 2), "int", where)
         sampled, first = sample_frames((fr.image for fr in frames), frames.counts.declared or None)
-        ac = autoconfigure(sampled, n, first, overrides=tracker, fps=fps, source=source)
+        ac = autoconfigure(sampled, n, first, overrides=tracker, fps=fps, source=source, video=str(path))
     except VideoOpenError:
         raise
     except ValueError as exc:

@@ -47,6 +47,7 @@ from lurebot_sim.trajectories.preprocess import (
 )
 from lurebot_sim.trajectories.resample import resample
 from lurebot_sim.trajectories.safe_npy import UnsafePickleError, load_npy
+from lurebot_sim.trajectories.text_table import DamagedFileError
 
 __all__ = [
     "ROLES",
@@ -78,6 +79,7 @@ __all__ = [
     "describe_report",
     "RAW_FORMATS",
     "UnsafePickleError",
+    "DamagedFileError",
     "load_npy",
     "is_episode_file",
     "package_versions",
@@ -127,7 +129,16 @@ def _scan(path: Path, pattern: str | None) -> list[Path]:
     return [f for f in files if f.is_file() and not f.name.startswith(".")]
 
 
-def read_folder(path, pattern: str | None = None, format: str | None = None, **options) -> list[Trajectories]:
+def _leave_out(f: Path, exc: Exception, left_out: list | None) -> None:
+    import sys
+
+    print(f"warning: {exc}; left out", file=sys.stderr, flush=True)
+    if left_out is not None:
+        left_out.append({"path": str(f), "reason": str(exc)})
+
+
+def read_folder(path, pattern: str | None = None, format: str | None = None, *, left_out: list | None = None,
+                **options) -> list[Trajectories]:
     """Every episode in folder ``path`` (sorted by file name; not recursive unless ``pattern`` says ``**``).
 
     Hidden files (incl. unfinished ``.<name>.partial`` writes) and companion files
@@ -136,6 +147,10 @@ def read_folder(path, pattern: str | None = None, format: str | None = None, **o
     files with a known suffix are read. Each option goes to the importers that take it
     (``scale`` to the pixel formats, ``dt`` to find files, ...); an option that no file's
     importer takes raises ``TypeError``.
+
+    A damaged file (a truncated or corrupt recording: :class:`DamagedFileError`) is left
+    out with a warning naming it, and appended to ``left_out`` (``{"path", "reason"}``)
+    when a list is given; when every file is damaged, the error is raised.
     """
     path = Path(path)
     if not path.is_dir():
@@ -158,11 +173,19 @@ def read_folder(path, pattern: str | None = None, format: str | None = None, **o
         raise FileNotFoundError(f"no trajectory files in {path} (only companion files)")
     used: set[str] = set()
     out = []
+    damaged = []
     for f, fmt in plan:
         accepted = set() if fmt == "episode" else _accepted(IMPORTERS[fmt])
         mine = {k: v for k, v in options.items() if k in accepted}
         used.update(mine)
-        out.append(read_trajectories(f, format=fmt, **mine))
+        try:
+            out.append(read_trajectories(f, format=fmt, **mine))
+        except DamagedFileError as exc:
+            damaged.append(exc)
+            _leave_out(f, exc, left_out)
+    if not out and damaged:
+        raise DamagedFileError(f"{path}: every recording is damaged ({len(damaged)}): "
+                               + "; ".join(map(str, damaged)))
     unused = set(options) - used
     if unused:
         raise TypeError(f"{path}: no file here takes the option(s) {sorted(unused)} "
@@ -185,11 +208,13 @@ def options_taken(paths, options: dict) -> dict:
     return {k: v for k, v in options.items() if k in accepted}
 
 
-def read_paths(paths, **options) -> list[Trajectories]:
+def read_paths(paths, *, left_out: list | None = None, **options) -> list[Trajectories]:
     """Episodes from a mix of files and folders (a folder contributes all its episodes).
 
     As in :func:`read_folder`, each option goes to the files whose importer takes it;
-    an option that no file takes raises ``TypeError``.
+    an option that no file takes raises ``TypeError``. A damaged file inside a folder is
+    left out with a warning (and listed in ``left_out``); a damaged file named directly
+    raises :class:`DamagedFileError` (a ``ValueError`` naming it).
     """
     if isinstance(paths, (str, Path)):
         paths = [paths]
@@ -204,7 +229,7 @@ def read_paths(paths, **options) -> list[Trajectories]:
                 fmts.add(detect_format(f))
             accepted = set().union(*[_accepted(IMPORTERS[f]) for f in fmts if f in IMPORTERS]) if fmts else set()
             mine = {k: v for k, v in options.items() if k in accepted}
-            out.extend(read_folder(p, **mine))
+            out.extend(read_folder(p, left_out=left_out, **mine))
         else:
             fmt = detect_format(p) if p.is_file() else None
             accepted = _accepted(IMPORTERS[fmt]) if fmt in IMPORTERS else set()

@@ -42,7 +42,9 @@ def load_recordings(paths, *, options: dict | None = None, preprocess: str = "au
     ``what`` starts every message (e.g. ``"reference"``, ``"condition 'real'"``).
 
     Raises ``ValueError`` naming a missing path, an unreadable file, or a set with no finite
-    position; an episode without any finite position is left out, named in a warning and counted.
+    position; an episode without any finite position is left out, named in a warning and counted;
+    a damaged recording inside a folder (truncated gzip, cut-off ``.npy``) is left out, named in a
+    warning and listed in the record's ``left_out_damaged`` (a damaged file given by name raises).
     """
     paths = [Path(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)]
     if not paths:
@@ -55,8 +57,9 @@ def load_recordings(paths, *, options: dict | None = None, preprocess: str = "au
     unused = sorted(set(options or {}) - set(taken))
     if strict and unused:
         raise ValueError(f"{what}: {', '.join('--' + k for k in unused)} applies to none of the files in {where}")
+    damaged: list[dict] = []
     try:
-        episodes = read_paths(paths, **taken)
+        episodes = read_paths(paths, left_out=damaged, **taken)
     except (ValueError, OSError, TypeError) as exc:
         raise ValueError(f"{what}: {exc}") from exc
     kept, empty = [], []
@@ -82,6 +85,7 @@ def load_recordings(paths, *, options: dict | None = None, preprocess: str = "au
             prep.append({"episode": name, "counts": rep["counts"], "usable_fraction": rep["output"]["usable_fraction"]})
     seconds = float(sum(np.isfinite(ep.positions).all(axis=(1, 2)).sum() * ep.dt for ep in clean))
     info = {"paths": [str(p) for p in paths], "episodes": len(clean), "left_out_empty": len(empty),
-            "left_out_names": empty, "usable_seconds": seconds, "options": taken, "preprocess": preprocess,
+            "left_out_names": empty, "left_out_damaged": [d["path"] for d in damaged],
+            "left_out_damaged_reasons": damaged, "usable_seconds": seconds, "options": taken, "preprocess": preprocess,
             "preprocessing": prep}
     return clean, info

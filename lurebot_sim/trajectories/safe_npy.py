@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lurebot_sim.trajectories.text_table import DamagedFileError
+
 #: (module, name) pairs a trajectory pickle may reference: numpy's array/dtype/scalar
 #: reconstruction (both numpy 1.x ``numpy.core`` and 2.x ``numpy._core`` paths) and plain containers.
 ALLOWED_GLOBALS = frozenset(
@@ -71,11 +73,18 @@ def load_npy(path) -> object:
             raise ValueError(f"{path}: unsupported .npy format version {version}")
         if not dtype.hasobject:
             f.seek(0)
-            return np.load(f, allow_pickle=False)
+            try:
+                return np.load(f, allow_pickle=False)
+            except (ValueError, EOFError) as exc:
+                raise DamagedFileError(f"{path}: truncated or damaged .npy file: its header declares {shape} "
+                                       f"{dtype} but the data do not ({exc})") from None
         try:
             arr = RestrictedUnpickler(io.BufferedReader(f), source=str(path)).load()
         except UnsafePickleError:
             raise
+        except (EOFError, pickle.UnpicklingError) as exc:
+            raise DamagedFileError(f"{path}: truncated or damaged .npy file (its pickled content ends early or is "
+                                   f"corrupt: {type(exc).__name__}: {exc})") from None
         except Exception as exc:
             raise ValueError(f"{path}: unreadable pickled .npy content ({type(exc).__name__}: {exc})") from exc
     if not isinstance(arr, np.ndarray):

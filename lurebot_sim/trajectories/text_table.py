@@ -11,9 +11,29 @@ from __future__ import annotations
 
 import gzip
 import io
+import zlib
 from pathlib import Path
 
 import numpy as np
+
+
+class DamagedFileError(ValueError):
+    """A recording that cannot be read to its end (a truncated or corrupt gzip, a cut-off file).
+
+    A ``ValueError``, so callers that catch bad input catch it; its message names the
+    file. Folder readers leave such a file out with a warning instead of failing.
+    """
+
+
+def read_text(path: Path) -> str:
+    """The whole text of ``path`` (gunzipped when gzip), or :class:`DamagedFileError` naming it."""
+    path = Path(path)
+    try:
+        with open_text(path) as f:
+            return f.read()
+    except (EOFError, gzip.BadGzipFile, zlib.error) as exc:
+        raise DamagedFileError(f"{path}: damaged or truncated gzip file ({exc}); the recording cannot be read "
+                               "to its end: copy it again from its source") from None
 
 
 def open_text(path: Path) -> io.TextIOBase:
@@ -39,8 +59,7 @@ def parse_numeric_table(path: Path, *, delimiter: str | None = None, skip_header
     if bad_rows not in ("raise", "missing"):
         raise ValueError(f"bad_rows must be 'raise' or 'missing'; got {bad_rows!r}")
     counts = {} if counts is None else counts
-    with open_text(Path(path)) as f:
-        text = f.read()
+    text = read_text(Path(path))
     if "\x00" in text:
         raise ValueError(f"{path}: not a text file (it holds NUL bytes)")
     if delimiter == "any":
