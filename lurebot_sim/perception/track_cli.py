@@ -49,6 +49,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera", default="ideal", help="episodes: camera model, 'ideal', 'realistic' or a JSON object")
     parser.add_argument("--video-seconds", type=float, default=60.0, help="length of the overlay video (0 = none)")
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
+    parser.add_argument("--identities", choices=("appearance", "motion"), default="appearance",
+                        help="videos: 'appearance' (default) learns each animal's look from the video and keeps "
+                             "identities through crossings; 'motion' keeps the frame-by-frame tracker's")
     parser.add_argument("--max-lost", type=float, default=DEFAULT_MAX_LOST, metavar="FRACTION",
                         help="videos: exit with status 3 when more than this fraction of the frames is lost "
                              f"(undecodable or missing; default {DEFAULT_MAX_LOST})")
@@ -134,7 +137,8 @@ def configure_tracker(path, tracker: dict | None, max_frames: int | None = None,
 
 
 def track_video(path, out, calibration=None, m_per_px: float | None = None, tracker: dict | None = None,
-                video_seconds: float = 60.0, max_frames: int | None = None, tracker_source: str | None = None):
+                video_seconds: float = 60.0, max_frames: int | None = None, tracker_source: str | None = None,
+                identities: str = "appearance", identity_settings: dict | None = None, progress=None):
     """Track every decodable frame of a video file; returns the :class:`Trajectories` written to
     ``out/tracked.parquet``: one row per frame index, NaN rows for the frames that could not be read
     (counted in ``metadata['counts']``, see :class:`lurebot_sim.perception.video.VideoFrames`).
@@ -145,6 +149,14 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     0.001232759 m/px (counted as ``scale_assumed``). Also written: ``tracker.json`` (the
     settings, editable, to pass back with ``--tracker``), ``trajectories.npy`` /
     ``trajectories.h5`` (idtracker.ai layout), ``trex/*.csv`` (TRex layout), ``overlay.mp4``.
+
+    ``identities``: ``"appearance"`` (default) learns each animal's look from the video and
+    assigns identities to whole fragments between crossings
+    (:mod:`lurebot_sim.perception.identities`; ``identity_settings`` = fields of
+    :class:`~lurebot_sim.perception.identities.IdentityConfig`), the identity probability
+    of each sample written to every export; ``"motion"`` keeps the frame-by-frame
+    tracker's identities (the confidence is then the tracker's own). ``progress``: a
+    callable taking a line of text (default: stderr).
     """
     from lurebot_sim.constants import TANK_RADIUS
     from lurebot_sim.perception.calibration import Calibration
@@ -157,8 +169,20 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     fps = frames.fps
     counts = {"fps_unknown": int(frames.fps_unknown)}
     w, h = frames.size
+    if identities not in ("appearance", "motion"):
+        raise _SettingsError(f"--identities must be 'appearance' or 'motion'; got {identities!r}")
+    say = progress or (lambda line: print(line, file=sys.stderr, flush=True))
     tr, record = configure_tracker(path, tracker, max_frames, tracker_source, fps)
     cfg = tr.config
+    collector = None
+    if identities == "appearance" and cfg.n_targets >= 2 and cfg.body_length_px:
+        from lurebot_sim.perception.identities import CropCollector, IdentityConfig
+
+        try:
+            id_cfg = IdentityConfig.from_dict(identity_settings, source="identity settings")
+        except ValueError as exc:
+            raise _SettingsError(str(exc)) from None
+        collector = CropCollector(cfg.n_targets, cfg.body_length_px, id_cfg)
     scale_source = "calibration"
     if calibration is not None:
         cal = calibration if isinstance(calibration, Calibration) else Calibration.load(calibration)
@@ -178,7 +202,7 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
                   file=sys.stderr)
         top = uniform_calibration((w, h), scale, centre_px=_arena_centre(cfg, (w, h)))
         cal = Calibration(top)
-    rows, heads, lat, px_rows, conf_rows = [], [], [], [], []
+    rows, heads, lat, px_rows, conf_rows, meas_rows = [], [], [], [], [], []
     writer = None
     n_video = int(round(video_seconds * fps))
     if n_video > 0:
@@ -193,11 +217,17 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
             px_rows.append(missing)
             heads.append(missing[:, 0])
             conf_rows.append(missing[:, 0])
+            meas_rows.append(np.zeros(cfg.n_targets, bool))
+            if collector is not None:
+                collector.add(len(rows) - 1, None, None, None)
         res = tr.update(fr.image)
         lat.append(res.latency_s)
+        if collector is not None:
+            collector.add(k, tr.last_gray, tr.background, res)
         pos = np.where(res.measured[:, None], res.positions, np.nan)
         px_rows.append(pos)
         conf_rows.append(res.identity_confidence)
+        meas_rows.append(np.asarray(res.measured, bool))
         rows.append(top.pixel_to_world(pos))
         heads.append(np.where(res.measured, top.heading_to_world(np.nan_to_num(pos), res.headings), np.nan))
         if writer is not None and k < n_video:
@@ -223,6 +253,20 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     caldict["derived"]["centre_px"] = cal.top.tank_centre_px.tolist()
     caldict["derived"]["scale_source"] = scale_source
     px, metres, conf, yaw = np.array(px_rows), np.array(rows), np.array(conf_rows, float), np.array(heads)
+    id_report = {"method": "motion (the frame-by-frame tracker's identities)"}
+    if collector is not None:
+        from lurebot_sim.perception.identities import assign
+
+        ids = assign(collector, conf, np.array(meas_rows), progress=say)
+        px, metres, yaw = ids.apply(px), ids.apply(metres), ids.apply(yaw)
+        conf = ids.probability
+        id_report = {"method": "appearance", "settings": collector.config.to_dict(), **ids.report,
+                     "note": "merge_events and crossings name the tracker's rows, before this relabelling"}
+        say(f"identities by appearance: {ids.report.get('fragments', 0)} fragments, "
+            f"{ids.report.get('global_fragments', 0)} global fragments, "
+            f"{ids.report.get('fragments_identified', 0)} identified, "
+            f"{ids.report.get('frames_relabelled', 0)} frames relabelled ({ids.report['seconds']:.1f} s)"
+            + (f"; {ids.report['skipped']}" if "skipped" in ids.report else ""))
     out.mkdir(parents=True, exist_ok=True)
     (out / "tracker.json").write_text(json.dumps(record, indent=2, default=float))
     exports = write_all(out, path.stem, px, metres, yaw, conf, fps, cfg.body_length_px or float("nan"),
@@ -232,7 +276,7 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
                         metadata={"source": str(path), "tracker_config": cfg.to_dict(),
                                   "tracker_settings": {"origin": record["origin"], "measured": record["measured"]},
                                   "counts": counts, "calibration": caldict, "merge_events": merge_events,
-                                  "crossings": crossings,
+                                  "crossings": crossings, "identities": id_report,
                                   "exports": exports,
                                   "latency_median_ms": float(np.median(lat) * 1000),
                                   "frames": frames.counts.summary(),
@@ -349,7 +393,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         traj = track_video(src, args.out, args.calibration, args.m_per_px, tracker, args.video_seconds,
-                           args.max_frames, tracker_source=tracker_source)
+                           args.max_frames, tracker_source=tracker_source,
+                           identities=getattr(args, "identities", "appearance"))
     except (VideoOpenError, _SettingsError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -348,6 +348,7 @@ class Tracker:
         self._bg_level = np.nan
         self._learned = 0
         self.frame_index = -1
+        self.last_gray: np.ndarray | None = None
         self.tracks: list[Track] = []
         self.counts: dict[str, int] = {
             "frames": 0, "dropped_frames": 0, "unusable_frames": 0, "light_normalised_frames": 0,
@@ -390,6 +391,8 @@ class Tracker:
             self.counts["dropped_frames"] += 1
         else:
             gray = self._gray(frame)
+            #: the frame as the tracker saw it (grey, polarity applied): for the appearance crops
+            self.last_gray = gray
             fg = self._foreground(gray)
             if fg is None:
                 self.counts["unusable_frames"] += 1

@@ -1,0 +1,621 @@
+"""Identities by appearance: each animal's look learnt from the video itself, identities kept through crossings.
+
+The frame-by-frame tracker (:mod:`lurebot_sim.perception.tracker`) keeps identities by
+motion; through a long crossing that is a coin toss. This module re-decides every
+crossing after the pass, from how the animals look on either side of it:
+
+1. **Crops** (:class:`CropCollector`, fed every frame during tracking): each animal
+   measured alone in its blob (not part of a merged blob) is cut out of the
+   background-difference image, rotated so that its heading points right, scaled so
+   that ``crop_body_lengths`` body lengths fill the crop's width, and made symmetric
+   about the body axis (a fish bends to either side).
+2. **Fragments** (:func:`fragments`): the stretches of one track in which it is measured
+   alone frame after frame; a merge, a lost or coasted frame ends a fragment. Within a
+   fragment the animal is the same (the motion is unambiguous); between fragments it may
+   not be.
+3. **Crossings** (:func:`crossings`): the ends and starts of fragments that overlap in
+   time and lie within ``crossing_body_lengths`` of each other, grouped: the animals that
+   may have been exchanged.
+4. **The look** (:class:`AppearanceEmbedding`): an embedding learnt on the video at
+   hand: principal components of the crops, whitened by the spread of crops *within*
+   fragments (the same animal from frame to frame), then the directions along which the
+   fragments of a global fragment (a stretch in which every animal is alone: certainly
+   different animals) differ most. In it, crops of one animal scatter with unit variance.
+5. **Decisions**: in time order, each crossing's fragments after it are matched to the
+   fragments before it (a Hungarian assignment) by the distance of their mean embeddings
+   (the crops nearest the crossing), in nats of a Gaussian likelihood tempered for the
+   crops' correlation, plus ``swap_cost`` for every identity the motion would not have
+   kept: the tracker is right at most crossings, and is overruled only on evidence.
+
+The result is a relabelling of the tracker's rows, per frame a permutation, with an
+identity probability per sample (idtracker.ai's ``id_probabilities``): for a fragment,
+the probability of the assignment chosen at the crossing that started it among all the
+assignments of that crossing (1 for a fragment that starts the video or follows no
+crossing); inside a crossing, the tracker's own confidence times the lower of the
+neighbouring fragments' probabilities.
+
+An identity that the system knows independently (the lure, placed by the robot's pose)
+is not re-decided: :func:`assign` takes ``fixed`` rows whose identity stays as the
+tracker kept it (the tracker's identity 0 is the lure whenever it is given the robot's
+pose), and no other animal can take it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import asdict, dataclass, field
+
+import cv2
+import numpy as np
+
+
+@dataclass
+class IdentityConfig:
+    """Settings of the appearance identities.
+
+    Attributes
+    ----------
+    crop_height, crop_width : int
+        Size of a crop (px); the body axis runs along the width.
+    crop_body_lengths : float
+        How many body lengths the crop's width spans.
+    components : int
+        Principal components of the crops the embedding starts from.
+    shrinkage : float
+        Weight of the identity in the within-fragment covariance (0..1).
+    side_crops : int
+        Crops of each fragment nearest a crossing that describe it there.
+    temperature : float
+        Consecutive crops of one animal are correlated: the likelihood of ``k`` crops counts
+        as that of ``k / temperature`` independent ones.
+    swap_cost : float
+        The appearance evidence (nats) needed to give a track another identity than the
+        motion kept at a crossing.
+    crossing_body_lengths : float
+        Fragments ending and starting within this many body lengths of each other, at
+        overlapping times, belong to one crossing.
+    min_fragment_frames : int
+        Fragments with fewer crops carry no appearance evidence.
+    """
+
+    crop_height: int = 16
+    crop_width: int = 32
+    crop_body_lengths: float = 1.3
+    components: int = 120
+    shrinkage: float = 0.1
+    side_crops: int = 15
+    temperature: float = 4.0
+    swap_cost: float = 3.0
+    crossing_body_lengths: float = 3.0
+    min_fragment_frames: int = 3
+
+    def __post_init__(self):
+        for name in ("crop_height", "crop_width", "components", "side_crops", "min_fragment_frames"):
+            if isinstance(getattr(self, name), bool) or int(getattr(self, name)) < 1:
+                raise ValueError(f"identities: {name} must be an integer >= 1; got {getattr(self, name)!r}")
+        for name in ("crop_body_lengths", "crossing_body_lengths"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"identities: {name} must be > 0; got {getattr(self, name)!r}")
+        if not 0 <= self.shrinkage <= 1:
+            raise ValueError(f"identities: shrinkage must be in [0, 1]; got {self.shrinkage!r}")
+        if not self.swap_cost >= 0:
+            raise ValueError(f"identities: swap_cost must be >= 0; got {self.swap_cost!r}")
+        if not self.temperature >= 1:
+            raise ValueError(f"identities: temperature must be >= 1; got {self.temperature!r}")
+
+    @classmethod
+    def from_dict(cls, d: dict | None, source: str | None = None) -> "IdentityConfig":
+        """Settings from a dict; unknown keys and bad values raise ``ValueError`` naming ``source`` and the key."""
+        where = f"{source}: " if source else ""
+        d = dict(d or {})
+        known = set(cls.__dataclass_fields__)
+        bad = sorted(set(d) - known)
+        if bad:
+            raise ValueError(f"{where}unknown identity setting(s) {bad}; known: {sorted(known)}")
+        try:
+            return cls(**d)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where}{exc}") from None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class CropCollector:
+    """Cuts out every animal measured alone, frame by frame, while the tracker runs.
+
+    Parameters
+    ----------
+    n_targets : int
+        Rows of the tracker's results.
+    body_length_px : float
+        The animals' body length (the tracker's ``body_length_px``).
+    config : IdentityConfig, optional
+    """
+
+    def __init__(self, n_targets: int, body_length_px: float, config: IdentityConfig | None = None):
+        self.config = config or IdentityConfig()
+        if not (body_length_px and body_length_px > 0):
+            raise ValueError(f"identities need the animals' body length in pixels; got {body_length_px!r}")
+        self.n = int(n_targets)
+        self.body_length_px = float(body_length_px)
+        c = self.config
+        self._scale = c.crop_width / (c.crop_body_lengths * body_length_px)
+        self.crops: list[np.ndarray] = []
+        self.frame: list[int] = []
+        self.row: list[int] = []
+        #: (frames, n) bool: the row was measured alone (not merged) in that frame
+        self.clean_rows: list[np.ndarray] = []
+        #: (frames, n, 2) the rows' measured positions (px; NaN where not measured)
+        self.position_rows: list[np.ndarray] = []
+        self.seconds = 0.0
+
+    def add(self, frame_index: int, gray: np.ndarray | None, background: np.ndarray | None, result,
+            polarity: str = "dark") -> None:
+        """Record frame ``frame_index`` (``gray`` as the tracker saw it, ``None`` = dropped) and its
+        :class:`~lurebot_sim.perception.tracker.FrameResult`."""
+        t0 = time.perf_counter()
+        while len(self.clean_rows) < frame_index:
+            self.clean_rows.append(np.zeros(self.n, bool))
+            self.position_rows.append(np.full((self.n, 2), np.nan))
+        clean = np.zeros(self.n, bool)
+        pos = np.full((self.n, 2), np.nan)
+        if gray is not None and background is not None and result is not None:
+            clean = np.asarray(result.measured, bool) & ~np.asarray(result.merged, bool)
+            pos = np.where(np.asarray(result.measured, bool)[:, None], result.positions, np.nan)
+            if gray.ndim == 3:
+                gray = cv2.cvtColor(gray, cv2.COLOR_BGR2GRAY)
+            # the tracker sees light animals on the negative image; the crop is the contrast either way
+            diff = cv2.subtract(background, gray) if polarity == "dark" else cv2.subtract(gray, background)
+            c = self.config
+            w, h = c.crop_width, c.crop_height
+            for i in np.flatnonzero(clean):
+                u, v = result.positions[i]
+                heading = -float(result.headings[i]) if np.isfinite(result.headings[i]) else 0.0  # image frame
+                ca, sa = np.cos(heading) / self._scale, np.sin(heading) / self._scale
+                # crop pixel (x, y) -> image point: centre + R(heading) (x - w/2, y - h/2) / scale
+                m = np.array([[ca, -sa, u - ca * (w / 2 - 0.5) + sa * (h / 2 - 0.5)],
+                              [sa, ca, v - sa * (w / 2 - 0.5) - ca * (h / 2 - 0.5)]])
+                crop = cv2.warpAffine(diff, m, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                # symmetric about the body axis: a fish bent to the left looks like one bent to the right
+                crop = cv2.addWeighted(crop, 0.5, crop[::-1], 0.5, 0.0)
+                self.crops.append(crop)
+                self.frame.append(frame_index)
+                self.row.append(int(i))
+        self.clean_rows.append(clean)
+        self.position_rows.append(pos)
+        self.seconds += time.perf_counter() - t0
+
+    def arrays(self):
+        """``(crops (K, h, w) uint8, frame (K,), row (K,), clean (frames, n), positions (frames, n, 2))``."""
+        c = self.config
+        crops = np.stack(self.crops) if self.crops else np.zeros((0, c.crop_height, c.crop_width), np.uint8)
+        clean = np.array(self.clean_rows, bool).reshape(-1, self.n)
+        pos = np.array(self.position_rows, float).reshape(-1, self.n, 2)
+        return crops, np.array(self.frame, int), np.array(self.row, int), clean, pos
+
+
+@dataclass
+class Fragment:
+    """A stretch of frames ``first..last`` (inclusive) in which tracker row ``row`` is measured alone."""
+
+    row: int
+    first: int
+    last: int
+    crops: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # indices into the crop arrays
+
+    @property
+    def frames(self) -> int:
+        return self.last - self.first + 1
+
+
+def fragments(clean: np.ndarray, frame: np.ndarray, row: np.ndarray) -> list[Fragment]:
+    """The fragments of every row of ``clean`` (frames, n): runs of consecutive clean frames.
+
+    ``frame`` and ``row`` locate each crop; each fragment lists its crops.
+    """
+    out = []
+    order = {}
+    for k, (f, r) in enumerate(zip(frame, row)):
+        order[(int(f), int(r))] = k
+    t_n, n = clean.shape
+    for r in range(n):
+        c = np.concatenate([[False], clean[:, r], [False]])
+        d = np.diff(c.astype(int))
+        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
+        for a, b in zip(starts, ends):
+            idx = np.array([order[(f, r)] for f in range(a, b + 1) if (f, r) in order], int)
+            out.append(Fragment(r, int(a), int(b), idx))
+    return out
+
+
+def global_fragments(frags: list[Fragment], n: int, n_frames: int, rows=None) -> list[list[int]]:
+    """Index lists of fragments that cover a stretch of frames together, one per row of ``rows``
+    (default all ``n``): the maximal stretches where every row is in some fragment, each as
+    the fragments present there (distinct animals for certain)."""
+    rows = list(range(n)) if rows is None else list(rows)
+    cover = np.full((n_frames, n), -1, int)
+    for k, f in enumerate(frags):
+        cover[f.first:f.last + 1, f.row] = k
+    full = (cover[:, rows] >= 0).all(axis=1)
+    out, seen = [], set()
+    t = 0
+    while t < n_frames:
+        if not full[t]:
+            t += 1
+            continue
+        key = tuple(cover[t, rows])
+        if key not in seen:
+            seen.add(key)
+            out.append(list(key))
+        # move to where the set of fragments changes
+        t2 = t + 1
+        while t2 < n_frames and full[t2] and tuple(cover[t2, rows]) == key:
+            t2 += 1
+        t = t2
+    return out
+
+
+class AppearanceEmbedding:
+    """An embedding of crops in which one animal's crops scatter with unit variance and different
+    animals lie apart, learnt on the video at hand (closed form: no iteration, no seed).
+
+    Parameters
+    ----------
+    config : IdentityConfig
+    """
+
+    def __init__(self, config: IdentityConfig):
+        self.config = config
+
+    @staticmethod
+    def features(crops: np.ndarray) -> np.ndarray:
+        """Each crop divided by its mean contrast: a fish's look, not how dark its surroundings are."""
+        x = crops.reshape(len(crops), -1).astype(np.float64)
+        return x / (x.mean(axis=1, keepdims=True) + 1.0)
+
+    def fit(self, crops: np.ndarray, groups: list[np.ndarray], distinct: list[np.ndarray]) -> dict:
+        """Learn from ``crops``: ``groups`` = index arrays of crops of one animal each (fragments),
+        ``distinct`` = index arrays of crops of animals known to differ (a global fragment's)."""
+        c = self.config
+        x = self.features(crops)
+        self.mu = x.mean(axis=0)
+        a = x - self.mu
+        # principal axes from the (features x features) scatter: cheaper than an SVD of the crops
+        _, evecs = np.linalg.eigh(a.T @ a)
+        dims = int(min(c.components, a.shape[1], max(len(x) - 1, 1)))
+        p = evecs[:, ::-1][:, :dims]
+        z = a @ p
+        within = np.zeros((dims, dims))
+        n_w = 0
+        for g in groups:
+            if len(g) >= 2:
+                d = z[g] - z[g].mean(axis=0)
+                within += d.T @ d
+                n_w += len(g) - 1
+        within /= max(n_w, 1)
+        within = (1 - c.shrinkage) * within + c.shrinkage * np.trace(within) / dims * np.eye(dims)
+        ev, evec = np.linalg.eigh(within)
+        whiten = evec / np.sqrt(np.maximum(ev, 1e-12))
+        means = np.array([(z[g] @ whiten).mean(axis=0) for g in distinct if len(g)])
+        q = max(1, min(len(means) - 1, dims))
+        centred = means - means.mean(axis=0)
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        self.transform = p @ whiten @ vt[:q].T
+        return {"components": dims, "embedding_dims": int(q), "within_samples": int(n_w),
+                "animals": int(len(means))}
+
+    def embed(self, crops: np.ndarray) -> np.ndarray:
+        """(K, q) embedding of ``crops``."""
+        return (self.features(crops) - self.mu) @ self.transform
+
+
+@dataclass
+class IdentityResult:
+    """What :func:`assign` decided.
+
+    Attributes
+    ----------
+    permutation : ndarray
+        (frames, n) int: output identity of each tracker row in each frame (a permutation per frame).
+    probability : ndarray
+        (frames, n) identity probability of each *output* identity's sample (NaN where not measured).
+    report : dict
+        Counts and figures: fragments, crossings decided, identities the appearance
+        changed from the motion's, frames relabelled, seconds.
+    """
+
+    permutation: np.ndarray
+    probability: np.ndarray
+    report: dict
+
+    def apply(self, rows: np.ndarray) -> np.ndarray:
+        """``rows`` (frames, n, ...) of the tracker reordered to the output identities."""
+        rows = np.asarray(rows)
+        out = np.full_like(rows, np.nan, dtype=float) if rows.dtype.kind == "f" else np.zeros_like(rows)
+        t_idx = np.arange(rows.shape[0])[:, None]
+        out[t_idx, self.permutation] = rows
+        return out
+
+
+def crossings(frags: list[Fragment], positions: np.ndarray, reach_px: float) -> list[dict]:
+    """The crossings: each fragment's end joined to the next fragment of its row, the pairs of
+    them whose stretches (last frame before .. first frame after) overlap and whose positions come
+    within ``reach_px`` grouped (transitively). Returns dicts with ``start``, ``end``, and per row
+    ``rows``, ``before``, ``after`` (fragment indices) and ``inner`` (fragments wholly inside it)."""
+    by_row: dict[int, list[int]] = {}
+    for k, f in enumerate(frags):
+        by_row.setdefault(f.row, []).append(k)
+    bounds = []
+    for r, ks in by_row.items():
+        ks.sort(key=lambda k: frags[k].first)
+        for k0, k1 in zip(ks, ks[1:]):
+            bounds.append((frags[k0].last, frags[k1].first, r, k0, k1))
+    nb = len(bounds)
+    parent = list(range(nb))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    def near(b1, b2) -> bool:
+        lo, hi = max(b1[0], b2[0]), min(b1[1], b2[1])
+        if lo > hi:
+            return False
+        seg = slice(lo, hi + 1)
+        d = np.linalg.norm(positions[seg, b1[2]] - positions[seg, b2[2]], axis=1)
+        return bool(np.nanmin(d, initial=np.inf) <= reach_px) if np.isfinite(d).any() else True
+
+    # a row's own boundaries inside one stretch of other rows' crossing join through them
+    for i in range(nb):
+        for j in range(i + 1, nb):
+            if bounds[j][0] > bounds[i][1]:
+                continue
+            if near(bounds[i], bounds[j]):
+                parent[root(i)] = root(j)
+    groups: dict[int, list[tuple]] = {}
+    for i, b in enumerate(bounds):
+        groups.setdefault(root(i), []).append(b)
+    out = []
+    for bs in groups.values():
+        rows: dict[int, list] = {}
+        for b in bs:
+            rows.setdefault(b[2], []).append(b)
+        e = {"start": min(b[0] for b in bs), "end": max(b[1] for b in bs), "rows": [], "before": [], "after": [],
+             "inner": []}
+        for r, rb in sorted(rows.items()):
+            rb.sort()
+            e["rows"].append(r)
+            e["before"].append(rb[0][3])
+            e["after"].append(rb[-1][4])
+            e["inner"].append([b[4] for b in rb[:-1]])
+        out.append(e)
+    out.sort(key=lambda e: (e["start"], e["end"]))
+    return out
+
+
+def _decide(cost: np.ndarray) -> tuple[np.ndarray, float]:
+    """The assignment of minimum total ``cost`` (rows → columns) and its probability among all
+    assignments (every permutation for up to 6 rows, else the best against its single swaps)."""
+    from scipy.optimize import linear_sum_assignment
+
+    k = cost.shape[0]
+    rr, cc = linear_sum_assignment(cost)
+    best = cost[rr, cc].sum()
+    if k <= 6:
+        totals = np.array([cost[np.arange(k), list(p)].sum() for p in itertools.permutations(range(k))])
+    else:
+        totals = [best]
+        for i, j in itertools.combinations(range(k), 2):
+            c2 = cc.copy()
+            c2[i], c2[j] = c2[j], c2[i]
+            totals.append(cost[rr, c2].sum())
+        totals = np.array(totals)
+    prob = 1.0 / np.exp(-(totals - best)).sum()
+    out = np.empty(k, int)
+    out[rr] = cc
+    return out, float(prob)
+
+
+def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarray,
+           fixed: tuple[int, ...] = (), progress=None) -> IdentityResult:
+    """Identities by appearance for a tracked video (see the module docstring).
+
+    Parameters
+    ----------
+    collector : CropCollector
+        Fed every frame of the video.
+    confidence : ndarray
+        (frames, n) the tracker's identity confidence per row (NaN where not measured).
+    measured : ndarray
+        (frames, n) bool, the rows measured in each frame.
+    fixed : tuple of int
+        Rows whose identity is known otherwise (the lure): kept as the tracker had them.
+    progress : callable, optional
+        Called with a line of text at each stage.
+
+    Returns
+    -------
+    IdentityResult
+    """
+    t0 = time.perf_counter()
+    say = progress or (lambda s: None)
+    cfg = collector.config
+    crops, frame, row, clean, pos = collector.arrays()
+    n = collector.n
+    t_n = max(len(clean), len(confidence))
+    if len(clean) < t_n:
+        clean = np.vstack([clean, np.zeros((t_n - len(clean), n), bool)])
+        pos = np.concatenate([pos, np.full((t_n - len(pos), n, 2), np.nan)])
+    free_rows = [r for r in range(n) if r not in set(fixed)]
+    frags = [f for f in fragments(clean, frame, row) if f.row in free_rows]
+    identity = np.tile(np.arange(n), (t_n, 1))  # the tracker's rows as they are
+    report = {"fragments": len(frags), "crops": int(len(crops)), "identities_learnt": len(free_rows),
+              "crop_seconds": collector.seconds}
+    usable = [f.crops for f in frags if len(f.crops) >= max(cfg.min_fragment_frames, 2)]
+    if len(free_rows) < 2 or len(usable) < 2:
+        report["skipped"] = "fewer than two identities to tell apart"
+        return _finish(identity, confidence, measured, {}, frags, {}, report, t0)
+    gfs = global_fragments(frags, n, t_n, rows=free_rows)
+    report["global_fragments"] = len(gfs)
+    if gfs:
+        gfs.sort(key=lambda g: -min(frags[k].frames for k in g))
+        distinct = [frags[k].crops for k in gfs[0]]
+        report["anchor_min_frames"] = int(min(frags[k].frames for k in gfs[0]))
+    else:
+        # no stretch with every animal alone: the fragments seen at one time are still distinct animals
+        distinct = usable
+    emb = AppearanceEmbedding(cfg)
+    report["embedding"] = emb.fit(crops, usable, distinct)
+    z = emb.embed(crops)
+    say(f"identities: {len(frags)} fragments, {len(gfs)} global fragments; look learnt from {len(crops)} crops "
+        f"({report['embedding']['embedding_dims']} dimensions)")
+    evs = crossings(frags, pos, cfg.crossing_body_lengths * collector.body_length_px)
+    col = {r: j for j, r in enumerate(free_rows)}
+    label: dict[int, int] = {}
+    prob: dict[int, float] = {}
+    first_of = {}
+    for k, f in enumerate(frags):
+        if f.row not in first_of or f.first < frags[first_of[f.row]].first:
+            first_of[f.row] = k
+    for r, k in first_of.items():
+        label[k], prob[k] = col[r], 1.0
+
+    def side(k, end: bool):
+        c = frags[k].crops
+        if len(c) < cfg.min_fragment_frames:
+            return None, 0
+        c = c[-cfg.side_crops:] if end else c[:cfg.side_crops]
+        return z[c].mean(axis=0), len(c)
+
+    # The scale of the evidence: how far apart the two sides of a break are when it is certainly the same
+    # animal (a row's break with no other animal near it). Crops within a fragment scatter less than
+    # those of one animal minutes apart; without such breaks the crops' correlation (temperature) sets it.
+    lone = []
+    for ev in evs:
+        if len(ev["rows"]) == 1:
+            (aj, naj), (bi, nbi) = side(ev["before"][0], True), side(ev["after"][0], False)
+            if aj is not None and bi is not None:
+                lone.append(float(((bi - aj) ** 2).sum()) / len(bi))
+    q = report["embedding"]["embedding_dims"]
+    same_var = float(np.median(lone)) / 2.0 if len(lone) >= 3 else None
+    report["same_animal_variance"] = same_var
+    report["same_animal_breaks"] = len(lone)
+    changed = 0
+    for ev in evs:
+        before = [label.get(k) for k in ev["before"]]
+        if any(v is None for v in before):
+            continue  # a row whose history was not reached (cannot happen when rows start in order)
+        k_n = len(before)
+        cost = np.where(np.eye(k_n, dtype=bool), 0.0, cfg.swap_cost)
+        a = [side(k, end=True) for k in ev["before"]]
+        b = [side(k, end=False) for k in ev["after"]]
+        for i, (bi, nbi) in enumerate(b):
+            for j, (aj, naj) in enumerate(a):
+                if bi is not None and aj is not None:
+                    var = cfg.temperature * (1.0 / nbi + 1.0 / naj)
+                    if same_var is not None:
+                        var = max(var, 2.0 * same_var)
+                    cost[i, j] += float(((bi - aj) ** 2).sum()) / (2.0 * var)
+        # constant offsets per after-fragment cancel in the assignment; keep the costs comparable
+        cost -= cost.min(axis=1, keepdims=True)
+        choice, p = _decide(cost)
+        for i, k in enumerate(ev["after"]):
+            label[k] = before[choice[i]]
+            prob[k] = p
+            for inner in ev["inner"][i]:
+                label[inner], prob[inner] = before[choice[i]], p
+        changed += int((choice != np.arange(k_n)).sum())
+    report.update({"crossings": len(evs), "identities_changed_at_crossings": changed,
+                   "fragments_identified": len(label),
+                   "fragments_relabelled": int(sum(1 for k, j in label.items() if free_rows[j] != frags[k].row))})
+    ident = _fill(frags, label, free_rows, fixed, n, t_n)
+    report["frames_relabelled"] = int((ident != identity).any(axis=1).sum())
+    say(f"identities: {len(evs)} crossings decided by appearance and motion; {changed} identities changed from the "
+        f"motion's")
+    return _finish(ident, confidence, measured, prob, frags, label, report, t0)
+
+
+def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fixed, n: int, t_n: int) -> np.ndarray:
+    """Per frame, the output identity of each row: fragments as given, the stretches between a row's
+    fragments from their neighbours (split at the middle when they differ), then made a permutation."""
+    from scipy.optimize import linear_sum_assignment
+
+    want = np.full((t_n, n), -1, int)
+    for r in fixed:
+        want[:, r] = r
+    by_row: dict[int, list[tuple[int, int, int]]] = {r: [] for r in free_rows}
+    for k, j in given.items():
+        f = frags[k]
+        by_row[f.row].append((f.first, f.last, free_rows[j]))
+    for r, segs in by_row.items():
+        segs.sort()
+        if not segs:
+            want[:, r] = r
+            continue
+        want[:segs[0][0], r] = segs[0][2]
+        for (a0, a1, ja), (b0, b1, jb) in zip(segs, segs[1:] + [(t_n, t_n, None)]):
+            want[a0:a1 + 1, r] = ja
+            if jb is None:
+                want[a1 + 1:, r] = ja
+            elif b0 > a1 + 1:
+                mid = (a1 + 1 + b0) // 2
+                want[a1 + 1:mid, r] = ja
+                want[mid:b0, r] = jb
+    perm = np.zeros((t_n, n), int)
+    prev = None
+    for t in range(t_n):
+        w = want[t]
+        if len(set(w.tolist())) == n and (w >= 0).all():
+            perm[t] = w
+        else:
+            # a conflict (two rows wanting one identity in a crossing): keep the previous frame's choice
+            # where possible, else the tracker's row
+            cost = np.ones((n, n))
+            for r in range(n):
+                if w[r] >= 0:
+                    cost[r, w[r]] = 0.0
+                if prev is not None:
+                    cost[r, prev[r]] -= 0.5
+            rr, cc = linear_sum_assignment(cost)
+            perm[t, rr] = cc
+        prev = perm[t]
+    return perm
+
+
+def _finish(perm, confidence, measured, post, frags, given, report, t0) -> IdentityResult:
+    t_n, n = perm.shape
+    conf = np.asarray(confidence, float)
+    conf = np.vstack([conf, np.full((t_n - len(conf), n), np.nan)]) if len(conf) < t_n else conf[:t_n]
+    meas = np.asarray(measured, bool)
+    meas = np.vstack([meas, np.zeros((t_n - len(meas), n), bool)]) if len(meas) < t_n else meas[:t_n]
+    p_row = np.where(meas, np.nan_to_num(conf, nan=0.0), np.nan)  # default: the tracker's own confidence
+    if post:
+        rows_p = np.full((t_n, n), np.nan)
+        for k in given:
+            f = frags[k]
+            if k in post:
+                rows_p[f.first:f.last + 1, f.row] = post[k]
+        # between fragments: the tracker's confidence times the lower neighbouring fragment probability
+        for r in range(n):
+            col = rows_p[:, r]
+            known = np.flatnonzero(np.isfinite(col))
+            if not len(known):
+                continue
+            gaps = np.flatnonzero(~np.isfinite(col) & meas[:, r])
+            if len(gaps):
+                left = np.searchsorted(known, gaps) - 1
+                lp = np.where(left >= 0, col[known[np.clip(left, 0, None)]], np.nan)
+                rp = np.where(left + 1 < len(known), col[known[np.clip(left + 1, None, len(known) - 1)]], np.nan)
+                nb = np.fmin(lp, rp)
+                col[gaps] = np.nan_to_num(conf[gaps, r], nan=0.0) * nb
+            rows_p[:, r] = np.where(meas[:, r], col, np.nan)
+        p_row = np.where(np.isfinite(rows_p), rows_p, p_row)
+    prob = np.full((t_n, n), np.nan)
+    prob[np.arange(t_n)[:, None], perm] = p_row
+    report["seconds"] = time.perf_counter() - t0
+    return IdentityResult(perm, prob, report)
