@@ -270,7 +270,7 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     out.mkdir(parents=True, exist_ok=True)
     (out / "tracker.json").write_text(json.dumps(record, indent=2, default=float))
     exports = write_all(out, path.stem, px, metres, yaw, conf, fps, cfg.body_length_px or float("nan"),
-                        cal.top.m_per_px())
+                        cal.top.m_per_px(), cal.top.tank_centre_px)
     traj = Trajectories(positions=metres, dt=1.0 / fps, agents=agents, yaw=yaw,
                         roles={a: "fish" for a in agents}, extra={"identity_confidence": conf},
                         metadata={"source": str(path), "tracker_config": cfg.to_dict(),

@@ -37,7 +37,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from lurebot_sim.constants import TANK_RADIUS
-from lurebot_sim.trajectories.arena import Arena, arena_from_points, describe, fit_arena, to_tank_frame
+from lurebot_sim.trajectories.arena import (FIT_ALTERNATIVES, Arena, ArenaFitError, arena_from_points, describe,
+                                            fit_arena, to_tank_frame)
 from lurebot_sim.trajectories.core import ROLES, Trajectories, agent_names as _agent_names
 from lurebot_sim.trajectories.safe_npy import load_npy
 from lurebot_sim.trajectories.text_table import open_text, parse_numeric_table
@@ -114,14 +115,24 @@ def _arena_check(px: np.ndarray, arena: Arena) -> dict[str, Any]:
 def build(path: Path, fmt: str, px: np.ndarray, *, fps: float, fps_source: str, unit: str = "px",
           arena=None, scale=None, center=None, flip_y: bool = True, tank_radius: float = TANK_RADIUS,
           agents=None, roles=None, verbose: bool = True, id_probability: np.ndarray | None = None,
-          info: dict | None = None, counts: dict | None = None, t0: float = 0.0) -> Trajectories:
-    """Positions (frames, N, 2) in file units -> a validated :class:`Trajectories` with its import record."""
+          info: dict | None = None, counts: dict | None = None, t0: float = 0.0,
+          alternatives: Sequence[str] = (), scale_source: str = "given",
+          center_source: str = "given") -> Trajectories:
+    """Positions (frames, N, 2) in file units -> a validated :class:`Trajectories` with its import record.
+
+    ``alternatives``: options of this reader, beyond ``scale``/``arena``, that avoid an arena fit
+    (listed when the fit is refused).
+    """
     counts = dict(counts or {})
     px = np.asarray(px, float)
     px[~np.isfinite(px)] = np.nan
     file_arena = arena if isinstance(arena, Arena) else None
-    xy, rec = to_tank_frame(px, arena=arena, scale=scale, center=center, flip_y=flip_y, tank_radius=tank_radius,
-                            unit=unit)
+    try:
+        xy, rec = to_tank_frame(px, arena=arena, scale=scale, center=center, flip_y=flip_y, tank_radius=tank_radius,
+                                unit=unit, alternatives=(*FIT_ALTERNATIVES, *alternatives), scale_source=scale_source,
+                                center_source=center_source)
+    except ArenaFitError as exc:
+        raise ArenaFitError(f"{path}: {exc}") from None
     if file_arena is not None:
         rec["arena_check"] = _arena_check(px, file_arena)
         if rec["arena_check"].get("mismatch"):
@@ -231,6 +242,15 @@ def _from_idtrackerai_dict(path: Path, d: dict, fmt: str, *, fps, arena, scale, 
     bl = d.get("body_length")
     if bl is not None:
         info["body_length_px"] = float(np.asarray(bl).item())
+    center_source = "given"
+    if center is None and arena is None and d.get("centre_px") is not None:
+        # this project's own export records the arena centre it used as the origin
+        center = [float(v) for v in np.asarray(d["centre_px"], float).ravel()[:2]]
+        center_source = "the file's centre_px"
+    if scale is None and body_length_m is None and d.get("m_per_px") is not None:
+        # this project's own export records the scale it tracked with
+        scale = float(np.asarray(d["m_per_px"]).item())
+        info["scale_from_file"] = "the file's m_per_px"
     if scale is None and body_length_m is not None:
         if bl is None or not float(np.asarray(bl).item()) > 0:
             raise ValueError(f"{path}: body_length_m needs the file's body_length (px); the file has {bl!r}")
@@ -243,9 +263,16 @@ def _from_idtrackerai_dict(path: Path, d: dict, fmt: str, *, fps, arena, scale, 
         probs = np.asarray(probs, float)
         if probs.size != px.shape[0] * px.shape[1]:
             raise ValueError(f"{path}: id_probabilities has shape {probs.shape}; expected {px.shape[:2]}")
+    alt = ()
+    if bl is not None and float(np.asarray(bl).item()) > 0:
+        alt = (f"body_length_m=BL (the animals' body length in metres; this file gives it as "
+               f"{float(np.asarray(bl).item()):.4g} px, and the scale follows)",)
     return build(path, fmt, px, fps=fps, fps_source=fps_source, arena=arena, scale=scale, center=center,
                  flip_y=flip_y, tank_radius=tank_radius, agents=agents, roles=roles, verbose=verbose,
-                 id_probability=probs, info=info)
+                 id_probability=probs, info=info, alternatives=alt,
+                 scale_source=info.get("scale_from_file", "given") if "scale_from_body_length" not in info
+                 else f"body length {body_length_m:g} m / {info['scale_from_body_length']['body_length_px']:.4g} px",
+                 center_source=center_source)
 
 
 def read_idtracker_npy(path, *, fps: float | None = None, arena=None, scale: float | None = None, center=None,
@@ -528,21 +555,38 @@ def read_toulouse(path, *, info=None, fps: float | None = None, arena=None, scal
     info_path = Path(info) if info is not None else toulouse_info_file(path)
     rec_info: dict[str, Any] = {}
     file_fps = None
+    counts_info: dict[str, int] = {}
     if info_path is not None:
         try:
-            meta = json.loads(Path(info_path).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{info_path}: unreadable info file ({exc})") from exc
+            text = Path(info_path).read_text()
+        except OSError as exc:
+            raise ValueError(f"{info_path}: unreadable info file ({exc.strerror})") from None
+        try:
+            meta = json.loads(text) if text.strip() else {}
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{info_path}: the info file is not valid JSON ({exc})") from None
         if not isinstance(meta, dict):
             raise ValueError(f"{info_path}: the info file must hold a JSON object; got {type(meta).__name__}")
-        file_fps = meta.get("fps", meta.get("frames_per_second"))
-        if arena is None:
-            arena = _roi_arena(meta, Path(info_path))
         rec_info["info_file"] = str(info_path)
-    fps, fps_source = _resolve_fps(fps, file_fps, path, "this positions file (no info file found)")
+        if not meta:
+            # an empty record says nothing: the frame rate must be given, the arena is found from the data
+            rec_info["info_file_empty"] = True
+            counts_info = {"info_file_empty": 1}
+            if verbose:
+                print(f"warning: {info_path}: the info file is empty; the frame rate must be given (fps=) and the "
+                      "arena is found from the positions (or give scale= / arena=)", file=sys.stderr, flush=True)
+        else:
+            counts_info = {}
+        file_fps = meta.get("fps", meta.get("frames_per_second"))
+        if arena is None and meta and (scale is None or center is None or "roi" in meta or "ROI" in meta
+                                       or "arena" in meta):
+            arena = _roi_arena(meta, Path(info_path))
+    fps, fps_source = _resolve_fps(fps, file_fps, path, "this positions file (no info file found, or an empty one)"
+                                   if not rec_info.get("info_file_empty") else "this positions file (its info file is "
+                                   "empty)")
     if fps_source == "from the file":
         fps_source = f"from {Path(info_path).name}"
-    counts: dict[str, int] = {}
+    counts: dict[str, int] = dict(counts_info)
     arr = parse_numeric_table(path, delimiter=None, skip_header=None, bad_rows=bad_rows, counts=counts)
     if arr.shape[1] % 2:
         raise ValueError(f"{path}: {arr.shape[1]} columns; the Toulouse layout has two (x y) per individual")

@@ -190,7 +190,9 @@ def test_trex_npz_and_csv(tmp_path, truth):
         rec = check(tr, m, scale=M_PER_PX / CM_PER_PX)
         assert rec["unit"] == "cm" and rec["scale_vs_file_cm"] == pytest.approx(M_PER_PX / CM_PER_PX / 0.01, rel=0.01)
         assert rec["fps_source"].startswith("from the time column")
-        head = read_trajectories(f, position="head", verbose=False)
+        # the same centre and scale for both (a refit would move the centre with the head offset)
+        head = read_trajectories(f, position="head", verbose=False, scale=rec["scale_m_per_unit"],
+                                 center=rec["arena"]["center"])
         assert np.nanmean(head.positions[:, 0, 0] - tr.positions[:, 0, 0]) > 0  # X is 0.3 cm right of X#wcentroid
 
 
@@ -230,5 +232,14 @@ def test_an_arena_the_animals_never_reached_is_refused(tmp_path):
     px[:, 0, 0] += np.linspace(0, 50, 3000)  # a short drift: no wall anywhere
     f = tmp_path / "bare.npy"
     np.save(f, px)
-    with pytest.raises(ValueError, match="give the arena or the scale"):
+    with pytest.raises(ValueError, match="give one of") as err:
         read_trajectories(f, fps=30, verbose=False)
+    msg = str(err.value)
+    assert "bare.npy" in msg and "scale=" in msg and "arena=" in msg
+    # the options it names work: the scale alone (the centre from the positions' extent, recorded) ...
+    tr = read_trajectories(f, fps=30, scale=0.001, verbose=False)
+    assert tr.metadata["import"]["center_source"].startswith("the middle of the positions' extent")
+    assert np.nanmedian(tr.positions[..., 0]) == pytest.approx(0.0, abs=0.005)
+    # ... or the arena
+    tr = read_trajectories(f, fps=30, arena=(500.0, 500.0, 250.0), verbose=False)
+    assert tr.metadata["import"]["scale_m_per_unit"] == pytest.approx(TANK_RADIUS / 250.0)
