@@ -1,0 +1,148 @@
+"""Identities by appearance (``lurebot_sim.perception.identities``) and the lure told from the fish by the robot's pose.
+
+Checked against the exact truth of synthetic frames (``perception.synthetic``): a crossing the
+frame-by-frame tracker gets wrong (two fish of different sizes meet, overlap completely and
+turn back the way they came), repaired by appearance; the exports carry the identity
+probabilities and read back through the project's readers; the lure, placed by the robot's
+pose, is never taken for the fish through complete overlaps with relative U-turns.
+"""
+
+from __future__ import annotations
+
+import cv2
+import h5py
+import numpy as np
+import pytest
+
+from lurebot_sim.perception.identities import CropCollector, IdentityConfig, assign
+from lurebot_sim.perception.scoring import mot_scores_px
+from lurebot_sim.perception.synthetic import FishShape, draw_top_frame, world_to_pixel
+from lurebot_sim.perception.tracker import Tracker, TrackerConfig
+
+T = 160
+
+
+def _u_turn_crossing():
+    """Two fish swim towards each other (frames 0-59), overlap completely while drifting together
+    (60-75) and swim back the way they came (76-159): constant-velocity prediction swaps them."""
+    t = np.arange(T)
+    pos = np.zeros((T, 2, 2))
+    for i, s in enumerate((-1, 1)):
+        x = np.where(t < 60, s * (0.15 - 0.15 * t / 60),
+                     np.where(t < 76, 0.0005 * (t - 60), s * 0.15 * (t - 76) / 84 + 0.008))
+        pos[:, i, 0] = x
+        pos[:, i, 1] = 0.03 * np.sin(2 * np.pi * t / 80 + i) * (np.abs(x) / 0.15)
+    v = np.gradient(pos, axis=0)
+    return pos, np.arctan2(v[..., 1], v[..., 0])
+
+
+@pytest.fixture(scope="module")
+def crossing(tmp_path_factory):
+    from lurebot_sim.perception.track_cli import track_video
+
+    d = tmp_path_factory.mktemp("crossing")
+    pos, head = _u_turn_crossing()
+    # two individuals that look different: a small slim fish and a large one with a wide tail
+    shapes = [FishShape(length=0.030, width=0.0055), FishShape(length=0.042, width=0.0085, tail_span=0.22)]
+    vw = cv2.VideoWriter(str(d / "cross.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30, (512, 512), False)
+    for k in range(T):
+        vw.write(draw_top_frame(pos[k], head[k], shapes=shapes))
+    vw.release()
+    runs = {}
+    for mode in ("motion", "appearance"):
+        traj = track_video(d / "cross.avi", d / mode, tracker={"n_targets": 2}, video_seconds=0, identities=mode,
+                           progress=lambda s: None)
+        with h5py.File(d / mode / "trajectories.h5", "r") as f:
+            runs[mode] = (traj, f["trajectories"][()], f["id_probabilities"][()][..., 0])
+    return world_to_pixel(pos), runs, d
+
+
+def test_appearance_repairs_the_swap_motion_makes(crossing):
+    truth, runs, _ = crossing
+    motion = mot_scores_px(truth, runs["motion"][1], 10.0)
+    appearance = mot_scores_px(truth, runs["appearance"][1], 10.0)
+    # the frame-by-frame tracker follows the motion through the overlap and swaps the two fish
+    assert motion["id_switches"] >= 1 and motion["idf1"] < 0.8, motion
+    # appearance gives each its identity back, without losing detections
+    assert appearance["id_switches"] == 0 and appearance["idf1"] >= 0.97, appearance
+    assert appearance["mota"] >= motion["mota"]
+    rep = runs["appearance"][0].metadata["identities"]
+    assert rep["method"] == "appearance" and rep["identities_changed_at_crossings"] >= 2
+
+
+def test_identity_probabilities_are_written_and_read_back(crossing):
+    from lurebot_sim.trajectories import read_trajectories
+
+    _, runs, d = crossing
+    traj, px, prob = runs["appearance"]
+    measured = np.isfinite(px[..., 0])
+    assert np.isfinite(prob[measured]).all() and np.isnan(prob[~measured]).all()
+    assert ((prob[measured] >= 0) & (prob[measured] <= 1)).all()
+    out = d / "appearance"
+    parquet = read_trajectories(out / "tracked.parquet")
+    np.testing.assert_allclose(parquet.extra["identity_confidence"], prob, equal_nan=True)
+    # the idtracker.ai exports read back with their own scale and centre, probabilities included
+    for name in ("trajectories.npy", "trajectories.h5"):
+        tr = read_trajectories(out / name, verbose=False)
+        np.testing.assert_allclose(tr.positions, parquet.positions, atol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(tr.extra["id_probability"], prob, equal_nan=True)
+        assert tr.metadata["import"]["center_source"] == "the file's centre_px"
+    # the TRex export (cm, image frame) with TRex's cm kept and the centre the tracker used
+    cal = parquet.metadata["calibration"]["derived"]
+    centre_cm = np.array(cal["centre_px"]) * cal["m_per_px_floor"] * 100
+    tr = read_trajectories(out / "trex" / "cross_fish0.csv", scale=0.01, center=centre_cm, verbose=False)
+    np.testing.assert_allclose(tr.positions, parquet.positions, atol=2e-6, equal_nan=True)
+
+
+def test_identity_settings_are_checked():
+    with pytest.raises(ValueError, match="bogus"):
+        IdentityConfig.from_dict({"bogus": 1}, source="settings.json")
+    with pytest.raises(ValueError, match="swap_cost"):
+        IdentityConfig.from_dict({"swap_cost": -1})
+
+
+def _lure_and_fish(n=300, fps=30.0):
+    """The lure on a circle; the fish passes over it and back every 2 s, resting on it 0.3 s each time:
+    complete overlaps after which the fish turns back relative to the lure."""
+    t = np.arange(n) / fps
+    lure = 0.1 * np.column_stack([np.cos(0.5 * t), np.sin(0.5 * t)])
+    d = 0.04 * np.maximum(np.abs(np.cos(np.pi * t / 2)) - 0.15, 0) / 0.85
+    side = np.column_stack([np.cos(0.5 * t + 2.0), np.sin(0.5 * t + 2.0)])
+    fish = lure + d[:, None] * side
+    pos = np.stack([lure, fish], axis=1)
+    v = np.gradient(pos, axis=0)
+    return pos, np.arctan2(v[..., 1], v[..., 0])
+
+
+def test_the_lure_is_never_taken_for_the_fish():
+    pos, head = _lure_and_fish()
+    shapes = [FishShape(length=0.030, width=0.011, tail_fraction=0.05, tail_span=0.05), FishShape()]
+    frames = [draw_top_frame(pos[k], head[k], shapes=shapes) for k in range(len(pos))]
+    tr = Tracker(TrackerConfig(n_targets=2), (512, 512))
+    tr.set_background(draw_top_frame(np.full((1, 2), np.nan), np.zeros(1)))
+    rng = np.random.default_rng(1)
+    px = world_to_pixel(pos)
+    collector = CropCollector(2, 0.035 / 0.001232759)
+    conf, meas, got = [], [], []
+    for k, f in enumerate(frames):
+        # the robot's pose from the bottom camera: the lure's position within half a millimetre
+        hint = px[k, 0] + rng.normal(0, 0.4, 2)
+        res = tr.update(f, lure_hint=hint)
+        collector.add(k, tr.last_gray, tr.background, res)
+        conf.append(res.identity_confidence)
+        meas.append(res.measured)
+        got.append(np.where(res.measured[:, None], res.positions, np.nan))
+    got = np.array(got)
+    apart = np.linalg.norm(px[:, 0] - px[:, 1], axis=1) > 12
+    assert apart.sum() > 100 and (~apart).sum() > 40  # the fish is on the lure for many frames
+    lure_err = np.linalg.norm(got[:, 0] - px[:, 0], axis=1)
+    fish_err = np.linalg.norm(got[:, 1] - px[:, 1], axis=1)
+    # identity 0 is on the lure in every frame it is measured, overlapping or not
+    assert np.nanmax(lure_err) < 6.0
+    # apart, identity 1 is always the fish
+    assert np.nanmax(fish_err[apart]) < 4.0
+    # the appearance pass keeps the lure's row as the robot's pose made it
+    ids = assign(collector, np.array(conf), np.array(meas), fixed=(0,))
+    assert (ids.permutation[:, 0] == 0).all()
+    out = ids.apply(got)
+    assert np.nanmax(np.linalg.norm(out[:, 0] - px[:, 0], axis=1)) < 6.0
