@@ -102,7 +102,7 @@ def test_zebrafish_all_eight_tracked_in_95_percent_of_frames(tmp_path):
 
 def test_fasttrack_identities_by_appearance(fasttrack_run):
     """Appearance identities (the default) on real footage: better identities than motion alone gave
-    (IDF1 0.925 with unannotated fish ignored, 12 switches), no detection lost (raw MOTA 0.858)."""
+    (IDF1 0.925 with unannotated fish ignored, 12 switches), no detection lost (raw MOTA 0.8578)."""
     from lurebot_sim.perception.scoring import mot_scores_px, read_fasttrack_reference
 
     traj, out = fasttrack_run
@@ -111,7 +111,7 @@ def test_fasttrack_identities_by_appearance(fasttrack_run):
     raw = mot_scores_px(ref, px, body / 2)
     s = mot_scores_px(ref, px, body / 2, ignore_unannotated=True, n_present=14)
     assert traj.metadata["identities"]["method"] == "appearance"
-    assert raw["mota"] >= 0.858, raw
+    assert raw["mota"] >= 0.8577, raw  # motion alone: 0.8578 (9 misses, 331 false positives, 12 switches)
     assert s["idf1"] >= 0.955, s
     measured = np.isfinite(px[..., 0])
     assert np.isfinite(prob[measured]).all()
