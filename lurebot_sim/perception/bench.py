@@ -258,4 +258,59 @@ def real_footage_rows(quick: bool = False) -> list[Row]:
         rows.append(Row(f"{label} {w}x{h}, {n} fish", t * 1e3, "ms/frame", note))
         rows.append(Row(f"{label}: CPU time of the process (all its threads)", cpu * 1e3, "ms/frame",
                         f"{1 / cpu:.0f} frames/s"))
+        rows.extend(_identity_rows(path, name, ac, n, target, quick))
     return rows
+
+
+def _identity_rows(path, name, ac, n, target, quick) -> list[Row]:
+    """The tracker with identities by appearance (crops every frame, then the crossings re-decided),
+    against the tracker alone on the same frames of the whole video, alternating, in one process."""
+    import cv2
+
+    from lurebot_sim.perception.identities import CropCollector, assign
+    from lurebot_sim.perception.tracker import Tracker
+
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    while len(frames) < (150 if quick else 10 ** 6):
+        ok, f = cap.read()
+        if not ok:
+            break
+        frames.append(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY))
+    cap.release()
+    h, w = frames[0].shape
+
+    def plain():
+        tr = Tracker(ac.config, (h, w), mask=ac.mask)
+        tr.set_background(ac.background)
+        for f in frames:
+            tr.update(f)
+
+    def with_identities():
+        tr = Tracker(ac.config, (h, w), mask=ac.mask)
+        tr.set_background(ac.background)
+        col = CropCollector(n, ac.config.body_length_px)
+        conf, meas = [], []
+        for k, f in enumerate(frames):
+            res = tr.update(f)
+            col.add(k, tr.last_gray, tr.background, res)
+            conf.append(res.identity_confidence)
+            meas.append(res.measured)
+        assign(col, np.array(conf), np.array(meas))
+
+    walls = {"plain": [], "ids": []}
+    cpus = {"plain": [], "ids": []}
+    for _ in range(1 if quick else 3):
+        for key, fn in (("plain", plain), ("ids", with_identities)):
+            c0, t0 = time.process_time(), time.perf_counter()
+            fn()
+            walls[key].append((time.perf_counter() - t0) / len(frames))
+            cpus[key].append((time.process_time() - c0) / len(frames))
+    t_id, t_pl = float(np.median(walls["ids"])), float(np.median(walls["plain"]))
+    c_id = float(np.median(cpus["ids"]))
+    note = f"{1 / t_id:.0f} frames/s" + (f" (target >= {target})" if target else "") + \
+        f"; {t_id / t_pl:.2f}x the tracker alone on the same {len(frames)} frames ({1 / t_pl:.0f} frames/s)"
+    return [Row(f"tracker + identities by appearance, {name} {w}x{h}, {n} fish, whole video", t_id * 1e3,
+                "ms/frame", note),
+            Row(f"tracker + identities by appearance, {name}: CPU time of the process", c_id * 1e3, "ms/frame",
+                f"{1 / c_id:.0f} frames/s")]

@@ -146,3 +146,24 @@ def test_the_lure_is_never_taken_for_the_fish():
     assert (ids.permutation[:, 0] == 0).all()
     out = ids.apply(got)
     assert np.nanmax(np.linalg.norm(out[:, 0] - px[:, 0], axis=1)) < 6.0
+
+
+def test_peer_comparison_finds_a_swapped_stretch(crossing, tmp_path):
+    from lurebot_sim.perception.peer import compare
+    from lurebot_sim.trajectories import load_npy
+
+    _, runs, d = crossing
+    obj = load_npy(d / "appearance" / "trajectories.npy")
+    other = dict(obj)
+    t = obj["trajectories"].copy()
+    t[100:130] = t[100:130, ::-1]  # the other tracker swaps the two fish for 30 frames
+    other["trajectories"] = t
+    np.save(tmp_path / "trajectories.npy", other, allow_pickle=True)
+    res = compare(d / "appearance", tmp_path)
+    assert res["ours_against_theirs"]["id_switches"] == 4  # two identities, swapped and back
+    assert res["ours_against_theirs"]["idf1"] == pytest.approx(1 - 30 / len(t), abs=0.02)
+    spans = {(x["identity"], x["first_frame"], x["last_frame"]) for x in res["disagreements"]}
+    assert spans == {(0, 100, 129), (1, 100, 129)}
+    # against itself: full agreement
+    same = compare(d / "appearance", d / "appearance")
+    assert same["ours_against_theirs"]["idf1"] == pytest.approx(1.0) and not same["disagreements"]

@@ -1,0 +1,139 @@
+"""Two trackers' outputs of one video side by side: identity agreement and where they disagree.
+
+``python -m lurebot_sim.perception.peer OURS THEIRS [--max-distance-px D] [--json OUT]``
+
+``OURS`` and ``THEIRS`` are any tracker output the project reads
+(:func:`lurebot_sim.read_trajectories`): a ``lurebot-sim track`` folder (its
+``trajectories.npy``), idtracker.ai's session folder (its ``trajectories/without_gaps.npy``,
+else ``trajectories/with_gaps.npy``, else ``trajectories.npy``), or a file of any supported
+format. Both are read in pixels (``scale=1``, no centre shift, y as in the image) so that
+nothing but the trackers differs.
+
+Printed: MOTA and IDF1 of each against the other (py-motmetrics; IDF1 is symmetric, MOTA
+is not), the identity switches, the one-to-one map between the two sets of identities
+that agrees most often, and every stretch of frames in which an identity's partner is not
+the mapped one (a disagreement: one of the two trackers has swapped), with the frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def resolve(path) -> Path:
+    """The trajectory file of a tracker's output folder (or ``path`` itself when it is a file)."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    for rel in ("trajectories/without_gaps.npy", "trajectories/with_gaps.npy", "trajectories/trajectories.npy",
+                "trajectories.npy", "trajectories.h5"):
+        if (path / rel).is_file():
+            return path / rel
+    raise FileNotFoundError(f"{path}: no trajectory file found (looked for trajectories/without_gaps.npy, "
+                            "trajectories/with_gaps.npy, trajectories.npy, trajectories.h5)")
+
+
+def read_px(path) -> np.ndarray:
+    """(frames, animals, 2) pixel positions of a tracker output, through the project's reader."""
+    from lurebot_sim.trajectories import read_trajectories
+
+    f = resolve(path)
+    tr = read_trajectories(f, scale=1.0, center=(0.0, 0.0), flip_y=False, verbose=False)
+    return tr.positions
+
+
+def disagreements(a: np.ndarray, b: np.ndarray, max_distance_px: float, min_frames: int = 1) -> dict:
+    """The identity map from ``a`` to ``b`` that agrees most often, and the stretches where it does not."""
+    from scipy.optimize import linear_sum_assignment
+
+    from lurebot_sim.perception.scoring import match_frames
+
+    n = min(len(a), len(b))
+    mt = match_frames(b[:n], a[:n], max_distance_px)  # (frames, a ids) -> b id or -1
+    na, nb = a.shape[1], b.shape[1]
+    co = np.zeros((na, nb))
+    for i in range(na):
+        v = mt[:, i]
+        v = v[v >= 0]
+        co[i] += np.bincount(v, minlength=nb)[:nb]
+    r, c = linear_sum_assignment(-co)
+    mapping = {int(i): int(j) for i, j in zip(r, c)}
+    stretches = []
+    for i in range(na):
+        bad = (mt[:, i] >= 0) & (mt[:, i] != mapping.get(i, -2))
+        d = np.diff(np.concatenate([[0], bad.astype(int), [0]]))
+        for s, e in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1):
+            if e - s + 1 >= min_frames:
+                partners = sorted({int(v) for v in mt[s:e + 1, i] if v >= 0})
+                stretches.append({"identity": i, "first_frame": int(s), "last_frame": int(e), "frames": int(e - s + 1),
+                                  "partners": partners, "mapped_partner": mapping.get(i)})
+    stretches.sort(key=lambda x: (x["first_frame"], x["identity"]))
+    agree = sum(co[i, j] for i, j in mapping.items())
+    return {"mapping": mapping, "agreeing_samples": int(agree), "matched_samples": int((mt >= 0).sum()),
+            "disagreements": stretches}
+
+
+def compare(ours, theirs, max_distance_px: float | None = None) -> dict:
+    """Scores of ``ours`` against ``theirs`` and back, and their disagreements (see the module docstring).
+
+    ``max_distance_px``: a match gate (default: half the body length idtracker.ai or this project
+    wrote into ``theirs``, else 10 px).
+    """
+    from lurebot_sim.perception.scoring import mot_scores_px
+    from lurebot_sim.trajectories import load_npy
+
+    a, b = read_px(ours), read_px(theirs)
+    if max_distance_px is None:
+        max_distance_px = 10.0
+        f = resolve(theirs)
+        if f.suffix == ".npy":
+            d = load_npy(f)
+            if isinstance(d, dict) and d.get("body_length") is not None and float(np.asarray(d["body_length"])) > 0:
+                max_distance_px = 0.5 * float(np.asarray(d["body_length"]))
+    n = min(len(a), len(b))
+    frames = {"ours": int(len(a)), "theirs": int(len(b)), "compared": int(n)}
+    s_ab = mot_scores_px(b[:n], a[:n], max_distance_px)
+    s_ba = mot_scores_px(a[:n], b[:n], max_distance_px)
+    keys = ("mota", "idf1", "id_switches", "misses", "false_positives", "motp_px")
+    return {"ours": str(resolve(ours)), "theirs": str(resolve(theirs)), "frames": frames,
+            "max_distance_px": float(max_distance_px),
+            "ours_against_theirs": {k: s_ab[k] for k in keys}, "theirs_against_ours": {k: s_ba[k] for k in keys},
+            **disagreements(a[:n], b[:n], max_distance_px)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m lurebot_sim.perception.peer", description=__doc__.split("\n\n")[0])
+    p.add_argument("ours", help="a tracker output folder or file (e.g. a lurebot-sim track --out folder)")
+    p.add_argument("theirs", help="the other tracker's output folder or file (e.g. idtracker.ai's session_<name>)")
+    p.add_argument("--max-distance-px", type=float, default=None, help="match gate in pixels (default: half the "
+                   "body length recorded in THEIRS, else 10)")
+    p.add_argument("--json", default=None, help="write the figures and the disagreements here")
+    args = p.parse_args(argv)
+    try:
+        res = compare(args.ours, args.theirs, args.max_distance_px)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    a, b = res["ours_against_theirs"], res["theirs_against_ours"]
+    print(f"{res['frames']['compared']} frames compared (ours {res['frames']['ours']}, theirs {res['frames']['theirs']}); "
+          f"match gate {res['max_distance_px']:.1f} px")
+    print(f"ours against theirs: MOTA {a['mota']:.3f}, IDF1 {a['idf1']:.3f}, {a['id_switches']} switches, "
+          f"{a['misses']} misses, {a['false_positives']} false positives")
+    print(f"theirs against ours: MOTA {b['mota']:.3f}, IDF1 {b['idf1']:.3f}, {b['id_switches']} switches")
+    print(f"identity map ours -> theirs: {res['mapping']}; {res['agreeing_samples']} of {res['matched_samples']} "
+          "matched samples agree")
+    for d in res["disagreements"]:
+        print(f"  identity {d['identity']}: frames {d['first_frame']}-{d['last_frame']} ({d['frames']}) matched to "
+              f"{d['partners']} instead of {d['mapped_partner']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
