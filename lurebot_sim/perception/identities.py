@@ -61,7 +61,7 @@ class IdentityConfig:
     crop_body_lengths : float
         How many body lengths the crop's width spans.
     components : int
-        Principal components of the crops the embedding starts from.
+        Principal components of the crops (after 2 x 2 averaging) the embedding starts from.
     shrinkage : float
         Weight of the identity in the within-fragment covariance (0..1).
     side_crops : int
@@ -82,7 +82,7 @@ class IdentityConfig:
     crop_height: int = 16
     crop_width: int = 32
     crop_body_lengths: float = 1.3
-    components: int = 120
+    components: int = 100
     shrinkage: float = 0.1
     side_crops: int = 15
     temperature: float = 4.0
@@ -166,8 +166,6 @@ class CropCollector:
             pos = np.where(np.asarray(result.measured, bool)[:, None], result.positions, np.nan)
             if gray.ndim == 3:
                 gray = cv2.cvtColor(gray, cv2.COLOR_BGR2GRAY)
-            # the tracker sees light animals on the negative image; the crop is the contrast either way
-            diff = cv2.subtract(background, gray) if polarity == "dark" else cv2.subtract(gray, background)
             c = self.config
             w, h = c.crop_width, c.crop_height
             for i in np.flatnonzero(clean):
@@ -177,8 +175,13 @@ class CropCollector:
                 # crop pixel (x, y) -> image point: centre + R(heading) (x - w/2, y - h/2) / scale
                 m = np.array([[ca, -sa, u - ca * (w / 2 - 0.5) + sa * (h / 2 - 0.5)],
                               [sa, ca, v - sa * (w / 2 - 0.5) - ca * (h / 2 - 0.5)]])
-                crop = cv2.warpAffine(diff, m, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                # the frame and the background cut out alike, then their difference: the contrast, computed
+                # on the crop's pixels only (the tracker sees light animals on the negative image)
+                g = cv2.warpAffine(gray, m, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                   borderMode=cv2.BORDER_REPLICATE)
+                b = cv2.warpAffine(background, m, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                   borderMode=cv2.BORDER_REPLICATE)
+                crop = cv2.subtract(b, g) if polarity == "dark" else cv2.subtract(g, b)
                 # symmetric about the body axis: a fish bent to the left looks like one bent to the right
                 crop = cv2.addWeighted(crop, 0.5, crop[::-1], 0.5, 0.0)
                 self.crops.append(crop)
@@ -272,8 +275,13 @@ class AppearanceEmbedding:
 
     @staticmethod
     def features(crops: np.ndarray) -> np.ndarray:
-        """Each crop divided by its mean contrast: a fish's look, not how dark its surroundings are."""
-        x = crops.reshape(len(crops), -1).astype(np.float64)
+        """Each crop averaged over 2 x 2 pixels (a 16 x 32 crop: 128 numbers; the eigen-decompositions
+        stay small) and divided by its mean contrast: a fish's look, not how dark its surroundings are."""
+        k, h, w = crops.shape
+        x = crops.astype(np.float64)
+        if h >= 4 and w >= 4:
+            x = x[:, :h // 2 * 2, :w // 2 * 2].reshape(k, h // 2, 2, w // 2, 2).mean(axis=(2, 4))
+        x = x.reshape(k, -1)
         return x / (x.mean(axis=1, keepdims=True) + 1.0)
 
     def fit(self, crops: np.ndarray, groups: list[np.ndarray], distinct: list[np.ndarray]) -> dict:
