@@ -88,7 +88,8 @@ def error_histogram(values: np.ndarray, edges: np.ndarray) -> dict[str, list]:
 
 
 def mot_scores_px(truth: np.ndarray, tracked: np.ndarray, max_distance_px: float,
-                  ignore_unannotated: bool = False, n_present: int | None = None) -> dict[str, float]:
+                  ignore_unannotated: bool = False, n_present: int | None = None,
+                  ambiguous_px: float | None = None) -> dict[str, float]:
     """:func:`mot_scores` in pixels (MOTP in px), for footage scored against a reference in pixels.
 
     ``ignore_unannotated``: a reference that leaves out animals it could not resolve
@@ -97,10 +98,31 @@ def mot_scores_px(truth: np.ndarray, tracked: np.ndarray, max_distance_px: float
     match no reference animal within the gate are dropped before scoring, at most
     ``n_present`` − (reference animals in that frame) of them, as MOT benchmarks treat
     detections of unannotated objects; the count is returned as ``ignored_unannotated``.
+
+    ``ambiguous_px`` (with ``n_present``): in a frame where the reference lacks animals, a
+    reference point with two or more tracked animals within this distance (one body
+    length, say) marks a merged pair of which the reference kept one point, alternating
+    between the two identities or lying between the animals: that point and those tracked
+    animals are removed before scoring, as an ambiguous region (counted as
+    ``ignored_ambiguous_points``).
     """
-    truth = np.asarray(truth, float)
+    truth = np.array(truth, float)
     tracked = np.array(tracked, float)
     ignored = 0
+    ambiguous = 0
+    if ambiguous_px is not None:
+        if n_present is None:
+            raise ValueError("ambiguous_px needs n_present (the number of animals in the video)")
+        for t in range(truth.shape[0]):
+            ok = np.flatnonzero(np.all(np.isfinite(truth[t]), axis=1))
+            if len(ok) >= n_present:
+                continue
+            for g in ok:
+                near = np.flatnonzero(np.linalg.norm(tracked[t] - truth[t, g], axis=1) < ambiguous_px)
+                if len(near) >= 2:
+                    truth[t, g] = np.nan
+                    tracked[t, near] = np.nan
+                    ambiguous += 1
     if ignore_unannotated:
         if n_present is None:
             raise ValueError("ignore_unannotated needs n_present (the number of animals in the video)")
@@ -122,6 +144,8 @@ def mot_scores_px(truth: np.ndarray, tracked: np.ndarray, max_distance_px: float
     out["motp_px"] = out.pop("motp_mm")
     out["match_threshold_px"] = out.pop("match_threshold_mm")
     out["ignored_unannotated"] = ignored
+    if ambiguous_px is not None:
+        out["ignored_ambiguous_points"] = ambiguous
     return out
 
 
