@@ -66,6 +66,10 @@ class IdentityConfig:
         Weight of the identity in the within-fragment covariance (0..1).
     side_crops : int
         Crops of each fragment nearest a crossing that describe it there.
+    isolation_body_lengths : float
+        Only crops of an animal at least this far from every other (centre to centre, in body
+        lengths) describe a fragment at a crossing: a neighbour's body inside the crop would
+        make two animals look alike.
     temperature : float
         Consecutive crops of one animal are correlated: the likelihood of ``k`` crops counts
         as that of ``k / temperature`` independent ones.
@@ -85,6 +89,7 @@ class IdentityConfig:
     components: int = 100
     shrinkage: float = 0.1
     side_crops: int = 15
+    isolation_body_lengths: float = 1.0
     temperature: float = 4.0
     swap_cost: float = 3.0
     crossing_body_lengths: float = 3.0
@@ -94,7 +99,7 @@ class IdentityConfig:
         for name in ("crop_height", "crop_width", "components", "side_crops", "min_fragment_frames"):
             if isinstance(getattr(self, name), bool) or int(getattr(self, name)) < 1:
                 raise ValueError(f"identities: {name} must be an integer >= 1; got {getattr(self, name)!r}")
-        for name in ("crop_body_lengths", "crossing_body_lengths"):
+        for name in ("crop_body_lengths", "crossing_body_lengths", "isolation_body_lengths"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"identities: {name} must be > 0; got {getattr(self, name)!r}")
         if not 0 <= self.shrinkage <= 1:
@@ -145,6 +150,8 @@ class CropCollector:
         self.crops: list[np.ndarray] = []
         self.frame: list[int] = []
         self.row: list[int] = []
+        #: distance (px) from each crop's animal to the nearest other animal measured in its frame
+        self.nearest: list[float] = []
         #: (frames, n) bool: the row was measured alone (not merged) in that frame
         self.clean_rows: list[np.ndarray] = []
         #: (frames, n, 2) the rows' measured positions (px; NaN where not measured)
@@ -168,8 +175,12 @@ class CropCollector:
                 gray = cv2.cvtColor(gray, cv2.COLOR_BGR2GRAY)
             c = self.config
             w, h = c.crop_width, c.crop_height
+            meas = np.flatnonzero(np.asarray(result.measured, bool))
             for i in np.flatnonzero(clean):
                 u, v = result.positions[i]
+                others = [j for j in meas if j != i]
+                near = (float(np.min(np.linalg.norm(result.positions[others] - result.positions[i], axis=1)))
+                        if others else np.inf)
                 heading = -float(result.headings[i]) if np.isfinite(result.headings[i]) else 0.0  # image frame
                 ca, sa = np.cos(heading) / self._scale, np.sin(heading) / self._scale
                 # crop pixel (x, y) -> image point: centre + R(heading) (x - w/2, y - h/2) / scale
@@ -185,6 +196,7 @@ class CropCollector:
                 # symmetric about the body axis: a fish bent to the left looks like one bent to the right
                 crop = cv2.addWeighted(crop, 0.5, crop[::-1], 0.5, 0.0)
                 self.crops.append(crop)
+                self.nearest.append(near)
                 self.frame.append(frame_index)
                 self.row.append(int(i))
         self.clean_rows.append(clean)
@@ -493,8 +505,12 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     for r, k in first_of.items():
         label[k], prob[k] = col[r], 1.0
 
+    nearest = np.asarray(collector.nearest, float)
+    far = nearest >= cfg.isolation_body_lengths * collector.body_length_px
+
     def side(k, end: bool):
         c = frags[k].crops
+        c = c[far[c]]
         if len(c) < cfg.min_fragment_frames:
             return None, 0
         c = c[-cfg.side_crops:] if end else c[:cfg.side_crops]
@@ -541,16 +557,19 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     report.update({"crossings": len(evs), "identities_changed_at_crossings": changed,
                    "fragments_identified": len(label),
                    "fragments_relabelled": int(sum(1 for k, j in label.items() if free_rows[j] != frags[k].row))})
-    ident = _fill(frags, label, free_rows, fixed, n, t_n)
+    ident = _fill(frags, label, free_rows, fixed, n, t_n, pos)
     report["frames_relabelled"] = int((ident != identity).any(axis=1).sum())
     say(f"identities: {len(evs)} crossings decided by appearance and motion; {changed} identities changed from the "
         f"motion's")
     return _finish(ident, confidence, measured, prob, frags, label, report, t0)
 
 
-def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fixed, n: int, t_n: int) -> np.ndarray:
+def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fixed, n: int, t_n: int,
+          positions: np.ndarray | None = None) -> np.ndarray:
     """Per frame, the output identity of each row: fragments as given, the stretches between a row's
-    fragments from their neighbours (split at the middle when they differ), then made a permutation."""
+    fragments from their neighbours (when those differ, split where the row came closest to another
+    animal: where the tracker's rows were exchanged; at the middle without positions), then made a
+    permutation."""
     from scipy.optimize import linear_sum_assignment
 
     want = np.full((t_n, n), -1, int)
@@ -572,6 +591,13 @@ def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fi
                 want[a1 + 1:, r] = ja
             elif b0 > a1 + 1:
                 mid = (a1 + 1 + b0) // 2
+                if ja != jb and positions is not None:
+                    seg = positions[a1 + 1:b0]
+                    d = np.linalg.norm(seg - seg[:, r:r + 1], axis=2)
+                    d[:, r] = np.inf
+                    d = np.where(np.isfinite(d), d, np.inf).min(axis=1)
+                    if np.isfinite(d).any():
+                        mid = a1 + 1 + int(np.argmin(d))
                 want[a1 + 1:mid, r] = ja
                 want[mid:b0, r] = jb
     perm = np.zeros((t_n, n), int)

@@ -112,6 +112,6 @@ def test_fasttrack_identities_by_appearance(fasttrack_run):
     s = mot_scores_px(ref, px, body / 2, ignore_unannotated=True, n_present=14)
     assert traj.metadata["identities"]["method"] == "appearance"
     assert raw["mota"] >= 0.8577, raw  # motion alone: 0.8578 (9 misses, 331 false positives, 12 switches)
-    assert s["idf1"] >= 0.955, s
+    assert s["idf1"] >= 0.97, s  # measured 0.992 (motion alone 0.925)
     measured = np.isfinite(px[..., 0])
     assert np.isfinite(prob[measured]).all()
