@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -179,24 +180,36 @@ def load_experiments(paths: Sequence[str | Path], log: Callable[[str], None] | N
     through the project's preprocessing (:func:`lurebot_sim.trajectories.preprocess`:
     jumps and swaps, short gaps, centroid windows, the analysis step), whose
     segments stay apart (NaN between them). This project's episode files are used as they are.
+    A damaged or truncated file found in a folder is left out with a warning naming it (one named on its own
+    raises :class:`~lurebot_sim.trajectories.text_table.DamagedFileError`).
     """
     from lurebot_sim.trajectories import detect_format, read_trajectories
 
-    files: list[Path] = []
+    from lurebot_sim.trajectories.text_table import DamagedFileError
+
+    files: list[tuple[Path, bool]] = []  # (file, found in a folder)
     for p in map(Path, paths):
         if p.is_dir():
             found = sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith("."))
             if not found:
                 raise FileNotFoundError(f"no files in {p}")
-            files += found
+            files += [(f, True) for f in found]
         elif p.is_file():
-            files.append(p)
+            files.append((p, False))
         else:
             raise FileNotFoundError(f"no experiment file or folder at {p}")
     out = []
-    for f in files:
+    for f, in_folder in files:
         fmt = detect_format(f)
-        traj = read_trajectories(f) if fmt == "episode" or fps is None else read_trajectories(f, fps=fps)
+        try:
+            traj = read_trajectories(f) if fmt == "episode" or fps is None else read_trajectories(f, fps=fps)
+        except DamagedFileError as exc:
+            if not in_folder:
+                raise  # a file named on its own is not left out
+            warnings.warn(f"left out: {exc}", stacklevel=2)
+            if log:
+                log(f"  left out (damaged): {f}")
+            continue
         segments, record = _prepare(traj, fmt)
         name = experiment_name(f)
         if any(e.name == name for e in out):

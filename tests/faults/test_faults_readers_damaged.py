@@ -95,3 +95,15 @@ def test_truncated_npy_names_the_file(tmp_path):
     p.write_bytes(p.read_bytes()[:2000])
     with pytest.raises(DamagedFileError, match="trajectories.npy"):
         read_trajectories(p, fps=30, verbose=False)
+
+
+def test_the_fish_calibrations_folder_leaves_the_damaged_file_out(recordings):
+    from lurebot_sim.fish.targets import load_experiments
+
+    d, whole = recordings
+    (d / "two.txt.gz").write_bytes(whole[: len(whole) // 2])
+    with pytest.warns(UserWarning, match="two.txt.gz"):
+        experiments = load_experiments([d], fps=30)
+    assert [e.name for e in experiments] == ["one"]
+    with pytest.raises(DamagedFileError, match="two.txt.gz"):  # named on its own: refused
+        load_experiments([d / "two.txt.gz"], fps=30)
