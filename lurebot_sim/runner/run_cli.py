@@ -114,9 +114,11 @@ def _episodes(exp, out: Path, fresh: bool = False) -> int:
                 totals.append(episode_totals(ep))
                 rtf.append(ep.metadata.get("real_time_factor"))
         s = pooled_totals(totals)
+        # Rejected draws are the DLI's: a lure driven by another behaviour (the 2019 ring lures) has none to count.
+        dli = f"rejected DLI draws {s['rejected_dli_samples']}, " if CONDITIONS[exp.condition.name].dli else ""
         print(f"lure tracking error {s['lure_error_cm']:.3f} cm (mean over samples), "
               f"slip rate {s['slip_rate_per_min']:.3f} /min ({s['slips']} slips, {s['recaptures']} re-captures), "
-              f"rejected DLI draws {s['rejected_dli_samples']}, PID saturations {s['pid_saturations']}")
+              f"{dli}PID saturations {s['pid_saturations']}")
         rtf = [r for r in rtf if r]
         if rtf:
             print(f"real-time factor per core: median {sorted(rtf)[len(rtf) // 2]:.1f}x over episodes "

@@ -67,3 +67,16 @@ def test_a_sweep_of_the_ring_condition_is_refused():
     with pytest.raises(ConfigError, match="ring behaviour"):
         validate({"experiment": {"kind": "sweep", "name": "x"}, "condition": {"name": "plos2019"},
                   "sweep": {"method": "grid", "parameters": {"pid.kp_v": [0.5, 1.0]}}})
+
+
+def test_the_run_summary_of_a_ring_lure_counts_no_dli_draws(tmp_path, capsys):
+    """The 2019 ring lures are not driven by the DLI: `run` reports their tracking and slips, not DLI draws."""
+    from lurebot_sim.cli import main
+
+    p = tmp_path / "ring.toml"
+    p.write_text((EXPERIMENTS / "plos2019_despotic.toml").read_text()
+                 + '[execution]\nworkers = 1\nprogress = false\n')
+    assert main(["run", str(p), "--out", str(tmp_path / "o"), "--episodes", "1", "--duration", "3"]) == 0
+    text = capsys.readouterr().out
+    assert "lure tracking error" in text and "PID saturations" in text
+    assert "DLI" not in text
