@@ -14,7 +14,10 @@ Each is a rule for the lure's *direction* on the corridor's centre line, decided
 ``step`` seconds from the fish positions the top camera gives (the controllers see
 observations only). The goal the PID drives the robot to is carried along a circle of
 ``radius`` at ``angular_speed`` in that direction and kept at most ``lead`` radians ahead of
-the lure, so that a lure held back (a slip, the robot's lag) is waited for. A direction of 0
+the lure, so that a lure held back (a slip, the robot's lag) is waited for. The circle's centre
+may lie off the corridor's (``centre_x``, ``centre_y``: the real robot's path did), and its
+radius and angular speed may wander about their means (``radius_sd``, ``speed_sd``: two
+Ornstein-Uhlenbeck processes, as the real lure's did). A direction of 0
 stops the goal where it is. The structure (a window of the corridor ahead of and behind the
 lure, a group threshold, a time before the lure gives up leading) is that of the Social Fish
 Model of the authors' robot software (``epfl-mobots/epfl_models``, ``socialFishModel.cpp``,
@@ -42,6 +45,7 @@ from lurebot_sim.tables import Table, TableError, value
 KINDS = ("despotic", "follower", "feedback_initiative")
 
 _CORRIDOR = "the corridor's centre line lies between its walls (0.19 and 0.29 m)"
+_OFFSET = "an offset of 2 cm takes the goal circle within 3 cm of a wall"
 _SPEED = "a lure at 1.5 rad/s on 0.24 m runs at 36 cm/s, beyond the robot's reach in the corridor"
 
 
@@ -50,7 +54,7 @@ class RingBehaviourConfig(Table):
     """``[lure]``: which behaviour drives the lure in the ring corridor, and its parameters."""
 
     kind: str = value("despotic", choices=KINDS, doc="the behaviour (docs/twin_calibration.md, \"The 2019 rig\")")
-    radius: float = value(0.241, 0.19, 0.29, "m", _CORRIDOR,
+    radius: float = value(0.240, 0.19, 0.29, "m", _CORRIDOR,
                           doc="radius of the circle the goal runs on (fitted on the Despotic lure's tracks: "
                               "docs/twin_calibration.md)")
     angular_speed: float = value(0.30, 0.0, 1.5, "rad/s", _SPEED,
@@ -59,6 +63,21 @@ class RingBehaviourConfig(Table):
                            doc="the Despotic lure's direction and every lure's first: -1 clockwise, +1 counter-clockwise")
     reversal_rate: float = value(0.0, 0.0, 1.0, "1/s", "one reversal a second is the fish's own order",
                                  doc="the Despotic lure's spontaneous reversals per second")
+    centre_x: float = value(0.0064, -0.02, 0.02, "m", _OFFSET,
+                            doc="the goal circle's centre, x, in the corridor's frame: where the robot's path "
+                                "lies off the corridor's centre (fitted on the Despotic lure's tracks)")
+    centre_y: float = value(-0.0030, -0.02, 0.02, "m", _OFFSET, doc="the goal circle's centre, y (as centre_x)")
+    radius_sd: float = value(0.0024, 0.0, 0.02, "m", "2 cm of wander is a fifth of the corridor's width",
+                             doc="SD of the goal radius's wander about `radius` (an Ornstein-Uhlenbeck process; "
+                                 "0: none; fitted on the Despotic lure's tracks)")
+    radius_tau: float = value(1.1, 0.0, 600.0, "s", "beyond 10 min the wander outlasts a trial", lo_open=True,
+                              doc="correlation time of the radius's wander (fitted on the Despotic lure's tracks)")
+    speed_sd: float = value(0.0143, 0.0, 0.3, "rad/s", "beyond 0.3 rad/s the lure would often run backwards",
+                            doc="SD of the angular speed's wander about `angular_speed` (Ornstein-Uhlenbeck; "
+                                "the speed is kept >= 0; 0: none; fitted on the Despotic lure's tracks)")
+    speed_tau: float = value(1.0, 0.0, 600.0, "s", "beyond 10 min the wander outlasts a trial", lo_open=True,
+                             doc="correlation time of the angular speed's wander (chosen by a scan on the "
+                                 "Despotic lure's tracks)")
     lead: float = value(0.35, 0.02, 1.5, "rad", "beyond 1.5 rad the goal is across the corridor's curve",
                         doc="the goal's largest angle ahead of the lure")
     step: float = value(0.25, 0.0, 5.0, "s", "a decision slower than 5 s misses the fish's reversals", lo_open=True,
@@ -107,6 +126,9 @@ class RingBehaviour:
         self.next_goal = np.zeros(self.n)
         self.sent = np.zeros(self.n, bool)
         self.unfollowed = np.zeros(self.n)
+        # The goal circle's wander about its radius and angular speed (m, rad/s), from their means at the start.
+        self.radius_dev = np.zeros(self.n)
+        self.speed_dev = np.zeros(self.n)
         self._fish_angle: list[np.ndarray | None] = [None] * self.n
         self.counts = {k: np.zeros(self.n, np.int64) for k in ("ring_decisions", "ring_reversals", "ring_stops",
                                                               "ring_no_lure")}
@@ -163,6 +185,20 @@ class RingBehaviour:
             return self._towards_fish(phi, fish_phi, h)
         return h
 
+    # -- the goal circle ----------------------------------------------------------------------
+
+    @staticmethod
+    def _on_circle(c: RingBehaviourConfig, radius: float, angle: float) -> tuple[float, float]:
+        return c.centre_x + radius * math.cos(angle), c.centre_y + radius * math.sin(angle)
+
+    def _wander(self, i: int, c: RingBehaviourConfig) -> None:
+        """One control period of the radius's and the angular speed's Ornstein-Uhlenbeck wander (exact update:
+        x <- a x + sd sqrt(1 - a^2) N(0, 1), a = exp(-period / tau); stationary SD ``sd``)."""
+        for dev, sd, tau in ((self.radius_dev, c.radius_sd, c.radius_tau), (self.speed_dev, c.speed_sd, c.speed_tau)):
+            if sd > 0:
+                a = math.exp(-c.period / tau)
+                dev[i] = a * dev[i] + sd * math.sqrt(1.0 - a * a) * float(self.rngs[i].standard_normal())
+
     # -- one camera frame ---------------------------------------------------------------------
 
     def update(self, time: float, lure: np.ndarray, fish: np.ndarray, active=None):
@@ -180,9 +216,9 @@ class RingBehaviour:
                 self.counts["ring_no_lure"][i] += 1
                 has[i] = math.isfinite(self.goal_angle[i])
                 if has[i]:
-                    goal[i] = c.radius * math.cos(self.goal_angle[i]), c.radius * math.sin(self.goal_angle[i])
+                    goal[i] = self._on_circle(c, c.radius + float(self.radius_dev[i]), float(self.goal_angle[i]))
                 continue
-            phi = math.atan2(y, x)
+            phi = math.atan2(y, x)  # about the corridor's centre, as the fish's angles (the direction rules)
             if time + 1e-9 >= self.next_decision[i]:
                 h_old = float(self.heading[i])
                 h = self._decide(i, phi, fish[i])
@@ -194,14 +230,19 @@ class RingBehaviour:
                 if h == 0 and h_old != 0:
                     self.counts["ring_stops"][i] += 1
             h = float(self.heading[i])
+            self._wander(i, c)
+            radius = c.radius + float(self.radius_dev[i])
+            omega = max(0.0, c.angular_speed + float(self.speed_dev[i]))
+            # The goal is carried on the circle about (centre_x, centre_y): the lure's angle about that centre.
+            phi_c = math.atan2(y - c.centre_y, x - c.centre_x)
             if not math.isfinite(self.goal_angle[i]):
-                self.goal_angle[i] = phi
-            g = float(self.goal_angle[i]) + h * c.angular_speed * c.period
-            ahead = float(wrap_angle(g - phi))
-            g = phi + min(max(ahead, -c.lead), c.lead)
+                self.goal_angle[i] = phi_c
+            g = float(self.goal_angle[i]) + h * omega * c.period
+            ahead = float(wrap_angle(g - phi_c))
+            g = phi_c + min(max(ahead, -c.lead), c.lead)
             self.goal_angle[i] = float(wrap_angle(g))
-            goal[i] = c.radius * math.cos(g), c.radius * math.sin(g)
-            speed[i] = abs(h) * c.angular_speed * c.radius
+            goal[i] = self._on_circle(c, radius, g)
+            speed[i] = abs(h) * omega * radius
             has[i] = True
             if time + 1e-9 >= self.next_goal[i]:
                 self.sent[i] = True

@@ -42,8 +42,12 @@ BINS = {
 KEYS = tuple(BINS)
 #: |omega| below which the lure counts as stopped (reversals are counted between moving samples), rad/s.
 STILL = 0.05
+#: Seconds the lure must go round the ring (|omega| above STILL) for its series to start (lure_series).
+START_RUN = 2.0
 #: How far above its floor a held-out distance may be and still meet the criterion.
 TOLERANCE = 0.05
+#: The trials' folder of each behaviour in ``../shared/data/groups``.
+FOLDERS = {"despotic": "Despotic_model", "follower": "Follower_model", "feedback_initiative": "Feedback-Initiative_model"}
 #: The recordings' frame rate (the authors' code: 15 frames/s; lurebot_sim.trajectories.groups.FPS_2019).
 FRAME_RATE = 15.0
 
@@ -84,7 +88,8 @@ def _smooth(p: np.ndarray, k: int) -> np.ndarray:
 def lure_series(positions: np.ndarray, dt: float, walls) -> dict[str, np.ndarray]:
     """The lure's observables from its positions (T, 2) m sampled every ``dt`` s, in ``walls``.
 
-    NaN positions stay NaN (and every sample next to them). Returns ``V``, ``r_w``, ``turn``, ``omega`` and
+    NaN positions stay NaN (and every sample next to them), and so does every sample before the lure first
+    goes round the ring for :data:`START_RUN` seconds. Returns ``V``, ``r_w``, ``turn``, ``omega`` and
     ``reversals`` (the count of sign changes of omega between moving samples) and ``minutes`` (time covered).
     """
     p = np.asarray(positions, float)
@@ -104,13 +109,19 @@ def lure_series(positions: np.ndarray, dt: float, walls) -> dict[str, np.ndarray
     dh = np.angle(np.exp(1j * (heading[2:] - heading[:-2])))
     moving = (speed[2:] > 0.01) & (speed[:-2] > 0.01)
     turn[1:-1] = np.where(moving, dh / (2 * h), np.nan)
-    phi = np.arctan2(mid[:, 1], mid[:, 0])
     r = np.hypot(mid[:, 0], mid[:, 1])
     omega = (mid[:, 0] * v[:, 1] - mid[:, 1] * v[:, 0]) / np.where(r > 0, r * r, np.nan)
-    del phi
+    r_w = walls.distance(mid)
+    # The series starts when the lure first goes round the ring for START_RUN seconds: the real robot waits
+    # still at the start of every trial (26-60 s in the shared Despotic trials) before its behaviour begins.
+    run = max(1, int(round(START_RUN / h)))
+    going = np.convolve((np.abs(omega) > STILL).astype(float), np.ones(run), mode="valid") >= run
+    first = int(np.argmax(going)) if going.any() else len(omega)
+    for x in (speed, turn, omega, r_w):
+        x[:first] = np.nan
     s = np.sign(omega[np.isfinite(omega) & (np.abs(omega) > STILL)])
     reversals = int(np.sum(s[1:] != s[:-1])) if s.size > 1 else 0
-    return {"V": speed, "r_w": walls.distance(mid), "turn": turn, "omega": omega, "reversals": reversals,
+    return {"V": speed, "r_w": r_w, "turn": turn, "omega": omega, "reversals": reversals,
             "minutes": float(np.isfinite(omega).sum() * h / 60.0)}
 
 
@@ -180,9 +191,76 @@ def real_lure(folder, trials: Sequence[int] | None = None) -> list[dict]:
         s = lure_series(p, tr.dt, tr.walls)
         s["trial"] = tr.metadata["trial"]
         s["positions"] = p
+        s["dt"] = tr.dt
         out.append(s)
     if not out:
         raise ValueError(f"{folder}: no trial among {list(trials) if trials else 'all'}")
+    return out
+
+
+def _correlation_time(x: np.ndarray, step: float) -> float:
+    """Lag (s) where the autocorrelation of the series ``x`` (NaN = missing, left out of every lag's
+    products) first falls below 1/e; NaN when it never does within the series."""
+    m = np.isfinite(x)
+    if m.sum() < 10:
+        return math.nan
+    z = np.where(m, x - np.nanmean(x), 0.0)
+    n = len(z)
+    f, g = np.fft.rfft(z, 2 * n), np.fft.rfft(m.astype(float), 2 * n)
+    acov = np.fft.irfft(f * np.conj(f))[:n] / np.maximum(np.fft.irfft(g * np.conj(g))[:n], 1.0)
+    below = np.flatnonzero(acov / acov[0] < math.exp(-1.0))
+    return float(below[0] * step) if below.size else math.nan
+
+
+def _robust_sd(x: np.ndarray) -> float:
+    """1.4826 × the median absolute deviation of the finite values: the SD of a normal core, blind to the
+    lure's stops and the tracker's outliers."""
+    x = x[np.isfinite(x)]
+    return float(1.4826 * np.median(np.abs(x - np.median(x)))) if x.size else math.nan
+
+
+def path_wander(series: Sequence[dict], sigma: float = 0.0) -> dict[str, Any]:
+    """The real lure's path as the ring behaviours' goal circle describes it, measured on lure series
+    (:func:`real_lure`) and seen as :func:`lure_series` sees positions (averaged over :data:`SMOOTH`,
+    every :data:`STEP`):
+
+    - ``centre_x``, ``centre_y`` (m): the centre of the least-squares circle through the lure's positions,
+      in the corridor's frame (the mean over trials);
+    - ``radius`` (m): that circle's radius (median over trials);
+    - ``radius_sd`` (m), ``radius_tau`` (s): the robust SD (:func:`_robust_sd`) of the distance to that
+      centre, less the tracking noise ``sigma`` (m per axis, averaged as the positions are), and its
+      correlation time;
+    - ``speed_sd`` (rad/s), ``speed_tau`` (s): the robust SD of the angular velocity about that centre
+      within a trial, and its correlation time (medians over trials). The robust SD holds the steady
+      pace's spread; the stops and slow stretches are not in it.
+
+    ``trials`` holds each trial's values."""
+    from lurebot_sim.trajectories.arena import fit_circle
+
+    rows = []
+    for s in series:
+        p = np.asarray(s["positions"], float)
+        (cx, cy), radius, _ = fit_circle(p)
+        dt = float(s.get("dt", 1.0 / FRAME_RATE))
+        k, every = max(1, int(round(SMOOTH / dt))), max(1, int(round(STEP / dt)))
+        q = _smooth(p, k)[::every] - (cx, cy)
+        h = every * dt
+        r = np.hypot(q[:, 0], q[:, 1])
+        v = (q[2:] - q[:-2]) / (2 * h)
+        mid = q[1:-1]
+        omega = (mid[:, 0] * v[:, 1] - mid[:, 1] * v[:, 0]) / np.where(r[1:-1] > 0, r[1:-1] ** 2, np.nan)
+        noise = sigma ** 2 / k
+        rows.append({"trial": s.get("trial"), "centre_x": cx, "centre_y": cy, "radius": radius,
+                     "radius_sd": math.sqrt(max(0.0, _robust_sd(r) ** 2 - noise)),
+                     "radius_tau": _correlation_time(r, h), "speed_sd": _robust_sd(omega),
+                     "speed_tau": _correlation_time(omega, h)})
+    if not rows:
+        raise ValueError("path_wander needs at least one lure series")
+    out: dict[str, Any] = {k: float(np.nanmedian([row[k] for row in rows]))
+                           for k in ("radius", "radius_sd", "radius_tau", "speed_sd", "speed_tau")}
+    out["centre_x"] = float(np.mean([row["centre_x"] for row in rows]))
+    out["centre_y"] = float(np.mean([row["centre_y"] for row in rows]))
+    out["trials"] = rows
     return out
 
 
@@ -247,7 +325,7 @@ def experiment(behaviour: str, *, episodes: int, duration: float, seed: int, fis
     d = {"experiment": {"kind": "episodes", "name": f"plos2019_{behaviour}", "seed": int(seed)},
          "twin": {"preset": preset},
          "condition": {"name": "plos2019", "episodes": int(episodes), "duration": float(duration), "fish": int(fish)},
-         "lure": {"kind": behaviour}, "fish": {"radius": 29.0, "inner_radius": 19.0}, "pid": {"variant": "apriori"}}
+         "lure": {"kind": behaviour}, "fish": {"preset": "zebrafish_groups"}, "pid": {"variant": "apriori"}}
     if values:
         d["physics"] = {k: float(v) for k, v in values.items()}
     return validate(d, source="<calibrate-twin --rig plos2019>")
@@ -284,8 +362,8 @@ def fit(args) -> int:
     root = Path(args.target[0])
     t0 = time.perf_counter()
     fit_trials, hold_trials = tuple(args.fit_trials), tuple(args.holdout_trials)
-    real_fit = real_lure(root / "Despotic_model", fit_trials)
-    real_hold = real_lure(root / "Despotic_model", hold_trials)
+    real_fit = real_lure(root / FOLDERS["despotic"], fit_trials)
+    real_hold = real_lure(root / FOLDERS["despotic"], hold_trials)
     real_all = real_fit + real_hold
     floor = split_floor(real_all, size=min(len(real_fit), len(real_hold)))
     sigma = tracking_sigma([s["positions"] for s in real_fit]) if args.tracking_noise is None else args.tracking_noise
@@ -338,8 +416,8 @@ def fit(args) -> int:
               " ".join(f"{k} {hold[label]['H'][k]:.3f} (floor {floor[k]:.3f})" for k in KEYS), flush=True)
     report["holdout"] = hold
     others = {}
-    for behaviour, folder in (("follower", "Follower_model"), ("feedback_initiative", "Feedback-Initiative_model")):
-        real = real_lure(root / folder)
+    for behaviour in ("follower", "feedback_initiative"):
+        real = real_lure(root / FOLDERS[behaviour])
         fl = split_floor(real, size=len(real) // 2)
         exp = experiment(behaviour, episodes=args.episodes, duration=args.duration, seed=args.holdout_seed,
                          fish=5, values=best)
@@ -408,51 +486,90 @@ def fish_only(traj):
     return out.set_walls(traj.walls, "the episode's")
 
 
-def group_response(root, behaviour: str, *, episodes: int, duration: float, seed: int, n_boot: int = 200,
-                   n_perm: int = 200, values: dict | None = None):
-    """The 5 fish's group observables with a ``behaviour`` lure, twin vs real (the condition's trials, the
-    robot's track found from its dynamics, preprocessed as groups are): a
-    :class:`~lurebot_sim.analysis.compare.Comparison` with permutation floors."""
-    from lurebot_sim.analysis.compare import compare
+def real_groups(root, behaviour: str) -> list:
+    """The 5 fish of every trial of ``behaviour`` (the lure left out; the robot's track found from its
+    dynamics), preprocessed as groups are."""
+    from lurebot_sim.trajectories.groups import preprocess_group, read_trials
+
+    if behaviour not in FOLDERS:
+        raise ValueError(f"unknown behaviour {behaviour!r}; choose one of {tuple(FOLDERS)}")
+    return [preprocess_group(fish_only(tr))[0] for tr in read_trials(Path(root) / FOLDERS[behaviour], robot=True)]
+
+
+def twin_groups(behaviour: str, like: Sequence, *, episodes: int, duration: float, seed: int,
+                values: dict | None = None) -> list:
+    """The 5 virtual fish of twin episodes with a ``behaviour`` lure, observed as the recordings ``like`` were."""
     from lurebot_sim.runner.closed_loop import run_episodes
     from lurebot_sim.runner.seeds import episode_seed
-    from lurebot_sim.trajectories.groups import preprocess_group, read_trials
     from lurebot_sim.trajectories.observe import observe_like
 
-    folder = {"despotic": "Despotic_model", "follower": "Follower_model",
-              "feedback_initiative": "Feedback-Initiative_model"}[behaviour]
-    real = [preprocess_group(fish_only(tr))[0] for tr in read_trials(Path(root) / folder, robot=True)]
     exp = experiment(behaviour, episodes=episodes, duration=duration, seed=seed, fish=5, values=values)
     eps = run_episodes(exp, list(range(episodes)), [episode_seed(exp.seed, i) for i in range(episodes)])
     for e in eps:
         if isinstance(e, BaseException):
             raise e
-    twin, _ = observe_like([fish_only(e) for e in eps], real)
+    return observe_like([fish_only(e) for e in eps], like)[0]
+
+
+def group_response(root, behaviour: str, *, episodes: int, duration: float, seed: int, n_boot: int = 200,
+                   n_perm: int = 200, values: dict | None = None):
+    """The 5 fish's group observables with a ``behaviour`` lure, twin vs real (:func:`real_groups`,
+    :func:`twin_groups`): a :class:`~lurebot_sim.analysis.compare.Comparison` with permutation floors."""
+    from lurebot_sim.analysis.compare import compare
+
+    real = real_groups(root, behaviour)
+    twin = twin_groups(behaviour, real, episodes=episodes, duration=duration, seed=seed, values=values)
     return compare(real, twin, observables="group", n_boot=n_boot, n_perm=n_perm, seed=seed,
                    label_a=f"real {behaviour}", label_b=f"twin {behaviour}")
 
 
-def scan_radius(root, radii: Sequence[float], *, episodes: int, duration: float, fit_seed: int, holdout_seed: int,
-                fit_trials=(1, 2, 3, 4), holdout_trials=(5, 6, 7, 8), values: dict | None = None,
-                sigma: float | None = None) -> dict[str, Any]:
-    """The Despotic behaviour's open ``radius`` (the circle its goal runs on) scanned under the physics
-    ``values``: each radius scored on the fit trials; the best one then on the held-out trials."""
-    real_fit = real_lure(Path(root) / "Despotic_model", tuple(fit_trials))
-    real_hold = real_lure(Path(root) / "Despotic_model", tuple(holdout_trials))
+def behaviour_matrix(root, *, episodes: int, duration: float, seed: int, n_boot: int = 100, n_perm: int = 200,
+                     values: dict | None = None) -> list[dict]:
+    """Which behaviours the fish tell apart: for each pair of behaviours, the mean H of the fish's group
+    observables between them, with its permutation floor and p-value, among the real trials (side ``real``)
+    and among the twin's episodes (``twin``; its fish observed as the real ones were); and for each behaviour
+    the twin's fish against the real ones (``twin vs real``, ``a`` = ``b``). One row each, with the
+    per-observable H in ``h``."""
+    from lurebot_sim.analysis.compare import compare
+
+    real = {b: real_groups(root, b) for b in FOLDERS}
+    twin = {b: twin_groups(b, real[b], episodes=episodes, duration=duration, seed=seed, values=values)
+            for b in FOLDERS}
+    pairs = [("real", real, real, a, b) for a, b in itertools.combinations(FOLDERS, 2)]
+    pairs += [("twin", twin, twin, a, b) for a, b in itertools.combinations(FOLDERS, 2)]
+    pairs += [("twin vs real", real, twin, b, b) for b in FOLDERS]
+    rows = []
+    for side, one, other, a, b in pairs:
+        c = compare(one[a], other[b], observables="group", n_boot=n_boot, n_perm=n_perm, seed=seed,
+                    label_a=a, label_b=b)
+        rows.append({"side": side, "a": a, "b": b, "H": c.mean, "se": c.mean_se, "floor_p95": c.floor_p95(),
+                     "p": c.p_value(), "episodes": c.n_episodes, "h": dict(c.h)})
+    return rows
+
+
+def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: float, fit_seed: int,
+              holdout_seed: int, fit_trials=(1, 2, 3, 4), holdout_trials=(5, 6, 7, 8), values: dict | None = None,
+              sigma: float | None = None) -> dict[str, Any]:
+    """The Despotic behaviour's open ``[lure]`` settings scanned under the physics ``values``: each candidate
+    (``{"radius": 0.241, "speed_sd": 0.05, ...}``, keys of :class:`~lurebot_sim.controllers.ring_behaviours.
+    RingBehaviourConfig`) scored on the fit trials; the best one then on the held-out trials (another seed)."""
+    real_fit = real_lure(Path(root) / FOLDERS["despotic"], tuple(fit_trials))
+    real_hold = real_lure(Path(root) / FOLDERS["despotic"], tuple(holdout_trials))
     floor = split_floor(real_fit + real_hold, size=min(len(real_fit), len(real_hold)))
     sigma = tracking_sigma([s["positions"] for s in real_fit]) if sigma is None else sigma
+
+    def lure_experiment(seed, lure):
+        exp = experiment("despotic", episodes=episodes, duration=duration, seed=seed, fish=0, values=values)
+        return exp.with_overrides({f"lure.{k}": v for k, v in lure.items()})
+
     rows = []
-    for r in radii:
-        exp = experiment("despotic", episodes=episodes, duration=duration, seed=fit_seed, fish=0, values=values)
-        exp = exp.with_overrides({"lure.radius": float(r)})
-        s = score(run_twin(exp, sigma), real_fit, floor)
-        rows.append({"radius": float(r), **{f"H_{k}": s["H"][k] for k in KEYS}, "objective": s["objective"]})
-        print(f"radius {r:.4f} m: objective {s['objective']:.2f}  H " +
-              " ".join(f"{k} {s['H'][k]:.3f}" for k in KEYS), flush=True)
+    for lure in candidates:
+        s = score(run_twin(lure_experiment(fit_seed, lure), sigma), real_fit, floor)
+        rows.append({"lure": dict(lure), **{f"H_{k}": s["H"][k] for k in KEYS}, "objective": s["objective"]})
+        print(f"{lure}: objective {s['objective']:.2f}  H " + " ".join(f"{k} {s['H'][k]:.3f}" for k in KEYS),
+              flush=True)
     best = min(rows, key=lambda row: row["objective"])
-    exp = experiment("despotic", episodes=episodes, duration=duration, seed=holdout_seed, fish=0, values=values)
-    exp = exp.with_overrides({"lure.radius": best["radius"]})
-    hold = score(run_twin(exp, sigma), real_hold, floor)
-    print(f"held-out at radius {best['radius']:.4f} m: objective {hold['objective']:.2f}  H " +
+    hold = score(run_twin(lure_experiment(holdout_seed, best["lure"]), sigma), real_hold, floor)
+    print(f"held-out at {best['lure']}: objective {hold['objective']:.2f}  H " +
           " ".join(f"{k} {hold['H'][k]:.3f} (floor {floor[k]:.3f})" for k in KEYS), flush=True)
     return {"rows": rows, "best": best, "holdout": hold, "floor": floor, "sigma": sigma}

@@ -65,5 +65,38 @@ def test_the_real_despotic_lure_goes_clockwise_at_its_own_pace():
         assert m["omega_abs_median"] == pytest.approx(0.30, abs=0.01)
         assert np.nanmedian(s["omega"]) < 0  # clockwise
         assert m["reversals_per_min"] < 0.5  # a few tracking artefacts, against 8-9 a minute for the others
+        # The robot waits still at the start of every trial (trial 1: 38 s, trial 5: 48 s): the series start after.
+        assert np.flatnonzero(np.isfinite(s["omega"]))[0] * 0.2 > 20.0
     floor = split_floor(real, size=1)
-    assert floor["V"] < 0.1 and floor["omega"] < 0.1
+    follower = real_lure(DATA / "Follower_model", trials=(1,))
+    other = distances(real[:1], follower)
+    assert floor["V"] < other["V"] and floor["omega"] < other["omega"]
+
+
+def test_path_wander_recovers_an_off_centre_wandering_circle():
+    """A lure on a circle about (8, -3) mm whose radius and angular speed wander (Ornstein-Uhlenbeck, known SD
+    and time), seen at 15 frames/s with 1 mm of tracking noise: path_wander gives back the centre, the radius,
+    the radial SD less the noise and the speed's SD and correlation time."""
+    from lurebot_sim.calibration.ring_lure import path_wander
+
+    rng = np.random.default_rng(3)
+    dt, n = 1 / 15, 15 * 1800
+    cx, cy, radius, omega = 0.008, -0.003, 0.242, -0.29
+
+    def ou(sd, tau):
+        a = math.exp(-dt / tau)
+        x = np.zeros(n)
+        for k in range(1, n):
+            x[k] = a * x[k - 1] + sd * math.sqrt(1 - a * a) * rng.standard_normal()
+        return x
+
+    r = radius + ou(0.0025, 1.0)
+    phi = np.cumsum((omega + ou(0.05, 20.0)) * dt)
+    p = np.stack([cx + r * np.cos(phi), cy + r * np.sin(phi)], axis=1) + rng.normal(0, 0.001, (n, 2))
+    w = path_wander([{"positions": p, "dt": dt}], sigma=0.001)
+    assert w["centre_x"] == pytest.approx(cx, abs=5e-4) and w["centre_y"] == pytest.approx(cy, abs=5e-4)
+    assert w["radius"] == pytest.approx(radius, abs=5e-4)
+    assert w["radius_sd"] == pytest.approx(0.0025, rel=0.15)
+    assert w["speed_sd"] == pytest.approx(0.05, rel=0.25)
+    assert w["speed_tau"] == pytest.approx(20.0, rel=0.4)
+    assert w["radius_tau"] == pytest.approx(1.0, rel=0.4)

@@ -12,6 +12,8 @@ T = 1.0 / 30.0
 
 
 def _behaviour(**kw):
+    """A behaviour on a centred circle without wander unless ``kw`` says otherwise: the rules' analytic cases."""
+    kw = {"centre_x": 0.0, "centre_y": 0.0, "radius_sd": 0.0, "speed_sd": 0.0, **kw}
     c = RingBehaviourConfig(period=T, **kw)
     return RingBehaviour([c], [np.random.default_rng(0)]), c
 
@@ -92,3 +94,34 @@ def test_bad_settings_are_refused_by_name():
         RingBehaviourConfig(step=0.01, period=T)
     with pytest.raises(TableError, match="radius"):
         RingBehaviourConfig(radius=0.35)
+
+
+def test_the_goal_circle_lies_about_its_centre_and_wanders_with_its_set_statistics():
+    """Off-centre circle and Ornstein-Uhlenbeck wander: over 1000 s with the lure on its goal, the goal's distance
+    to the set centre has the set mean and SD and an autocorrelation of 1/e at the set time; the angular speed
+    has its set mean and SD and is never negative."""
+    centre = (0.010, -0.005)
+    b, c = _behaviour(kind="despotic", angular_speed=0.3, centre_x=centre[0], centre_y=centre[1],
+                      radius_sd=0.003, radius_tau=1.0, speed_sd=0.05, speed_tau=5.0)
+    n = 30000
+    r, w = np.empty(n), np.empty(n)
+    lure = np.array([[centre[0] + c.radius, centre[1]]])
+    for k in range(n):
+        goal, speed, has = b.update(k * T, lure, np.full((1, 5, 2), np.nan))
+        r[k] = math.hypot(goal[0, 0] - centre[0], goal[0, 1] - centre[1])
+        w[k] = speed[0] / r[k]
+        lure = goal
+    assert r.mean() == pytest.approx(c.radius, abs=3e-4)
+    assert r.std() == pytest.approx(0.003, rel=0.15)
+    lag = int(round(1.0 / T))
+    z = r - r.mean()
+    assert float(np.mean(z[lag:] * z[:-lag]) / z.var()) == pytest.approx(math.exp(-1.0), abs=0.1)
+    assert w.mean() == pytest.approx(0.3, abs=0.01) and w.std() == pytest.approx(0.05, rel=0.2)
+    assert w.min() >= 0.0
+
+
+def test_without_wander_the_goal_circle_keeps_its_radius_and_speed():
+    b, c = _behaviour(kind="despotic", radius_sd=0.0, speed_sd=0.0, centre_x=0.0, centre_y=0.0)
+    for k in range(100):
+        goal, speed, _ = b.update(k * T, _on_ring(0.2), np.full((1, 5, 2), np.nan))
+        assert math.hypot(*goal[0]) == pytest.approx(c.radius) and speed[0] == pytest.approx(c.angular_speed * c.radius)
