@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from lurebot_sim import constants
-from lurebot_sim.dli.draw import FALLBACK_CLIP, FALLBACK_MEAN, Draw
+from lurebot_sim.dli.draw import FALLBACK_CLIP, FALLBACK_MEAN, FALLBACK_NONE, Draw
 from lurebot_sim.tables import Table, value
 
 #: Positions the predictor needs per agent (five velocities between six samples).
@@ -56,6 +56,12 @@ _COUNT_KEYS = (
 
 #: What a lure rescue feeds the DLI: the measured lure history, or one measured sample after the previous goals (BOBI).
 RESCUE_HISTORIES = ("measured", "spliced")
+
+#: How a goal is drawn: the DLI's rollout draw (``"retry"``: redrawn while the step is longer than 0.2 R or ends
+#: outside the tank, then the mean, then the clipped mean: :mod:`lurebot_sim.dli.draw`), or BOBI's node
+#: (``"once"``: one draw, no step limit, a draw that ends outside the tank is not sent; docs/control.md,
+#: "What BOBI's code does with goals at the wall").
+DRAWS = ("retry", "once")
 
 
 class StepPredictor(Protocol):
@@ -95,6 +101,11 @@ class BehaviourConfig(Table):
         lure had; ``"spliced"``: BOBI's scheme, the measured position appended
         after the previous goals (a velocity jump of at least
         ``rescue_distance / dt`` in the window).
+    draw : ``"retry"`` (default): the DLI's rollout draw, as DLI-SP and DLI-ideal
+        draw; ``"once"``: BOBI's node, one draw per call without a step limit, a
+        draw ending outside the tank not sent (the previous goal stays and is fed
+        back); with ``var_coef = 0`` the mean, not sent when it ends outside.
+        Needs a DLI predictor (:class:`~lurebot_sim.dli.rollout.DLIPredictor`).
     """
 
     dt: float = value(constants.ANALYSIS_DT, 0.0, unit="s", lo_open=True, table=False)
@@ -108,6 +119,7 @@ class BehaviourConfig(Table):
     rescue_distance: float = value(0.06, 0.0, constants.TANK_RADIUS, "m", "at most the tank radius", lo_open=True)
     rescue_after: int = value(5, 0, 100, "samples", "12 s of a lure away from its goal")
     rescue_history: str = value("measured", choices=RESCUE_HISTORIES)
+    draw: str = value("retry", choices=DRAWS)
 
     @classmethod
     def bobi(cls, **kw) -> "BehaviourConfig":
@@ -189,6 +201,10 @@ class DLIBehaviour:
         # A DLI predictor (its network, draw limits and counters) is run for all robots at once: one call of the
         # network, the draw of lurebot_sim.dli.draw. Any other predictor (StepPredictor) is asked robot by robot.
         self.vectorised = all(hasattr(p, "model") and hasattr(p, "max_tries") for p in predictors)
+        self.once = np.array([c.draw == "once" for c in configs])
+        if self.once.any() and not self.vectorised:
+            raise ValueError("BehaviourConfig.draw = 'once' (BOBI's single draw) needs a DLI predictor "
+                             "(lurebot_sim.dli.rollout.DLIPredictor); another StepPredictor draws its own goals")
         self.var = np.array([float(c.var_coef) for c in configs])
         self.dt_pred = float(predictors[0].dt)
         self.model = None
@@ -253,7 +269,7 @@ class DLIBehaviour:
                 f"1 in {c.frames_per_call} frames", "model_dt_s": float(self.dt_pred),
                 "always_current_pos": c.always_current_pos, "var_coef": c.var_coef, "goal_margin_m": c.goal_margin,
                 "rescue_distance_m": c.rescue_distance, "rescue_after_samples": c.rescue_after,
-                "rescue_history": c.rescue_history}
+                "rescue_history": c.rescue_history, "draw": c.draw}
 
     # -- per camera frame ------------------------------------------------------
     def update(self, time: float, focal, neighbour, active=None) -> dict[str, np.ndarray]:
@@ -388,8 +404,11 @@ class DLIBehaviour:
         k = rows.size
         p, v = np.empty((k, 2)), np.empty((k, 2))
         _draw_start(self.fed, rows, radius, dt, p, v)
-        d = Draw(p, v, mu, sigma, dt, self.var[rows], self.max_step[rows], self.model.noise_axes(p))
-        tries = np.where(d.var > 0.0, self.max_tries[rows], 0)
+        once = self.once[rows]
+        # BOBI's single draw has no step limit: only the tank bounds it.
+        max_step = np.where(once, math.inf, self.max_step[rows])
+        d = Draw(p, v, mu, sigma, dt, self.var[rows], max_step, self.model.noise_axes(p))
+        tries = np.where(d.var > 0.0, np.where(once, 1, self.max_tries[rows]), 0)
         todo = np.flatnonzero(tries > 0)
         rngs = self.rngs
         rounds = min(int(tries.max(initial=0)), _ROUNDS)
@@ -408,6 +427,11 @@ class DLIBehaviour:
                 rng.standard_normal((used, 2))
         st = d.finish()
         goal = st.position * radius
+        # BOBI's node does not fall back: a draw (or, with var_coef 0, a mean) ending outside the tank is not sent.
+        dropped = once & (st.fallback != FALLBACK_NONE)
+        if dropped.any():
+            goal[dropped] = math.nan
+            st.fallback[dropped] = FALLBACK_NONE
         last = self.fed[rows, -1]
         speed = np.hypot((goal[:, 0] - last[:, 0]) / dt, (goal[:, 1] - last[:, 1]) / dt)
         for j, i in enumerate(rows.tolist()):
