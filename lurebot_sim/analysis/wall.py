@@ -18,6 +18,8 @@ the agents ``lure`` and ``robot``, the extras ``goal``, ``dli_goal_sent``,
   wall) and the share of that time it is farther out than the lure's centre
   can go (wall distance below ``body_radius``) or beyond the wall;
 * the PID turning in place (the extra ``rotating``, where recorded) at and away from the wall;
+* the lure *stranded*: at the wall and not coupled; how far the robot and the goal are from it then, and
+  how often the robot comes within the magnet's capture radius of it; the spells without coupling;
 * slips: how many, per minute, the share that start with the lure at the wall,
   and the lure's and the magnet's wall distances where they start (the sample
   before the step of the slip, as the record marks it).
@@ -50,10 +52,15 @@ def _series(traj: Trajectories, lure: str, robot: str) -> dict[str, np.ndarray]:
     m = traj.positions[:, traj.agent_index(robot)]
     v = velocities(p, traj.dt)
     sent = np.asarray(traj.extra["dli_goal_sent"], float) == 1.0
-    goals = np.asarray(traj.extra["goal"], float)[sent]
-    return {"lure_rw": walls.distance(p), "magnet_rw": walls.distance(m), "speed": np.hypot(v[:, 0], v[:, 1]),
+    goal = np.asarray(traj.extra["goal"], float)
+    goals = goal[sent]
+    coupled = np.asarray(traj.extra["coupled"], float) == 1.0
+    edges = np.diff(np.r_[0, (~coupled).astype(int), 0])
+    spells = (np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)) * traj.dt
+    return {"robot_lure": np.hypot(p[:, 0] - m[:, 0], p[:, 1] - m[:, 1]),
+            "goal_lure": np.hypot(p[:, 0] - goal[:, 0], p[:, 1] - goal[:, 1]), "spells": spells,"lure_rw": walls.distance(p), "magnet_rw": walls.distance(m), "speed": np.hypot(v[:, 0], v[:, 1]),
             "goal_rw": walls.distance(goals), "slipped": np.asarray(traj.extra["slipped"], float) == 1.0,
-            "coupled": np.asarray(traj.extra["coupled"], float) == 1.0, "dt": np.full(p.shape[0], traj.dt),
+            "coupled": coupled, "dt": np.full(p.shape[0], traj.dt),
             "rotating": (np.asarray(traj.extra["rotating"], float) == 1.0) if "rotating" in traj.extra
             else np.full(p.shape[0], False)}
 
@@ -75,13 +82,16 @@ def _quantiles(x: np.ndarray, q=(10, 50, 90)) -> list[float]:
 
 
 def wall_contact(trajs: Trajectories | Iterable[Trajectories], body_radius: float, *, contact: float = 0.001,
-                 still: float = 0.005, lure: str = "lure", robot: str = "robot") -> dict[str, float | int]:
+                 still: float = 0.005, capture: float | None = None, lure: str = "lure",
+                 robot: str = "robot") -> dict[str, float | int]:
     """The lure at the wall in one episode or several pooled (module docstring); a JSON-ready dict.
 
     body_radius : m, the lure's body half-width: the nearest its centre comes to a wall (the twin's hull,
         ``assets/mjcf/lure.xml``).
     contact : m, how much farther than ``body_radius`` from the wall still counts as at the wall.
     still : m/s, a lure slower than this is still (the analysis's stopped lure, docs/control.md: 0.5 cm/s).
+    capture : m, the magnet's capture radius (default: the episodes' ``metadata["capture_radius_m"]``, which the
+        closed loop records; NaN figures without either).
 
     Keys: ``duration_s``; ``goals``, ``goals_within_reach``, ``goals_outside``; ``at_wall``,
     ``stalled`` (shares of the time), ``stalled_at_wall`` (share of the time at the wall), ``speed_mean``,
@@ -99,6 +109,11 @@ def wall_contact(trajs: Trajectories | Iterable[Trajectories], body_radius: floa
     trajs = [trajs] if isinstance(trajs, Trajectories) else list(trajs)
     if not trajs:
         raise ValueError("wall_contact needs at least one episode")
+    if capture is None:
+        caps = {t.metadata.get("capture_radius_m") for t in trajs}
+        capture = float(caps.pop()) if len(caps) == 1 and None not in caps else math.nan
+    elif not (isinstance(capture, (int, float)) and math.isfinite(capture) and capture > 0):
+        raise ValueError(f"capture {capture!r} m: must be a positive number")
     parts = [_series(t, lure, robot) for t in trajs]
     s = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     at = s["lure_rw"] <= body_radius + contact
@@ -108,6 +123,8 @@ def wall_contact(trajs: Trajectories | Iterable[Trajectories], body_radius: floa
     q = _quantiles(mrw[at])
     grw = s["goal_rw"]
     rotating = all("rotating" in t.extra for t in trajs)
+    stranded = at & ~s["coupled"]
+    spells = s["spells"]
     return {
         "duration_s": duration,
         "goals": int(grw.size),
@@ -131,4 +148,10 @@ def wall_contact(trajs: Trajectories | Iterable[Trajectories], body_radius: floa
         "slip_magnet_rw_p50": _quantiles(mrw[slip], (50,))[0],
         "rotating_at_wall": _share(s["rotating"], at) if rotating else math.nan,
         "rotating_away": _share(s["rotating"], ~at) if rotating else math.nan,
+        "stranded": _share(stranded),
+        "stranded_robot_lure_p50": _quantiles(s["robot_lure"][stranded], (50,))[0],
+        "stranded_goal_lure_p50": _quantiles(s["goal_lure"][stranded], (50,))[0],
+        "stranded_robot_near": _share(s["robot_lure"] <= capture, stranded) if math.isfinite(capture) else math.nan,
+        "decoupled_spell_p50_s": _quantiles(spells, (50,))[0],
+        "decoupled_spell_mean_s": _mean(spells),
     }

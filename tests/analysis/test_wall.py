@@ -52,11 +52,15 @@ EXPECTED = {
     "slips": 2, "slips_per_min": 24.0, "slips_at_wall": 0.5,
     "slip_lure_rw_p50": (0.0045 + 0.0245) / 2, "slip_magnet_rw_p50": (-0.01 + 0.0245) / 2,
     "rotating_at_wall": 0.5, "rotating_away": 0.25,
+    # stranded (at the wall, not coupled) on 0-5: the robot 14.5 mm (0-2) and 1.5 mm (3-5) from the lure; the
+    # goal 3.5 mm (0), 4.4 mm (1, 2, 4, 5) and 317 mm (3) from it; one spell of six samples without coupling
+    "stranded": 0.6, "stranded_robot_lure_p50": 0.008, "stranded_goal_lure_p50": 0.0044,
+    "stranded_robot_near": 0.5, "decoupled_spell_p50_s": 3.0, "decoupled_spell_mean_s": 3.0,
 }
 
 
 def test_every_figure_of_a_hand_built_record():
-    got = wall_contact(record(), B)
+    got = wall_contact(record(), B, capture=0.01)
     assert set(got) == set(EXPECTED)
     for k, v in EXPECTED.items():
         assert got[k] == pytest.approx(v, abs=1e-9), k
@@ -65,7 +69,7 @@ def test_every_figure_of_a_hand_built_record():
 def test_the_episode_walls_are_used_a_ring_record_gives_the_same_figures():
     # The same record 4 cm farther out in the 2019 ring (outer wall 0.29 m): every point keeps its distance to
     # the outer wall, which stays the nearest one (the inner wall is at 0.19 m).
-    got = wall_contact(record(shift=0.04, walls=RING_2019), B)
+    got = wall_contact(record(shift=0.04, walls=RING_2019), B, capture=0.01)
     for k, v in EXPECTED.items():
         assert got[k] == pytest.approx(v, abs=1e-9), k
     # Read in BOBI's disc instead, every lure sample is at (or beyond) its wall, the robot beyond it on all but
@@ -78,10 +82,21 @@ def test_the_episode_walls_are_used_a_ring_record_gives_the_same_figures():
 def test_episodes_pool_sample_by_sample():
     one = wall_contact(record(), B)
     two = wall_contact([record(), record()], B)
+    # spells are cut at each episode's end: two spells of 3 s, not one of 6 s
+    assert two["decoupled_spell_mean_s"] == pytest.approx(3.0)
     for k in ("goals_within_reach", "at_wall", "stalled", "speed_at_wall", "magnet_rw_p50", "slips_per_min",
               "slips_at_wall"):
         assert two[k] == pytest.approx(one[k], abs=1e-12), k
     assert two["slips"] == 4 and two["goals"] == 8 and two["duration_s"] == 10.0
+
+
+def test_the_capture_radius_comes_from_the_record():
+    t = record()
+    assert math.isnan(wall_contact(t, B)["stranded_robot_near"])
+    t.metadata["capture_radius_m"] = 0.01
+    assert wall_contact(t, B)["stranded_robot_near"] == pytest.approx(0.5)
+    t.metadata["capture_radius_m"] = 0.02     # 14.5 mm is within 2 cm
+    assert wall_contact(t, B)["stranded_robot_near"] == pytest.approx(1.0)
 
 
 def test_a_lure_that_never_reaches_the_wall():
@@ -105,5 +120,7 @@ def test_bad_input_names_the_value():
         wall_contact(t, B)
     with pytest.raises(KeyError, match="magnet"):
         wall_contact(record(), B, robot="magnet")
+    with pytest.raises(ValueError, match="capture 0"):
+        wall_contact(record(), B, capture=0)
     with pytest.raises(ValueError, match="at least one episode"):
         wall_contact([], B)
