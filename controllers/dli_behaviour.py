@@ -60,7 +60,7 @@ RESCUE_HISTORIES = ("measured", "spliced")
 #: How a goal is drawn: the DLI's rollout draw (``"retry"``: redrawn while the step is longer than 0.2 R or ends
 #: outside the tank, then the mean, then the clipped mean: :mod:`lurebot_sim.dli.draw`), or BOBI's node
 #: (``"once"``: one draw, no step limit, a draw that ends outside the tank is not sent; docs/control.md,
-#: "What BOBI's code does with goals at the wall").
+#: "At the wall").
 DRAWS = ("retry", "once")
 
 

@@ -47,6 +47,7 @@ from lurebot_sim.analysis.observables import (
     split_episode,
     wrap_angle,
 )
+from lurebot_sim.analysis.wall import wall_contact
 
 # The report pulls in matplotlib; load it only when asked for.
 _EXPORTS = {"write_report": "lurebot_sim.analysis.report", "Section": "lurebot_sim.analysis.report",
@@ -60,7 +61,8 @@ __all__ = [
     "Comparison", "EpisodeObservables", "Floor", "HellingerMatrix", "Observable", "ObservableSet", "SplitHalf",
     "analysed_agents", "as_set", "bootstrap_weights", "compare", "cut_into_blocks", "episode_observables",
     "hellinger", "hellinger_matrix", "kinematics", "matrix_rows", "pair_angles", "permutation_floor",
-    "split_episode", "split_half", "summary_rows", "unit_duration", "wrap_angle", "write_csv", *_EXPORTS,
+    "split_episode", "split_half", "summary_rows", "unit_duration", "wall_contact", "wrap_angle", "write_csv",
+    *_EXPORTS,
 ]
 
 

@@ -1,6 +1,6 @@
 """Goals near the wall: BOBI's single draw (``draw = "once"``) against the DLI's rollout draw (``"retry"``).
 
-BOBI's DLI node (docs/control.md, "What BOBI's code does with goals at the wall") draws one step per call,
+BOBI's DLI node (docs/control.md, "At the wall") draws one step per call,
 with no step limit, and does not send a step that ends outside the tank: the previous goal stays. A network
 with a fixed output makes every case hand-computable.
 """
