@@ -116,3 +116,51 @@ def test_bobi_draw_needs_a_dli_predictor():
 
     with pytest.raises(ValueError, match="once"):
         DLIBehaviour(Other(), BehaviourConfig(draw="once"))
+
+
+@pytest.mark.parametrize("draw", ["once", "retry"])
+def test_every_sent_goal_is_inside_the_tank_and_an_unsent_one_leaves_the_last_goal(draw):
+    # Random still lures anywhere in the tank (many at the wall), random network outputs: the invariant of
+    # both draws is BOBI's test, 0 < r < R for every goal sent; a call that sends nothing changes no goal.
+    rng = np.random.default_rng(5)
+    sent_any = unsent_any = 0
+    for trial in range(60):
+        r = R * math.sqrt(rng.uniform(0.5, 1.0)) * 0.999
+        a = rng.uniform(-math.pi, math.pi)
+        lure = (r * math.cos(a), r * math.sin(a))
+        beh, out = run(draw, FixedNet([0.0, 0.0]), lure, seed=trial)         # a first goal where the lure is
+        before = beh.goal[0].copy()
+        net = FixedNet(rng.normal(0.0, 1.5, 2), sigma=rng.uniform(0.01, 1.0, 2))
+        beh, out = run(draw, net, lure, n=1, beh=beh)
+        if out["sent"][0]:
+            sent_any += 1
+            assert 0.0 < math.hypot(*beh.goal[0]) < R
+        else:
+            unsent_any += 1
+            assert beh.goal[0] == pytest.approx(before, abs=0)
+    assert sent_any > 10 and (draw == "retry" or unsent_any > 5)
+
+
+def test_the_pid_keeps_driving_to_the_last_goal_when_bobis_draw_leaves_the_tank():
+    import dm_env
+
+    from lurebot_sim.controllers.policy import DLIPolicy
+
+    pred = Predictor(FixedNet([0.0, 0.0]))
+    policy = DLIPolicy(pred, behaviour=BehaviourConfig(always_current_pos=True, draw="once"), seed=0)
+    obs = {"robot_pose": np.array([0.0, 0.0, 0.0]), "lure_pose": np.array([0.24, 0.0]),
+           "fish_pose": np.array([0.0, 0.05])}
+
+    def steps(k, first=False):
+        for j in range(k):
+            ts = dm_env.restart(obs) if first and j == 0 else dm_env.transition(0.0, obs)
+            policy(ts)
+
+    steps(30, first=True)                                   # six DLI samples and more: a goal where the lure is
+    assert policy.record["goal_x"][0] == pytest.approx(0.24) and policy.record["goal_y"][0] == pytest.approx(0.0)
+    sent = policy.counts["dli_goals_sent"]
+    policy.behaviour.model = pred.model = FixedNet([1.0, 0.0])   # every draw now ends 3 cm beyond the wall
+    steps(30)
+    assert policy.counts["dli_goals_sent"] == sent and policy.counts["dli_goal_outside_tank"] >= 8
+    assert policy.record["goal_x"][0] == pytest.approx(0.24) and policy.record["goal_y"][0] == pytest.approx(0.0)
+    assert policy.record["v_cmd"][0] > 0                    # the robot still drives to it
