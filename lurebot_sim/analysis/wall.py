@@ -20,6 +20,8 @@ the agents ``lure`` and ``robot``, the extras ``goal``, ``dli_goal_sent``,
 * the PID turning in place (the extra ``rotating``, where recorded) at and away from the wall;
 * the lure *stranded*: at the wall and not coupled; how far the robot and the goal are from it then, and
   how often the robot comes within the magnet's capture radius of it; the spells without coupling;
+* the lure *held* (at the wall and coupled): the magnet's wall distance then, and how often it is
+  farther out than the lure can go (it pulls the lure into the wall);
 * slips: how many, per minute, the share that start with the lure at the wall,
   and the lure's and the magnet's wall distances where they start (the sample
   before the step of the slip, as the record marks it).
@@ -97,7 +99,9 @@ def wall_contact(trajs: Trajectories | Iterable[Trajectories], body_radius: floa
     ``stalled`` (shares of the time), ``stalled_at_wall`` (share of the time at the wall), ``speed_mean``,
     ``speed_at_wall``, ``speed_away`` (m/s), ``coupled_at_wall``, ``coupled_away``; ``magnet_rw_p10``,
     ``_p50``, ``_p90`` (m, while the lure is at the wall), ``magnet_beyond_reach``, ``magnet_beyond_wall``
-    (shares of the time at the wall); ``slips``, ``slips_per_min``, ``slips_at_wall`` (share),
+    (shares of the time at the wall); ``held`` (share of the time the lure is at the wall and coupled: the
+    magnet holds it against the wall), ``held_magnet_rw_p10``, ``_p50``, ``_p90`` (m) and
+    ``held_magnet_beyond_reach`` (share of that time); ``slips``, ``slips_per_min``, ``slips_at_wall`` (share),
     ``slip_lure_rw_p50``, ``slip_magnet_rw_p50`` (m); ``rotating_at_wall``, ``rotating_away`` (the PID turning in
     place, shares of the time at and away from the wall; NaN unless every record has ``rotating``).
     """
@@ -121,6 +125,8 @@ def wall_contact(trajs: Trajectories | Iterable[Trajectories], body_radius: floa
     still_ = np.isfinite(speed) & (speed < still)
     duration = float(s["dt"].sum())
     q = _quantiles(mrw[at])
+    held = at & s["coupled"]
+    qh = _quantiles(mrw[held])
     grw = s["goal_rw"]
     rotating = all("rotating" in t.extra for t in trajs)
     stranded = at & ~s["coupled"]
@@ -141,6 +147,9 @@ def wall_contact(trajs: Trajectories | Iterable[Trajectories], body_radius: floa
         "magnet_rw_p10": q[0], "magnet_rw_p50": q[1], "magnet_rw_p90": q[2],
         "magnet_beyond_reach": _share(mrw < body_radius, at),
         "magnet_beyond_wall": _share(mrw < 0.0, at),
+        "held": _share(held),
+        "held_magnet_rw_p10": qh[0], "held_magnet_rw_p50": qh[1], "held_magnet_rw_p90": qh[2],
+        "held_magnet_beyond_reach": _share(mrw < body_radius, held),
         "slips": int(slip.sum()),
         "slips_per_min": float(slip.sum() / (duration / 60.0)) if duration > 0 else math.nan,
         "slips_at_wall": _share(at, slip),

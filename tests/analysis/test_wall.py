@@ -56,6 +56,9 @@ EXPECTED = {
     # goal 3.5 mm (0), 4.4 mm (1, 2, 4, 5) and 317 mm (3) from it; one spell of six samples without coupling
     "stranded": 0.6, "stranded_robot_lure_p50": 0.008, "stranded_goal_lure_p50": 0.0044,
     "stranded_robot_near": 0.5, "decoupled_spell_p50_s": 3.0, "decoupled_spell_mean_s": 3.0,
+    # never coupled at the wall: nothing held
+    "held": 0.0, "held_magnet_rw_p10": math.nan, "held_magnet_rw_p50": math.nan, "held_magnet_rw_p90": math.nan,
+    "held_magnet_beyond_reach": math.nan,
 }
 
 
@@ -63,7 +66,20 @@ def test_every_figure_of_a_hand_built_record():
     got = wall_contact(record(), B, capture=0.01)
     assert set(got) == set(EXPECTED)
     for k, v in EXPECTED.items():
-        assert got[k] == pytest.approx(v, abs=1e-9), k
+        assert got[k] == pytest.approx(v, abs=1e-9, nan_ok=True), k
+
+
+def test_the_lure_held_at_the_wall():
+    # Coupled on samples 4 and 5 as well: the magnet 3 mm inside the wall there, farther out than the lure's
+    # centre (4.5 mm) can go; one spell without coupling, samples 0-3.
+    t = record()
+    t.extra["coupled"][4:6] = 1.0
+    got = wall_contact(t, B)
+    assert got["held"] == pytest.approx(0.2)
+    for k in ("held_magnet_rw_p10", "held_magnet_rw_p50", "held_magnet_rw_p90"):
+        assert got[k] == pytest.approx(0.003, abs=1e-12), k
+    assert got["held_magnet_beyond_reach"] == 1.0 and got["coupled_at_wall"] == pytest.approx(2 / 6)
+    assert got["stranded"] == pytest.approx(0.4) and got["decoupled_spell_mean_s"] == pytest.approx(2.0)
 
 
 def test_the_episode_walls_are_used_a_ring_record_gives_the_same_figures():
@@ -71,7 +87,7 @@ def test_the_episode_walls_are_used_a_ring_record_gives_the_same_figures():
     # the outer wall, which stays the nearest one (the inner wall is at 0.19 m).
     got = wall_contact(record(shift=0.04, walls=RING_2019), B, capture=0.01)
     for k, v in EXPECTED.items():
-        assert got[k] == pytest.approx(v, abs=1e-9), k
+        assert got[k] == pytest.approx(v, abs=1e-9, nan_ok=True), k
     # Read in BOBI's disc instead, every lure sample is at (or beyond) its wall, the robot beyond it on all but
     # the last (0.2455 m), three goals of four outside.
     disc = wall_contact(record(shift=0.04), B)
