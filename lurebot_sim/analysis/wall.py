@@ -49,6 +49,9 @@ def _series(traj: Trajectories, lure: str, robot: str) -> dict[str, np.ndarray]:
     if missing:
         raise KeyError(f"the episode record has no extra {missing}; wall_contact needs {list(NEEDED_EXTRAS)} "
                        f"(it has {sorted(traj.extra)})")
+    if np.ndim(traj.extra["goal"]) != 2:
+        raise ValueError(f"wall_contact reads an episode of one lure-robot pair; extra['goal'] has shape "
+                         f"{np.shape(traj.extra['goal'])} (an episode of several pairs has a pair axis)")
     walls = traj.walls
     p = traj.positions[:, traj.agent_index(lure)]
     m = traj.positions[:, traj.agent_index(robot)]

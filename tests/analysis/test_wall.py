@@ -138,5 +138,9 @@ def test_bad_input_names_the_value():
         wall_contact(record(), B, robot="magnet")
     with pytest.raises(ValueError, match="capture 0"):
         wall_contact(record(), B, capture=0)
+    t = record()
+    t.extra["goal"] = np.stack([t.extra["goal"]] * 2, axis=1)        # two pairs' goals
+    with pytest.raises(ValueError, match="one lure-robot pair"):
+        wall_contact(t, B)
     with pytest.raises(ValueError, match="at least one episode"):
         wall_contact([], B)
