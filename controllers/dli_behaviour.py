@@ -138,25 +138,32 @@ class DLIBehaviour:
     configs : one :class:`BehaviourConfig`, or one per robot (default: one robot's default).
     rngs : one generator, or one per robot (default: fresh ones).
     groups : which robots share a network call (the same value); default all robots, one group.
+    neighbours : fish each robot's DLI sees: 1 (a pair: ``update`` takes one neighbour per robot), or K > 1 (a
+        lure among a group: ``update`` takes (n, K, 2), every fish; the DLI's windows are the group's,
+        :func:`~lurebot_sim.dli.dataset.group_window_features` in the network's arena, and a pair network keeps
+        the prediction of one fish by ``selection``, :meth:`~lurebot_sim.dli.model.DLIModel.predict_neighbours`;
+        a fish whose last six samples are not all seen is left out of that sample's windows).
+    selection : ``"closest"`` or ``"highest_acc"`` (groups only).
     """
 
     @classmethod
     def on_frames(cls, predictor, behaviour, n: int, period: float, what: str, *, seed: int | None = None,
-                  rngs=None, groups=None) -> "DLIBehaviour":
+                  rngs=None, groups=None, neighbours: int = 1, selection: str = "closest") -> "DLIBehaviour":
         """The behaviour of ``n`` robots whose controller runs every ``period`` s (``what``, named in the error):
         ``behaviour`` one :class:`BehaviourConfig` (or None: the default) for all, or one per robot; ``rngs`` one
         generator per robot, else ``n`` generators from ``seed``. Both run on camera frames, so every robot's
         ``frame_period`` must equal ``period``."""
         configs = behaviour if isinstance(behaviour, (list, tuple)) else [behaviour or BehaviourConfig()] * n
         rngs = rngs if rngs is not None else [np.random.default_rng(seed) for _ in range(n)]
-        out = cls(predictor, configs, rngs, groups=groups)
+        out = cls(predictor, configs, rngs, groups=groups, neighbours=neighbours, selection=selection)
         for c in out.configs:
             if not math.isclose(c.frame_period, period, rel_tol=1e-9):
                 raise ValueError(f"the behaviour's frame_period ({c.frame_period} s) must equal {what} ({period} s): "
                                  "both run on camera frames")
         return out
 
-    def __init__(self, predictors, configs=None, rngs=None, groups=None):
+    def __init__(self, predictors, configs=None, rngs=None, groups=None, neighbours: int = 1,
+                 selection: str = "closest"):
         configs = [configs] if isinstance(configs, BehaviourConfig) or configs is None else list(configs)
         configs = [c if c is not None else BehaviourConfig() for c in configs]
         if not all(isinstance(c, BehaviourConfig) for c in configs):
@@ -205,6 +212,13 @@ class DLIBehaviour:
             if (self.max_tries < 1).any() or not (self.max_step > 0).all():
                 raise ValueError(f"max_tries must be >= 1 and max_step > 0; got {self.max_tries.tolist()}, "
                                  f"{self.max_step.tolist()}")
+        if not isinstance(neighbours, (int, np.integer)) or neighbours < 1:
+            raise ValueError(f"neighbours must be an integer >= 1 (the fish each DLI sees); got {neighbours!r}")
+        self.k = int(neighbours)
+        self.selection = selection
+        if self.k > 1 and not self.vectorised:
+            raise ValueError(f"a DLI among {self.k} fish needs a DLIPredictor (its network sees the group's windows); "
+                             f"got {type(predictors[0]).__name__}")
         self.counts = {k: np.zeros(n, np.int64) for k in _COUNT_KEYS}
         #: Network calls made and their group sizes (one list per call).
         self.calls: list[list[int]] = []
@@ -230,7 +244,8 @@ class DLIBehaviour:
         self.samples = 0  # entries in the windows (at most HISTORY), the same for every robot
         self.seen = np.zeros((n, HISTORY, 2))
         self.fed = np.zeros((n, HISTORY, 2))
-        self.neighbour = np.zeros((n, HISTORY, 2))
+        # A group's fish: (robot, history, fish, 2), so that the history axis is the second, as in a pair's.
+        self.neighbour = np.zeros((n, HISTORY, 2)) if self.k == 1 else np.zeros((n, HISTORY, self.k, 2))
         self.has_goal = np.zeros(n, bool)
         self.goal = np.zeros((n, 2))
         self.speed = np.full(n, math.nan)
@@ -266,7 +281,8 @@ class DLIBehaviour:
         """
         n = self.n
         f = np.array(focal, dtype=float).reshape(n, -1)[:, :2]
-        nb = np.array(neighbour, dtype=float).reshape(n, -1)[:, :2]
+        nb = (np.array(neighbour, dtype=float).reshape(n, -1)[:, :2] if self.k == 1 else
+              np.array(neighbour, dtype=float).reshape(n, self.k, -1)[:, :, :2])
         active = np.ones(n, bool) if active is None else np.asarray(active, bool)
         prev = self.prev
         if prev is not None and not time > prev[0]:
@@ -332,7 +348,11 @@ class DLIBehaviour:
         if self.samples < HISTORY:
             return
         # A lost track leaves a gap the network cannot read: keep the last goal.
-        ready = active & np.isfinite(self.fed).all((1, 2)) & np.isfinite(self.neighbour).all((1, 2))
+        if self.k == 1:
+            ready = active & np.isfinite(self.fed).all((1, 2)) & np.isfinite(self.neighbour).all((1, 2))
+        else:
+            complete = np.isfinite(self.neighbour).all((1, 3))  # (robots, fish): all six samples seen
+            ready = active & np.isfinite(self.fed).all((1, 2)) & complete.any(1)
         c["dli_skipped_missing"] += active & ~ready
         rows: dict[int, list[int]] = {}
         for i in np.flatnonzero(ready).tolist():
@@ -341,8 +361,23 @@ class DLIBehaviour:
             return
         members = [np.array(m) for m in rows.values()]
         order = np.concatenate(members)
-        if self.vectorised:
-            x = window_features(self.fed[order], self.neighbour[order], self.dt_pred, self.radius)
+        if self.k > 1:
+            from lurebot_sim.dli.dataset import group_window_features
+
+            neigh = self.neighbour[order].transpose(0, 2, 1, 3)  # (rows, fish, history, 2)
+            mask = complete[order]
+            x = group_window_features(self.fed[order], np.where(mask[:, :, None, None], neigh, 0.0), self.dt_pred,
+                                      self.radius, self.model.walls)
+            sizes = [m.size for m in members]
+            bounds = np.cumsum([0, *sizes]).tolist()
+            parts = [self.model.predict_neighbours(x[a:b], mask[a:b], selection=self.selection)
+                     for a, b in zip(bounds[:-1], bounds[1:])]  # each group a call of its own
+            mu = np.concatenate([q[0] for q in parts])
+            sigma = np.concatenate([q[1] for q in parts])
+            self.calls.append(sizes)
+            goal, speed, rejected, fallback = self._draw(order, mu, sigma)
+        elif self.vectorised:
+            x = window_features(self.fed[order], self.neighbour[order], self.dt_pred, self.radius, self.model.walls)
             sizes = [m.size for m in members]
             mu, sigma = self.model.predict_groups(x, sizes)
             self.calls.append(sizes)
@@ -388,7 +423,8 @@ class DLIBehaviour:
         k = rows.size
         p, v = np.empty((k, 2)), np.empty((k, 2))
         _draw_start(self.fed, rows, radius, dt, p, v)
-        d = Draw(p, v, mu, sigma, dt, self.var[rows], self.max_step[rows], self.model.noise_axes(p))
+        d = Draw(p, v, mu, sigma, dt, self.var[rows], self.max_step[rows], self.model.noise_axes(p),
+                 self.model.walls.inner / radius)
         tries = np.where(d.var > 0.0, self.max_tries[rows], 0)
         todo = np.flatnonzero(tries > 0)
         rngs = self.rngs

@@ -177,18 +177,21 @@ class DLIPolicy(Policy):
     pid, behaviour : one configuration, or one per robot.
     seed : seeds the behaviour's draws (one robot), or ``rngs``: one generator per robot.
     groups : which robots share a network call (:class:`DLIBehaviour`).
+    neighbours, selection : a lure among a group of ``neighbours`` fish sees them all (:class:`DLIBehaviour`;
+        :attr:`sees_group`: the loop gives :meth:`act` every fish, (n, K, 2)); 1: the fish nearest each lure.
     """
 
     def __init__(self, predictor: StepPredictor | Sequence[StepPredictor], pid=None, behaviour=None,
                  seed: int | None = None, keys: ObservationKeys = ObservationKeys(), rngs=None, groups=None,
-                 n: int | None = None):
+                 n: int | None = None, neighbours: int = 1, selection: str = "closest"):
         n = n or (len(predictor) if isinstance(predictor, (list, tuple)) else
                   len(pid) if isinstance(pid, (list, tuple)) else
                   len(behaviour) if isinstance(behaviour, (list, tuple)) else 1)
         pid = pid if pid is not None else PIDConfig.apriori()
         super().__init__(pid if isinstance(pid, PIDConfig) else list(pid), keys, n)
         self.behaviour = DLIBehaviour.on_frames(predictor, behaviour, n, self.period, "the PID period", seed=seed,
-                                                rngs=rngs, groups=groups)
+                                                rngs=rngs, groups=groups, neighbours=neighbours, selection=selection)
+        self.sees_group = self.behaviour.k > 1
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
@@ -232,7 +235,9 @@ class DLIPolicy(Policy):
     def __call__(self, time_step) -> np.ndarray:
         obs = self._begin(time_step)
         k = self.keys
-        return self.act(observed_pose(obs, k.focal, 2), _neighbours(obs, k, self.n), observed_pose(obs, k.robot, 3))
+        seen = (np.broadcast_to(observed_pose(obs, k.neighbour, 2)[None], (self.n, self.behaviour.k, 2))
+                if self.sees_group else _neighbours(obs, k, self.n))
+        return self.act(observed_pose(obs, k.focal, 2), seen, observed_pose(obs, k.robot, 3))
 
 
 def _neighbours(obs, keys: ObservationKeys, n: int) -> np.ndarray:

@@ -113,7 +113,8 @@ class DLIPredictor:
         if focal.shape != neighbour.shape:
             raise ValueError(f"focal and neighbour batches differ: {focal.shape} vs {neighbour.shape}")
         var_coef = self.var_coef if var_coef is None else var_coef
-        x = window_features(focal, neighbour, self.dt, self.radius)
+        walls = self.model.walls
+        x = window_features(focal, neighbour, self.dt, self.radius, walls)
         mu, sigma = self.model.predict(x)
         p = focal[:, -1] / self.radius
         v = (focal[:, -1] - focal[:, -2]) / (self.radius * self.dt)
@@ -121,7 +122,7 @@ class DLIPredictor:
         r = np.hypot(p[:, 0], p[:, 1])
         p = np.where((r > 1.0)[:, None], p / np.maximum(r, 1e-300)[:, None], p)
         st = sample_step(p, v, mu, sigma, self.dt, var_coef, rng or self.rng, self.max_tries, self.max_step,
-                         self.model.noise_axes(p))
+                         self.model.noise_axes(p), walls.inner / self.radius)
         for k, n in _counts(st.rejected, st.fallback).items():
             self.counts[k] += n
         goal = st.position * self.radius
@@ -289,8 +290,9 @@ def _state(p: np.ndarray, v: np.ndarray) -> AgentState:
 def simulate_dli_with_fish(make_fish: Callable[[], FishDriver], model: DLIModel | str | None = None,
                            n_episodes: int = 1, duration: float = 600.0, seed: int = 0, var_coef: float = 1.0,
                            substeps: int | None = None, max_tries: int = MAX_TRIES, max_step: float = MAX_STEP,
-                           progress: Callable[[int, int], None] | None = None) -> list[Trajectories]:
-    """One DLI agent and one virtual fish per episode ("DLI-ideal"): the lure is exactly where the DLI says.
+                           progress: Callable[[int, int], None] | None = None, n_fish: int = 1,
+                           selection: str = "closest") -> list[Trajectories]:
+    """One DLI agent and ``n_fish`` virtual fish per episode ("DLI-ideal"): the lure is exactly where the DLI says.
 
     Every ``dt`` the DLI (batched over episodes) picks its next position from
     its own and the fish's last 6 samples. The fish then advances to the same
@@ -300,69 +302,109 @@ def simulate_dli_with_fish(make_fish: Callable[[], FishDriver], model: DLIModel 
     position and velocity and extrapolates it exactly to each kick; otherwise,
     or when ``substeps`` is given, the fish advances in ``substeps`` steps
     (default 4, the 30 Hz camera rate) with the lure interpolated.
-    ``make_fish()`` returns a fresh :class:`~lurebot_sim.agents.FishDriver` per episode.
+    ``make_fish()`` returns a fresh :class:`~lurebot_sim.agents.FishDriver` per fish.
+
+    With ``n_fish`` > 1 the lure is one agent of a group: the DLI sees every fish as a neighbour
+    (:func:`~lurebot_sim.dli.dataset.group_window_features` in the model's arena; a pair network keeps the
+    prediction of one neighbour by ``selection``, :meth:`DLIModel.predict_neighbours`), every draw is
+    :func:`sample_step` in the model's arena (a ring's inner wall rejects draws too), the lure starts on an
+    arc of the corridor in a ring, and the fish advance together in ``substeps`` steps of the control
+    period (default 4), each seeing the lure (interpolated) and the other fish as they were at the step's
+    start, as the twin's fish see each other. Agents ``dli``, ``fish0`` ... ``fish{n_fish - 1}``.
     """
     model = model if isinstance(model, DLIModel) else load_weights(model)
     if substeps is not None and substeps < 1:
         raise ValueError(f"substeps must be >= 1; got {substeps}")
-    dt, radius = model.dt, model.radius
+    if not isinstance(n_fish, (int, np.integer)) or n_fish < 1:
+        raise ValueError(f"n_fish must be an integer >= 1 (the fish beside the DLI agent); got {n_fish!r}")
+    group = n_fish > 1
+    dt, radius, walls = model.dt, model.radius, model.walls
     n_steps = int(round(duration / dt))
     if n_steps < HISTORY:
         raise ValueError(f"duration {duration} s is shorter than the {HISTORY} samples of the starting history")
     rng = np.random.default_rng(seed)
-    e = n_episodes
+    e, nf = n_episodes, int(n_fish)
     lure = np.full((n_steps, e, 2), np.nan)
-    fish = np.full((n_steps, e, 2), np.nan)
-    lure[:HISTORY] = random_histories(rng, e, dt, radius).transpose(1, 0, 2)
+    fish = np.full((n_steps, e, nf, 2), np.nan)
+    start = (ring_histories(rng, e, dt, walls) if walls.shape == "ring"
+             else random_histories(rng, e, dt, radius))
+    lure[:HISTORY] = start.transpose(1, 0, 2)
     lure_v0 = (lure[HISTORY - 1] - lure[HISTORY - 2]) / dt
-    fishes = [make_fish() for _ in range(e)]
-    exact = substeps is None and "neighbour_time" in inspect.signature(fishes[0].advance).parameters
+    fishes = [[make_fish() for _ in range(nf)] for _ in range(e)]
+    exact = (not group and substeps is None
+             and "neighbour_time" in inspect.signature(fishes[0][0].advance).parameters)
     substeps = substeps or 4
     child = rng.spawn(e)
-    # The fish swims from t = 0 beside the lure's starting history.
-    for i, f in enumerate(fishes):
-        s = f.reset(child[i], _state(lure[0, i], lure_v0[i]), time=0.0)
-        fish[0, i] = s.position
+    states: list[list[AgentState | None]] = [[None] * nf for _ in range(e)]
+
+    def seen(i: int, f: int, lure_state: AgentState) -> AgentState | list[AgentState]:
+        if not group:
+            return lure_state
+        return [lure_state] + [s for g, s in enumerate(states[i]) if g != f and s is not None]
+
+    # The fish swim from t = 0 beside the lure's starting history.
+    for i in range(e):
+        for f, fd in enumerate(fishes[i]):
+            states[i][f] = fd.reset(child[i] if not group else child[i].spawn(1)[0],
+                                    seen(i, f, _state(lure[0, i], lure_v0[i])), time=0.0)
+            fish[0, i, f] = states[i][f].position
         for k in range(1, HISTORY):
-            fish[k, i] = f.advance(k * dt, _state(lure[k, i], lure_v0[i])).position
+            now = [fd.advance(k * dt, seen(i, f, _state(lure[k, i], lure_v0[i]))) for f, fd in enumerate(fishes[i])]
+            states[i] = now
+            fish[k, i] = [s.position for s in now]
     rej = np.zeros((n_steps, e), np.int32)
     fb = np.zeros((n_steps, e), np.int8)
+    inner = walls.inner / radius
     for t in range(HISTORY, n_steps):
         focal = lure[t - HISTORY:t].transpose(1, 0, 2)
-        neigh = fish[t - HISTORY:t].transpose(1, 0, 2)
-        x = window_features(focal, neigh, dt, radius)
-        mu, sigma = model.predict(x)
+        if group:
+            neigh = fish[t - HISTORY:t].transpose(1, 2, 0, 3)  # (E, n fish, 6, 2)
+            x = group_window_features(focal, neigh, dt, radius, walls)
+            mu, sigma, _ = model.predict_neighbours(x, selection=selection)
+        else:
+            x = window_features(focal, fish[t - HISTORY:t, :, 0].transpose(1, 0, 2), dt, radius)
+            mu, sigma = model.predict(x)
         p = focal[:, -1] / radius
         v = (focal[:, -1] - focal[:, -2]) / (radius * dt)
-        st = sample_step(p, v, mu, sigma, dt, var_coef, rng, max_tries, max_step, model.noise_axes(p))
+        st = sample_step(p, v, mu, sigma, dt, var_coef, rng, max_tries, max_step, model.noise_axes(p),
+                         inner if group else 0.0)
         lure[t] = st.position * radius
         vel = st.velocity * radius
         rej[t], fb[t] = st.rejected, st.fallback
-        for i, f in enumerate(fishes):
+        for i in range(e):
             if exact:
-                s = f.advance(t * dt, _state(lure[t - 1, i], vel[i]), neighbour_time=(t - 1) * dt)
+                fd = fishes[i][0]
+                s = fd.advance(t * dt, _state(lure[t - 1, i], vel[i]), neighbour_time=(t - 1) * dt)
+                states[i][0] = s
             else:
                 for k in range(1, substeps + 1):
                     a = k / substeps
-                    q = (1 - a) * lure[t - 1, i] + a * lure[t, i]
-                    s = f.advance((t - 1 + a) * dt, _state(q, vel[i]))
-            fish[t, i] = s.position
+                    q = _state((1 - a) * lure[t - 1, i] + a * lure[t, i], vel[i])
+                    states[i] = [fd.advance((t - 1 + a) * dt, seen(i, f, q)) for f, fd in enumerate(fishes[i])]
+            fish[t, i] = [s.position for s in states[i]]
         if progress is not None:
             progress(t + 1, n_steps)
+    fish_names = ("fish",) if not group else tuple(f"fish{f}" for f in range(nf))
+    agents = ("dli",) + fish_names
     out = []
     for i in range(e):
-        extra_counts = {}
-        fcounts = getattr(fishes[i], "counts", None)
-        if isinstance(fcounts, dict):
-            extra_counts = {f"fish_{k}": int(v) for k, v in fcounts.items()}
-        out.append(Trajectories(
-            positions=np.stack([lure[:, i], fish[:, i]], axis=1), dt=dt, agents=("dli", "fish"),
-            roles={"dli": "dli", "fish": "fish"},
-            extra={"dli_rejections": rej[:, i], "dli_fallback": fb[:, i]},
-            metadata={"condition": "DLI-ideal", "seed": seed, "episode": i, "var_coef": var_coef,
-                      "max_tries": max_tries, "max_step_R": max_step,
-                      "lure_seen_by_fish": "extrapolated to each kick" if exact else f"{substeps} substeps per dt",
-                      "initial_history_samples": HISTORY, "dli": model.describe(),
-                      "units": {"positions": "m", "dt": "s"},
-                      "counts": {**_counts(rej[HISTORY:, i], fb[HISTORY:, i]), **extra_counts}}))
+        extra_counts: dict[str, int] = {}
+        for fd in fishes[i]:
+            fcounts = getattr(fd, "counts", None)
+            if isinstance(fcounts, dict):
+                for k, v in fcounts.items():
+                    extra_counts[f"fish_{k}"] = extra_counts.get(f"fish_{k}", 0) + int(v)
+        meta = {"condition": "DLI-ideal", "seed": seed, "episode": i, "var_coef": var_coef,
+                "max_tries": max_tries, "max_step_R": max_step,
+                "lure_seen_by_fish": "extrapolated to each kick" if exact else f"{substeps} substeps per dt",
+                "initial_history_samples": HISTORY, "dli": model.describe(),
+                "units": {"positions": "m", "dt": "s"},
+                "counts": {**_counts(rej[HISTORY:, i], fb[HISTORY:, i]), **extra_counts}}
+        if group:
+            meta.update({"n_fish": nf, "selection": selection if model.arch.neighbours == "pair" else "set"})
+        ep = Trajectories(
+            positions=np.concatenate([lure[:, i, None], fish[:, i]], axis=1), dt=dt, agents=agents,
+            roles={"dli": "dli", **{a: "fish" for a in fish_names}},
+            extra={"dli_rejections": rej[:, i], "dli_fallback": fb[:, i]}, metadata=meta)
+        out.append(ep.set_walls(walls, "the DLI's arena") if group or walls.shape == "ring" else ep)
     return out

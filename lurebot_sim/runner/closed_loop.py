@@ -92,9 +92,17 @@ def load_network(weights: str):
     return model
 
 
+#: The DLI-BP conditions whose lure swims among ``[condition] fish`` virtual fish (the group rung of the gap
+#: ladder); their DLI sees every fish (:class:`~lurebot_sim.controllers.policy.DLIPolicy` ``neighbours``).
+GROUP_DLI = ("dli_bp_groups",)
+
+
 def fish_count(exp) -> int:
-    """The fish of an episode of ``exp``: ``[condition] fish`` among a ring behaviour's lure (``[lure]``), else one."""
-    return exp.condition.fish if getattr(exp, "lure", None) is not None else 1
+    """The fish of an episode of ``exp``: ``[condition] fish`` among a ring behaviour's lure (``[lure]``) or a
+    group condition's DLI lure (:data:`GROUP_DLI`), else one."""
+    if getattr(exp, "lure", None) is not None or exp.condition.name in GROUP_DLI:
+        return exp.condition.fish
+    return 1
 
 
 def fish_drivers(exp):
@@ -133,13 +141,19 @@ def controller_parts(exp, seed: int, period: float, wheel_base: float, network, 
     from lurebot_sim.dli.rollout import DLIPredictor
 
     predictor = DLIPredictor(network, var_coef=exp.behaviour.var_coef, seed=int(rng.integers(2**31)))
-    behaviour = replace(exp.behaviour, dt=network.dt, frame_period=period)
+    # Goals are sent inside the network's arena (a disc's wall, or a ring corridor's outer wall).
+    behaviour = replace(exp.behaviour, dt=network.dt, frame_period=period, tank_radius=network.walls.outer)
+    n_fish = fish_count(exp)
+    if n_fish > 1 and exp.controller is not None:
+        raise ValueError(f"[controller] {exp.controller.kind}: a DLI lure among {n_fish} fish runs BOBI's PID of "
+                         "[pid]; leave [controller] out")
     if exp.controller is not None:
         law = replace(exp.controller, period=period, wheel_base=wheel_base, dt=network.dt)
     else:
         law = replace(exp.pid, period=period, wheel_base=wheel_base)
     return {"kind": "pid" if exp.controller is None else exp.controller.kind, "predictor": predictor, "law": law,
-            "behaviour": behaviour, "rng": np.random.default_rng(int(rng.integers(2**31)))}
+            "behaviour": behaviour, "rng": np.random.default_rng(int(rng.integers(2**31))),
+            "neighbours": n_fish, "selection": exp.dli.selection}
 
 
 def make_policy(parts: Sequence[dict[str, Any]], groups: Sequence | None = None):
@@ -155,7 +169,12 @@ def make_policy(parts: Sequence[dict[str, Any]], groups: Sequence | None = None)
     args = dict(rngs=[p["rng"] for p in parts], groups=groups, n=len(parts),
                 behaviour=[p["behaviour"] for p in parts])
     if kinds == {"pid"}:
-        return DLIPolicy([p["predictor"] for p in parts], pid=[p["law"] for p in parts], **args)
+        seen = {(p.get("neighbours", 1), p.get("selection", "closest")) for p in parts}
+        if len(seen) != 1:
+            raise ValueError(f"the robots stepped together see the same number of fish; got {sorted(seen)}")
+        k, selection = seen.pop()
+        return DLIPolicy([p["predictor"] for p in parts], pid=[p["law"] for p in parts], neighbours=k,
+                         selection=selection, **args)
     from lurebot_sim.controllers.tracking import TrackingPolicy
 
     return TrackingPolicy([p["predictor"] for p in parts], config=[p["law"] for p in parts], **args)

@@ -22,6 +22,7 @@ writes the file of every episode whose path is not None.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -125,10 +126,15 @@ class Registry:
     def names(self) -> tuple[str, ...]:
         return tuple(self._conditions)
 
-    def ladder(self) -> tuple[str, ...]:
-        """The rungs of the gap ladder, in rung order."""
-        rungs = [c for c in self._conditions.values() if c.rung is not None]
+    def ladder(self, groups: bool = False) -> tuple[str, ...]:
+        """The rungs of the gap ladder, in rung order: of pairs, or with ``groups`` of the group ladder (the
+        conditions tagged ``"group"``: a lure among N − 1 fish)."""
+        rungs = [c for c in self._conditions.values() if c.rung is not None and ("group" in c.tags) == groups]
         return tuple(c.name for c in sorted(rungs, key=lambda c: c.rung))
+
+    def rungs(self) -> tuple[str, ...]:
+        """Every rung of both ladders (pairs first)."""
+        return self.ladder() + self.ladder(groups=True)
 
     def twin(self) -> tuple[str, ...]:
         """Conditions that step the twin (a sweep may run them)."""
@@ -197,6 +203,31 @@ def run_dli_ideal(exp, block: Block) -> list:
     return _write(exp, block, eps, seed_from_episode=True)
 
 
+def _group_arena(exp, model) -> None:
+    """A lure among a group: the DLI's arena (its weights') must be the fish's (``[fish]``) and the twin's."""
+    if exp.condition.fish < 1:
+        raise ValueError(f"[condition] fish: a DLI lure among a group needs at least 1 fish; got {exp.condition.fish}")
+    fish = exp.fish.walls_m
+    if not (math.isclose(fish.outer, model.walls.outer, abs_tol=1e-6)
+            and math.isclose(fish.inner, model.walls.inner, abs_tol=1e-6)):
+        raise ValueError(f"[dli] weights: the DLI's arena {model.walls} is not the fish's ([fish]: {fish}); a lure "
+                         "among a group runs in one arena (e.g. weights = \"dli_groups_pair\", [fish] preset = "
+                         "\"zebrafish_groups\")")
+
+
+def run_dli_ideal_groups(exp, block: Block) -> list:
+    """DLI-ideal in a group: one DLI agent placed exactly where it says among ``[condition] fish`` virtual fish,
+    in the weights' arena, one batched rollout per block."""
+    from lurebot_sim.dli.rollout import simulate_dli_with_fish
+
+    seed, model, duration = _dli_block(exp, block)
+    _group_arena(exp, model)
+    eps = simulate_dli_with_fish(lambda: VirtualFish(params=exp.fish), model, n_episodes=len(block.indices),
+                                 duration=duration, seed=seed, var_coef=exp.behaviour.var_coef,
+                                 n_fish=exp.condition.fish, selection=exp.dli.selection)
+    return _write(exp, block, eps, seed_from_episode=True)
+
+
 def run_dli_bp(exp, block: Block) -> list:
     """DLI-BP: the block's episodes stepped together (:func:`lurebot_sim.runner.closed_loop.run_episodes`), each
     lockstep group sharing its DLI calls. A block is one lockstep group, or with ``[execution] backend =
@@ -241,8 +272,9 @@ CONDITIONS.add(Condition(
     "fish_pairs", "1 fish pairs", run_fish_pairs, cpu_cost=1.0e-4, rung=1, dli=False, tags=("kinematic",), **_KINEMATIC,
     description="pairs of burst-and-coast virtual fish, the stand-in for real fish pairs"))
 CONDITIONS.add(Condition(
-    "fish_groups", "fish groups", run_fish_groups, cpu_cost=4.0e-4, dli=False, tags=("kinematic",), **_KINEMATIC,
-    description="groups of burst-and-coast virtual fish ([condition] fish), e.g. the zebrafish of the ring corridor"))
+    "fish_groups", "1 fish groups", run_fish_groups, cpu_cost=4.0e-4, rung=1, dli=False, tags=("kinematic", "group"),
+    **_KINEMATIC, description="groups of burst-and-coast virtual fish ([condition] fish), e.g. the zebrafish of the "
+    "ring corridor; rung 1 of the group ladder"))
 CONDITIONS.add(Condition(
     "dli_sp", "2 DLI-SP", run_dli_sp, block_size=lambda exp: exp.dli.batch, cpu_cost=0.010, rung=2,
     tags=("kinematic",), **_KINEMATIC, description="DLI simulated pairs: two DLI agents (or groups: [dli] agents)"))
@@ -256,6 +288,14 @@ CONDITIONS.add(Condition(
     "plos2019", "2019 ring lure", run_plos2019, block_size=lambda exp: exp.condition.lockstep, cpu_cost=0.12,
     twin=True, dli=False, tags=("ring",),
     description="the 2019 ring corridor: a lure behaviour of [lure] among [condition] fish virtual fish"))
+CONDITIONS.add(Condition(
+    "dli_ideal_groups", "3 DLI-ideal in a group", run_dli_ideal_groups, block_size=lambda exp: exp.dli.batch,
+    cpu_cost=0.05, rung=3, tags=("kinematic", "group"), **_KINEMATIC,
+    description="a DLI agent placed exactly where it says among [condition] fish virtual fish (the group ladder)"))
+CONDITIONS.add(Condition(
+    "dli_bp_groups", "4 DLI-BP in a group", run_dli_bp, block_size=lambda exp: exp.condition.lockstep, cpu_cost=0.12,
+    rung=4, twin=True, tags=("group",),
+    description="the DLI drives one lure among [condition] fish virtual fish in the twin's arena (the group ladder)"))
 CONDITIONS.add(Condition(
     "dli_bp_tracked", "5 DLI-BP-tracked", run_dli_bp_tracked, cpu_cost=0.95, rung=5, twin=True, tags=("rendered",),
     description="as DLI-BP, seen through the rendered cameras and the tracker"))

@@ -58,10 +58,10 @@ def _registered(v):
 
 
 def _rungs(v):
-    bad = [c for c in v if c not in CONDITIONS.ladder()]
+    bad = [c for c in v if c not in CONDITIONS.rungs()]
     if not v or bad or len(set(v)) != len(v):
         return ("must name at least one condition" if not v else
-                f"not rung(s) of the ladder: {bad}; the rungs: {list(CONDITIONS.ladder())}" if bad else
+                f"not rung(s) of a ladder: {bad}; the rungs: {list(CONDITIONS.rungs())}" if bad else
                 "lists a condition twice")
     return None
 
