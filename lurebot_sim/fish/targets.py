@@ -25,6 +25,7 @@ from lurebot_sim.constants import ANALYSIS_DT
 from lurebot_sim.fish.params import BurstCoastParams
 from lurebot_sim.fish.simulate import simulate_fish_episodes
 from lurebot_sim.trajectories import Trajectories
+from lurebot_sim.trajectories.groups import is_trial_folder  # noqa: F401  (re-exported: its place is the group reader)
 
 #: Simulated pairs per trial (hours), in episodes of this many minutes, each after this burn-in (s).
 SIM_HOURS = 2.0
@@ -279,13 +280,6 @@ def load_experiments(paths: Sequence[str | Path], log: Callable[[str], None] | N
         if log:
             log(f"  {name}: {sum(s.duration for s in segments) / 3600:.2f} h in {len(segments)} segment(s)")
     return out
-
-
-def is_trial_folder(path: Path) -> bool:
-    """Whether ``path`` is a folder of group trials (``<n>_<condition>/trajectories.txt[.gz]``, the 2019 ring set)."""
-    path = Path(path)
-    return path.is_dir() and any(
-        (q / n).is_file() for q in path.iterdir() if q.is_dir() for n in ("trajectories.txt.gz", "trajectories.txt"))
 
 
 def load_group_trials(folder, log: Callable[[str], None] | None = None) -> list[Experiment]:

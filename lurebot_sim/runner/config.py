@@ -186,6 +186,10 @@ class GapTable(Table):
                                   "10 × 300 s: perception and total rungs resolve H 0.10)")
     tracked_duration: float = value(300.0, 0.0, unit="s", lo_open=True, doc="seconds per tracked episode")
     bootstrap: int = value(200, 1, doc="bootstrap resamples for the errors")
+    agents: int = value(0, 0, 64, "individuals", "a group of more than 64 is beyond every shipped recording",
+                        doc="the group ladder: individuals per episode (fish groups N fish, the lure rungs one "
+                            "lure and N − 1 fish); 0 = the reference's, or 6 without one; a reference of another "
+                            "N is refused")
 
 
 @dataclass(frozen=True)

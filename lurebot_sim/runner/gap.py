@@ -37,9 +37,18 @@ from lurebot_sim.runner.executors import make_executor
 from lurebot_sim.runner.manifest import ManifestMismatch
 from lurebot_sim.trajectories import read_folder
 
-#: The key and label of the real recordings when they are the reference (condition 0).
+#: The key and label of the real recordings when they are the reference (condition 0): pairs, or groups.
 REAL = "real_pairs"
 REAL_LABEL = "0 real pairs"
+REAL_GROUPS = "real_groups"
+REAL_GROUPS_LABEL = "0 real groups"
+REALS = {REAL: REAL_LABEL, REAL_GROUPS: REAL_GROUPS_LABEL}
+
+#: Why the group ladder has no tracked rung (it ends at DLI-BP in a group).
+NO_TRACKED_GROUP = ("not run: the tracker in the loop (lurebot_sim.perception.pipeline.TrackedObserver) reports one "
+                    "lure and one fish (its tracked poses 0 and 1), so a lure among several fish cannot be seen "
+                    "through the rendered cameras; the group ladder ends at 4 DLI-BP in a group, and its total gap "
+                    "is H(reference, 4)")
 
 #: What ``--quick`` says in its printout, ``gap.json`` and the report's header.
 SMOKE_TEST = "smoke test: sizes too small to resolve any rung"
@@ -49,7 +58,23 @@ N_SPLITS = 200
 
 
 def _label(name: str) -> str:
-    return REAL_LABEL if name == REAL else CONDITIONS[name].label
+    return REALS[name] if name in REALS else CONDITIONS[name].label
+
+
+def _real_key(names) -> str | None:
+    """The real reference among ``names`` (:data:`REAL` or :data:`REAL_GROUPS`), or None."""
+    return next((k for k in REALS if k in names), None)
+
+
+def is_group_ladder(conditions: Sequence[str]) -> bool:
+    """Whether ``conditions`` are rungs of the group ladder (``CONDITIONS.ladder(groups=True)``); a list that
+    mixes the two ladders is refused (ValueError naming the conditions of each)."""
+    group = [c for c in conditions if c in CONDITIONS.ladder(groups=True)]
+    pair = [c for c in conditions if c not in group]
+    if group and pair:
+        raise ValueError(f"[gap] conditions mixes the pair ladder {pair} and the group ladder {group}: a ladder is "
+                         "one or the other")
+    return bool(group)
 
 
 #: The built-in ladder, identical to experiments/gap.toml (a test keeps them equal), so that
@@ -67,24 +92,48 @@ DEFAULT_GAP: dict[str, Any] = {
     "dli": {"var_coef": 1.0, "always_current_pos": False},
 }
 
+#: The built-in group ladder, identical to experiments/gap_groups.toml (a test keeps them equal): the 2019 ring
+#: corridor's zebrafish groups. ``lurebot-sim gap --reference`` with group trials runs it. ``[gap] agents``: the
+#: individuals of a group episode (0: the reference's; 6 without one); the lure rungs hold one lure and
+#: ``agents − 1`` fish. Sizes: 8 × 600 s (80 simulated minutes per condition, about the real fish_only set's
+#: 1.86 h of complete groups), ``--quick`` 2 × 60 s.
+DEFAULT_GAP_GROUPS: dict[str, Any] = {
+    "experiment": {"kind": "gap", "name": "gap_groups", "seed": 2019},
+    "gap": {
+        "conditions": ["fish_groups", "dli_ideal_groups", "dli_bp_groups"], "agents": 0,
+        "episodes": 8, "duration": 600.0, "tracked_episodes": 1, "tracked_duration": 60.0, "bootstrap": 300,
+        "quick": {"episodes": 2, "duration": 60.0, "bootstrap": 50},
+    },
+    "twin": {"preset": "plos2019"},
+    "fish": {"preset": "zebrafish_groups"},
+    "dli": {"weights": "dli_groups_pair", "selection": "closest", "var_coef": 1.0, "always_current_pos": False},
+}
+
+#: The individuals of a group episode when neither ``[gap] agents`` nor a reference says (the 2019 trials' six).
+GROUP_AGENTS = 6
+
 #: CPU seconds per simulated second of each rung's condition (:attr:`Condition.cpu_cost`), for the wall
 #: time predicted before a run.
-CPU_COST = {name: CONDITIONS[name].cpu_cost for name in CONDITIONS.ladder()}
+CPU_COST = {name: CONDITIONS[name].cpu_cost for name in CONDITIONS.rungs()}
 
 
-def gap_rungs(present: Sequence[str], reference: str = "fish_pairs") -> list[tuple[str, str, str]]:
-    """(name, lower, upper) of each gap computable from the conditions ``present``.
+def gap_rungs(present: Sequence[str], reference: str | None = None) -> list[tuple[str, str, str]]:
+    """(name, lower, upper) of each gap computable from the conditions ``present``, by their rungs.
 
-    ``reference`` is condition 0 (:data:`REAL`) or 1 (``fish_pairs``): the model and total rungs
-    are measured from it; with real pairs as the reference, ``fish`` = H(0, 1) is added.
+    ``reference`` is condition 0 (:data:`REAL` or :data:`REAL_GROUPS`) or rung 1 (``fish_pairs``, or
+    ``fish_groups`` in the group ladder; default: the real one when present, else rung 1): the model and total
+    rungs are measured from it; with real recordings as the reference, ``fish`` = H(0, 1) is added.
     """
-    present = set(present)
-    top = "dli_bp_tracked" if "dli_bp_tracked" in present else "dli_bp"  # without perception: what the twin adds up to
+    present = list(present)
+    groups = is_group_ladder([n for n in present if n not in REALS])
+    at = {CONDITIONS[n].rung: n for n in CONDITIONS.ladder(groups=groups)}
+    reference = reference or _real_key(present) or at[1]
+    top = at.get(5) if at.get(5) in present else at[4]  # without perception: what the twin adds up to
     rungs = []
-    if reference == REAL:
-        rungs.append(("fish", REAL, "fish_pairs"))
-    rungs += [("model", reference, "dli_ideal"), ("physics", "dli_ideal", "dli_bp"),
-              ("perception", "dli_bp", "dli_bp_tracked"), ("total", reference, top)]
+    if reference in REALS:
+        rungs.append(("fish", reference, at[1]))
+    rungs += [("model", reference, at[3]), ("physics", at[3], at[4]),
+              ("perception", at[4], at.get(5)), ("total", reference, top)]
     return [r for r in rungs if r[1] in present and r[2] in present]
 
 
@@ -92,8 +141,55 @@ def gap_rungs(present: Sequence[str], reference: str = "fish_pairs") -> list[tup
 GAPS = tuple(gap_rungs(CONDITIONS.ladder()))
 
 
-def default_gap_experiment() -> Experiment:
+def default_gap_experiment(groups: bool = False) -> Experiment:
+    """The built-in ladder of pairs (:data:`DEFAULT_GAP`) or of groups (:data:`DEFAULT_GAP_GROUPS`)."""
+    if groups:
+        return validate(copy.deepcopy(DEFAULT_GAP_GROUPS), source="<built-in group gap ladder>",
+                        default_name="gap_groups")
     return validate(copy.deepcopy(DEFAULT_GAP), source="<built-in gap ladder>", default_name="gap")
+
+
+def group_size(exp: Experiment, reference: list | None = None) -> int:
+    """The individuals N of a group episode of the group ladder ``exp``: ``[gap] agents``, else the reference's,
+    else :data:`GROUP_AGENTS`. A reference whose episodes do not all hold N analysed individuals, or an
+    ``[gap] agents`` that is not the reference's, is refused (ValueError naming both)."""
+    given = exp.gap.agents
+    if reference:
+        sizes = sorted({len(ep.analysed_agents()) for ep in reference})
+        if len(sizes) != 1:
+            raise ValueError(f"the reference's episodes hold groups of different sizes {sizes}: the group ladder "
+                             "compares groups of one size")
+        if given and given != sizes[0]:
+            raise ValueError(f"[gap] agents = {given}: the reference's groups hold {sizes[0]} individuals "
+                             f"(set agents = {sizes[0]} or 0, the reference's)")
+        n = sizes[0]
+    else:
+        n = given or GROUP_AGENTS
+    if n < 3:
+        raise ValueError(f"[gap] agents = {n}: a group ladder needs groups of at least 3 individuals "
+                         "(pairs have their own ladder, experiments/gap.toml)")
+    return n
+
+
+def group_arena(exp: Experiment, reference: list | None = None):
+    """The walls of the group ladder ``exp``: its fish's (``[fish]``), which its DLI's (``[dli] weights``), its
+    twin's (``[twin]``) and the reference's recorded walls must equal (ValueError naming the one that differs)."""
+    from lurebot_sim.dli.model import load_weights
+    from lurebot_sim.physics.scene import arena_walls
+    from lurebot_sim.walls import DISC
+
+    walls = exp.fish.walls_m
+    tables = [("[fish]", walls)]
+    tables.append(("[dli] weights", load_weights(None if exp.dli.weights == "default" else exp.dli.weights).walls))
+    tables.append(("[twin] arena", arena_walls(exp.arena) or DISC))
+    for ep in reference or []:
+        tables.append((f"the reference ({ep.metadata.get('trial') or ep.metadata.get('source', '?')})", ep.walls))
+    for what, w in tables[1:]:
+        if not (math.isclose(w.outer, walls.outer, abs_tol=1e-4) and math.isclose(w.inner, walls.inner, abs_tol=1e-4)):
+            raise ValueError(f"{what}: its arena {w} is not the fish's {walls} ([fish]); the group ladder runs in one "
+                             "arena (the 2019 ring corridor: [fish] preset = \"zebrafish_groups\", [dli] weights = "
+                             "\"dli_groups_pair\", [twin] preset = \"plos2019\")")
+    return walls
 
 
 def gap_sizes(exp: Experiment, quick: bool = False) -> dict[str, Any]:
@@ -126,26 +222,39 @@ def describe_sizes(g: dict[str, Any], workers: int | None = None) -> str:
              f"{g['tracked_episodes']} × {g['tracked_duration']:g} s tracked"]
     pf = []
     for name, a, b in gap_rungs(g["conditions"]):
+        if a not in floors.FLOOR_COEF or b not in floors.FLOOR_COEF:
+            continue
         p95 = floors.floor_p95(side[a], side[b], floors.FLOOR_COEF[a], floors.FLOOR_COEF[b])
         pf.append(f"{name} {p95:.3f} (resolves ≳ {2 * p95:.3f})")
     if pf:
         lines.append("predicted p95 floors (virtual fish and DLI coefficients, docs/analysis.md): " + ", ".join(pf))
+    elif is_group_ladder(g["conditions"]):
+        lines.append("no predicted floors: the group conditions' floor coefficients are not measured; each rung's "
+                     "own permutation floor (in the report) says what it resolves")
     lines.append(f"predicted cost: {c['cpu_total']:.0f} CPU-s, about {c['wall_seconds'] / 60:.1f} min wall on "
                  f"{c['workers']} cores (costs measured on a shared 2-core machine; a quiet one is about 3.5× faster)")
     return "\n".join(lines)
 
 
-def ladder_experiments(exp: Experiment, quick: bool = False) -> dict[str, Experiment]:
-    """One episodes-experiment per rung, sized by ``[gap]`` (or ``[gap.quick]``); rendered rungs use the tracked sizes."""
+def ladder_experiments(exp: Experiment, quick: bool = False, agents: int | None = None) -> dict[str, Experiment]:
+    """One episodes-experiment per rung, sized by ``[gap]`` (or ``[gap.quick]``); rendered rungs use the tracked sizes.
+
+    In the group ladder every episode holds ``agents`` individuals (default :func:`group_size` of ``exp``):
+    fish groups ``agents`` fish, the lure rungs one lure and ``agents − 1`` fish (``[condition] fish``)."""
     g = gap_sizes(exp, quick)
+    groups = is_group_ladder(g["conditions"])
+    if groups:
+        agents = agents or group_size(exp)
     out = {}
     for name in g["conditions"]:
         tracked = "rendered" in CONDITIONS[name].tags
-        out[name] = exp.with_overrides({
-            "experiment.name": f"{exp.name}_{name}", "experiment.seed": exp.seed * 10 + CONDITIONS[name].rung,
-            "experiment.description": "", "experiment.out": None, "condition.name": name,
-            "condition.episodes": g["tracked_episodes"] if tracked else g["episodes"],
-            "condition.duration": g["tracked_duration"] if tracked else g["duration"]}, kind="episodes")
+        o = {"experiment.name": f"{exp.name}_{name}", "experiment.seed": exp.seed * 10 + CONDITIONS[name].rung,
+             "experiment.description": "", "experiment.out": None, "condition.name": name,
+             "condition.episodes": g["tracked_episodes"] if tracked else g["episodes"],
+             "condition.duration": g["tracked_duration"] if tracked else g["duration"]}
+        if groups:
+            o["condition.fish"] = agents if name == "fish_groups" else agents - 1
+        out[name] = exp.with_overrides(o, kind="episodes")
     return out
 
 
@@ -182,9 +291,10 @@ def observe_conditions(episodes: dict[str, list], log=print) -> dict[str, dict]:
     """
     from lurebot_sim.trajectories.observe import observe_like
 
-    real = episodes[REAL]
+    key = _real_key(episodes)
+    real = episodes[key]
     counts = {}
-    for name in [n for n in episodes if n != REAL]:
+    for name in [n for n in episodes if n != key]:
         episodes[name], c = observe_like(episodes[name], real)
         counts[name] = c
         removed, share = _removed(c)
@@ -219,15 +329,22 @@ def run_gap(exp: Experiment | None = None, out_dir: str | Path = "gap-report", q
     (:class:`~lurebot_sim.runner.manifest.ManifestMismatch`, every rung's
     differences listed) unless ``fresh``, which deletes them.
     """
-    exp = exp or default_gap_experiment()
-    rungs = ladder_experiments(exp, quick)
-    check_size(list(rungs.values()), out_dir, f"{exp.source}: the gap ladder")
-    out_dir = writable_dir(out_dir)
     t_start = time.perf_counter()
     real, real_info = None, None
     if reference is not None:
         real, real_info = read_reference(reference, log=log, **(reference_options or {}))
-    skipped: dict[str, str] = {}
+    exp = _ladder_for(exp, real, log)
+    groups = is_group_ladder(exp.gap.conditions)
+    agents = None
+    if groups:
+        agents = group_size(exp, real)
+        group_arena(exp, real)
+        log(f"group ladder: {agents} individuals per episode (the lure rungs: 1 lure and {agents - 1} fish), "
+            f"arena {exp.fish.walls_m}")
+    rungs = ladder_experiments(exp, quick, agents=agents)
+    check_size(list(rungs.values()), out_dir, f"{exp.source}: the gap ladder")
+    out_dir = writable_dir(out_dir)
+    skipped: dict[str, str] = {"dli_bp_tracked": NO_TRACKED_GROUP} if groups else {}
     g = gap_sizes(exp, quick)
     if quick:
         log(SMOKE_TEST)
@@ -268,7 +385,7 @@ def run_gap(exp: Experiment | None = None, out_dir: str | Path = "gap-report", q
 
     episodes = {}
     if real is not None:
-        episodes[REAL] = real
+        episodes[REAL_GROUPS if groups else REAL] = real
     episodes.update({name: read_folder(out_dir / "episodes" / name) for name in rungs})
     recorded = dict(episodes)
     observation = observe_conditions(episodes, log=log) if real is not None else {}
@@ -277,6 +394,8 @@ def run_gap(exp: Experiment | None = None, out_dir: str | Path = "gap-report", q
                                observation=observation)
     if observation:
         summary["observation"] = observation
+    if groups:
+        summary["agents"] = agents
     summary.update({"quick": quick, "config": exp.to_dict(), "sizes": g,
                     "predicted": predicted_cost(g, ex.workers or None),
                     "wall_seconds": {"simulation": t_sim, "total": time.perf_counter() - t_start,
@@ -285,6 +404,24 @@ def run_gap(exp: Experiment | None = None, out_dir: str | Path = "gap-report", q
     log(format_summary(summary))
     log(f"report: {out_dir / 'report.md'}")
     return summary
+
+
+def _ladder_for(exp: Experiment | None, real: list | None, log=print) -> Experiment:
+    """The ladder to run: ``exp``, or without one the built-in ladder that fits the reference (groups of three or
+    more individuals: the group ladder). A reference of groups given to a pair ladder, or of pairs to a group
+    ladder, is refused (ValueError naming its group size and the ladder's conditions)."""
+    n = sorted({len(ep.analysed_agents()) for ep in real}) if real else []
+    if exp is None:
+        exp = default_gap_experiment(groups=bool(n) and max(n) >= 3)
+        if n and max(n) >= 3:
+            log(f"the reference holds groups ({'/'.join(map(str, n))} individuals): the group ladder "
+                "(the same as experiments/gap_groups.toml)")
+    groups = is_group_ladder(exp.gap.conditions)
+    if n and (max(n) >= 3) != groups:
+        raise ValueError(f"{exp.source}: the reference's episodes hold {'/'.join(map(str, n))} individuals, but "
+                         f"[gap] conditions {list(exp.gap.conditions)} are the {'group' if groups else 'pair'} "
+                         f"ladder (use experiments/{'gap' if groups else 'gap_groups'}.toml, or no --config)")
+    return exp
 
 
 def _observation_text(observation: dict | None) -> str:
@@ -305,6 +442,15 @@ def _json_default(o):
 # --------------------------------------------------------------------------- the report
 
 
+def ladder_observables(names) -> tuple[str, ...]:
+    """The observables of a ladder over the conditions ``names``: the pair's six, or in the group ladder the six
+    (over every pair of the group) and the nine group observables (docs/analysis.md, "Group observables")."""
+    from lurebot_sim.analysis.observables import GROUP_KEYS, PAIR_KEYS
+
+    groups = is_group_ladder([n for n in names if n not in REALS]) or REAL_GROUPS in names
+    return PAIR_KEYS + GROUP_KEYS if groups else PAIR_KEYS
+
+
 def ladder(episodes: dict[str, list], n_boot: int, seed: int, n_perm: int = analysis.N_PERM,
            reference: str | None = None, splits: dict | None = None,
            recorded: dict[str, list] | None = None) -> list[dict[str, Any]]:
@@ -323,13 +469,13 @@ def ladder(episodes: dict[str, list], n_boot: int, seed: int, n_perm: int = anal
     ``split_half`` (the reference's split-half floor: mean, SD, splits, episodes).
     """
     an = analysis
-    reference = reference or (REAL if REAL in episodes else "fish_pairs")
     rng = np.random.default_rng([seed, 0x6A9])
+    keys = ladder_observables(list(episodes))
     rows = []
     for name, a, b in gap_rungs(list(episodes), reference):
-        src = episodes if recorded is None or REAL in (a, b) else recorded
+        src = episodes if recorded is None or a in REALS or b in REALS else recorded
         c = an.compare(src[a], src[b], n_boot=n_boot, n_perm=n_perm, seed=rng,
-                       label_a=_label(a), label_b=_label(b))
+                       label_a=_label(a), label_b=_label(b), observables=keys)
         f = c.floor
         row = {"gap": name, "a": a, "b": b, "H": c.mean, "H_se": c.mean_se, "se_note": c.se_note,
                "floor_mean": c.floor_mean(), "floor_p95": c.floor_p95(), "excess": c.excess(),
@@ -352,7 +498,8 @@ def reference_split_half(episodes: dict[str, list], reference: str, seed: int, n
     eps = episodes.get(reference)
     if not eps or len(eps) < 2:
         return {}
-    s = analysis.split_half(eps, n_splits=n_splits, seed=seed, label=_label(reference))
+    s = analysis.split_half(eps, n_splits=n_splits, seed=seed, label=_label(reference),
+                            observables=ladder_observables(list(episodes)))
     return {reference: {"mean": s.mean, "sd": s.mean_sd, "n_splits": s.n_splits, "n_episodes": s.n_episodes,
                         "per_observable": {k: v for k, v in s.h.items() if math.isfinite(v)}}}
 
@@ -421,11 +568,14 @@ def _split_words(r: dict) -> str:
 
 def gap_section(rows, skipped, splits=None, quick: bool = False) -> str:
     has_split = any(r.get("split_half") for r in rows)
+    n_obs = len(rows[0]["per_observable"]) if rows else 6
+    what = ("six distribution observables" if n_obs == 6 else
+            f"{n_obs} distribution observables (the pair's six over every pair of a group and the group's nine)")
     lines = []
     if quick:
         lines += [f"**{SMOKE_TEST[0].upper() + SMOKE_TEST[1:]}.** `--quick` checks that every rung runs; its "
                   "floors (below) are too high for any figure here to be a result.", ""]
-    lines += ["Mean Hellinger distance over the six distribution observables (0 identical, 1 disjoint; "
+    lines += [f"Mean Hellinger distance over the {what} (0 identical, 1 disjoint; "
               "≲0.1 good, 0.1–0.2 fair, ≳0.2 dissimilar) ± bootstrap SE over episodes (none where a side has "
               "fewer than 2 episodes). Floor: H between two sets of exactly the two sides' sizes drawn from one "
               "condition (a permutation of episode units, docs/analysis.md \"Floors\"): its mean and 95th "
@@ -544,7 +694,9 @@ def write_gap_report(episodes: dict[str, list], out_dir: Path, n_boot: int = 200
     skipped = dict(skipped or {})
     out_dir = Path(out_dir)
     an = analysis
-    reference = REAL if REAL in episodes else "fish_pairs"
+    groups = REAL_GROUPS in episodes or is_group_ladder([n for n in episodes if n not in REALS])
+    reference = _real_key(episodes) or ("fish_groups" if groups else "fish_pairs")
+    real = reference in REALS
     splits = reference_split_half(episodes, reference, seed)
     rows = ladder(episodes, n_boot, seed, n_perm=n_perm, reference=reference, splits=splits, recorded=recorded)
     recorded = recorded if recorded is not None else episodes
@@ -565,21 +717,30 @@ def write_gap_report(episodes: dict[str, list], out_dir: Path, n_boot: int = 200
                 if diag else []),
     ]
     conditions = {_label(k): v for k, v in episodes.items()}
-    ref_text = ("The reference condition is 0, real pairs (" + ", ".join(reference_info["paths"]) + f"; "
+    unit = "groups" if groups else "pairs"
+    ref_text = (f"The reference condition is 0, real {unit} (" + ", ".join(reference_info["paths"]) + f"; "
                 f"{reference_info['episodes']} recordings, {reference_info['usable_seconds'] / 3600:.2f} h usable after "
                 "preprocessing): the model and total rungs are measured from it, and fish = H(0, 1) is the virtual "
-                "fish against real ones. For every distance to the real pairs (those rungs and the report's tables) "
+                f"fish against real ones. For every distance to the real {unit} (those rungs and the report's tables) "
                 "the simulated conditions are observed as the recordings were (their preprocessing's stillness "
                 "test, partner rule and shortest run, identities kept, the robot left out: "
                 + _observation_text(observation) + "); the physics and perception rungs compare the twin's "
-                "conditions as recorded." if reference == REAL and reference_info else
-                "The reference condition is 0, real pairs." if reference == REAL else "The reference condition is 1.")
-    intro = ((f"**{SMOKE_TEST[0].upper() + SMOKE_TEST[1:]}** (`--quick`).\n\n" if quick else "")
-             + "The gap ladder of a biohybrid pair: " + ("0 real pairs (recordings), " if reference == REAL else "")
-             + "1 fish pairs (burst-and-coast virtual fish), 2 DLI simulated pairs, "
-             "3 DLI-ideal (DLI agent + virtual fish, kinematic lure), 4 DLI-BP (the DLI drives PID, firmware, wheels "
-             "and magnet in the MuJoCo twin; the fish sees the physical lure), 5 DLI-BP-tracked (as 4, through the "
-             "rendered cameras and the tracker). " + ref_text)
+                "conditions as recorded." if real and reference_info else
+                f"The reference condition is 0, real {unit}." if real else "The reference condition is 1.")
+    if groups:
+        lines = (f"The gap ladder of a lure in a group: " + ("0 real groups (recordings), " if real else "")
+                 + "1 fish groups (burst-and-coast virtual fish, [condition] fish), 3 DLI-ideal in a group (one DLI "
+                 "agent, a kinematic lure, among N − 1 virtual fish), 4 DLI-BP in a group (the DLI drives PID, "
+                 "firmware, wheels and magnet of one lure in the MuJoCo twin's arena; the fish see the physical "
+                 "lure and each other). Every distance is over the pair's six observables (every pair of a group) "
+                 "and the group's nine. ")
+    else:
+        lines = ("The gap ladder of a biohybrid pair: " + ("0 real pairs (recordings), " if real else "")
+                 + "1 fish pairs (burst-and-coast virtual fish), 2 DLI simulated pairs, "
+                 "3 DLI-ideal (DLI agent + virtual fish, kinematic lure), 4 DLI-BP (the DLI drives PID, firmware, "
+                 "wheels and magnet in the MuJoCo twin; the fish sees the physical lure), 5 DLI-BP-tracked (as 4, "
+                 "through the rendered cameras and the tracker). ")
+    intro = ((f"**{SMOKE_TEST[0].upper() + SMOKE_TEST[1:]}** (`--quick`).\n\n" if quick else "") + lines + ref_text)
     title = "lurebot-sim gap report" + (f" — {SMOKE_TEST}" if quick else "")
     an.write_report(conditions, out_dir, extra_sections=sections, n_boot=n_boot, n_perm=n_perm, seed=seed,
                     title=title, intro=intro, reference=_label(reference))
@@ -594,7 +755,8 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines = []
     if summary.get("quick") or summary.get("smoke_test"):
         lines.append(SMOKE_TEST)
-    lines.append("gap ladder (mean H over six observables ± bootstrap SE; floor: size-matched permutation floor "
+    n_obs = len(summary["gaps"][0]["per_observable"]) if summary["gaps"] else 6
+    lines.append(f"gap ladder (mean H over {n_obs} observables ± bootstrap SE; floor: size-matched permutation floor "
                  "mean, p95; excess = H − floor mean; p: permutation p-value):")
     for r in summary["gaps"]:
         se = f" ± {r['H_se']:.3f}" if math.isfinite(r["H_se"]) else " (no SE)"

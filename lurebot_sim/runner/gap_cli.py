@@ -14,7 +14,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                      "or settings is refused unless --fresh)")
     parser.add_argument("--quick", action="store_true", help="the small [gap.quick] sizes (about a minute or two)")
     parser.add_argument("--config", default=None,
-                        help="a gap experiment TOML (default: the built-in ladder, the same as experiments/gap.toml)")
+                        help="a gap experiment TOML (default: the built-in ladder, the same as experiments/gap.toml; "
+                             "with a --reference folder of group trials the group ladder, experiments/gap_groups.toml)")
     cliflags.add_seed(parser, None, "root seed")
     cliflags.add_workers(parser, None)
     cliflags.add_set(parser, "the experiment (e.g. gap.episodes=8, execution.executor=\"dask\")")
@@ -26,7 +27,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="with --resolve: the H the perception and total rungs must resolve (default: --resolve's)")
     ref = parser.add_argument_group("real fish as the reference (condition 0; default: the virtual fish pairs)")
     ref.add_argument("--reference", nargs="+", default=None, metavar="PATH",
-                     help="real pair recordings (files or folders in any format `lurebot-sim report` reads)")
+                     help="real recordings (files or folders in any format `lurebot-sim report` reads): pairs, or "
+                          "groups (a folder of trial folders, e.g. groups/fish_only: the group ladder, its N and "
+                          "arena the reference's)")
     ref.add_argument("--fps", type=cliflags.positive, default=None, metavar="HZ",
                      help="frame rate of reference files that do not record it (idTracker text)")
     ref.add_argument("--scale", type=cliflags.positive, default=None, metavar="M_PER_UNIT",
@@ -36,13 +39,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lurebot_sim.runner.gap import default_gap_experiment, run_gap
+    from lurebot_sim.runner.gap import default_gap_experiment, is_group_ladder, run_gap
+    from lurebot_sim.trajectories.groups import is_trial_folder
 
-    exp = load_experiment(args.config) if args.config else default_gap_experiment()
+    groups = bool(args.reference) and any(is_trial_folder(p) for p in args.reference)
+    exp = load_experiment(args.config) if args.config else default_gap_experiment(groups=groups)
     if exp.kind != "gap":
         raise ConfigError(f"{exp.source}: [experiment] kind: `lurebot-sim gap` needs a 'gap' file; got {exp.kind!r}")
     o = {}
     if args.resolve is not None:
+        if is_group_ladder(exp.gap.conditions):
+            raise ConfigError("--resolve sizes the pair ladder from its measured floor coefficients; the group "
+                              "ladder has none: give its sizes (--set gap.episodes=N gap.duration=S)")
         if args.quick:
             raise ConfigError("--resolve and --quick exclude each other (--quick is a smoke test of fixed sizes)")
         from lurebot_sim.runner.gap import sizes_to_resolve

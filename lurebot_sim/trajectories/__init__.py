@@ -46,7 +46,7 @@ from lurebot_sim.trajectories.preprocess import (
     split_segments,
 )
 from lurebot_sim.trajectories.resample import resample
-from lurebot_sim.trajectories.groups import GROUP_PREPROCESS, preprocess_group, read_trial, read_trials
+from lurebot_sim.trajectories.groups import GROUP_PREPROCESS, is_trial_folder, preprocess_group, read_trial, read_trials
 from lurebot_sim.trajectories.safe_npy import UnsafePickleError, load_npy
 from lurebot_sim.trajectories.text_table import DamagedFileError
 
@@ -203,18 +203,24 @@ def options_taken(paths, options: dict) -> dict:
     if isinstance(paths, (str, Path)):
         paths = [paths]
     fmts = set()
+    accepted: set[str] = set()
     for p in map(Path, paths):
+        if is_trial_folder(p):
+            accepted |= {"fps", "scale"}  # read_trials: the frame rate and scale of every trial
+            continue
         for f in (_scan(p, None) if p.is_dir() else [p]):
             try:
                 fmts.add(detect_format(f))
             except (ValueError, OSError):
                 continue
-    accepted = set().union(*[_accepted(IMPORTERS[f]) for f in fmts if f in IMPORTERS]) if fmts else set()
+    accepted |= set().union(*[_accepted(IMPORTERS[f]) for f in fmts if f in IMPORTERS]) if fmts else set()
     return {k: v for k, v in options.items() if k in accepted}
 
 
 def read_paths(paths, *, left_out: list | None = None, **options) -> list[Trajectories]:
-    """Episodes from a mix of files and folders (a folder contributes all its episodes).
+    """Episodes from a mix of files and folders (a folder contributes all its episodes; a folder of group trial
+    folders, ``<n>_<condition>/trajectories.txt[.gz]``, one episode per trial: :func:`read_trials`, which takes
+    ``fps`` and ``scale``).
 
     As in :func:`read_folder`, each option goes to the files whose importer takes it;
     an option that no file takes raises ``TypeError``. A damaged file inside a folder is
@@ -227,7 +233,10 @@ def read_paths(paths, *, left_out: list | None = None, **options) -> list[Trajec
     used: set[str] = set()
     for p in paths:
         p = Path(p)
-        if p.is_dir():
+        if is_trial_folder(p):  # a folder of group trials (the 2019 ring set): each trial one episode
+            mine = {k: v for k, v in options.items() if k in ("fps", "scale")}
+            out.extend(read_trials(p, **mine))
+        elif p.is_dir():
             files = _scan(p, None)
             fmts = set()
             for f in files:

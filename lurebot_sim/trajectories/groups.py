@@ -51,6 +51,13 @@ def _trial_key(p: Path):
     return (int(m.group(1)), p.name) if m else (10 ** 9, p.name)
 
 
+def is_trial_folder(path) -> bool:
+    """Whether ``path`` is a folder of group trials (``<n>_<condition>/trajectories.txt[.gz]``, the 2019 ring set)."""
+    path = Path(path)
+    return path.is_dir() and any(
+        (q / n).is_file() for q in path.iterdir() if q.is_dir() for n in ("trajectories.txt.gz", "trajectories.txt"))
+
+
 def read_robot_index(path) -> int:
     """The 0-based robot track of an upstream ``robot_index.txt`` (plain or gzip): one integer."""
     path = Path(path)
