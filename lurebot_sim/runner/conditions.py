@@ -264,6 +264,8 @@ CONDITIONS = Registry()
 # CPU seconds per simulated second: ``task_seconds_per_condition`` of a small ladder's ``gap.json`` divided
 # by its simulated seconds, measured on the 2-core development machine while it was shared (load average
 # 6-16; docs/analysis.md, "Floors and sizes"); on a quiet machine the same ladder ran about 3.5 times faster.
+# The group rungs': the group ladder of 4 × 300 s against the real fish_only groups (docs/runner.md, "The group
+# ladder"), the machine shared the same way (fish groups of 6 measured 0.018 there; 4.0e-4 is that of longer runs).
 # Memory and file sizes per simulated second: peak RSS of a 10-hour virtual fish pair over its samples (about
 # 370 bytes a sample at 0.12 s), and the episode files' columns (30 Hz twin records, about 40 floats a sample).
 _KINEMATIC = dict(held_bytes=370 / 0.12, file_bytes=1.0e3)
@@ -290,10 +292,10 @@ CONDITIONS.add(Condition(
     description="the 2019 ring corridor: a lure behaviour of [lure] among [condition] fish virtual fish"))
 CONDITIONS.add(Condition(
     "dli_ideal_groups", "3 DLI-ideal in a group", run_dli_ideal_groups, block_size=lambda exp: exp.dli.batch,
-    cpu_cost=0.05, rung=3, tags=("kinematic", "group"), **_KINEMATIC,
+    cpu_cost=0.13, rung=3, tags=("kinematic", "group"), **_KINEMATIC,
     description="a DLI agent placed exactly where it says among [condition] fish virtual fish (the group ladder)"))
 CONDITIONS.add(Condition(
-    "dli_bp_groups", "4 DLI-BP in a group", run_dli_bp, block_size=lambda exp: exp.condition.lockstep, cpu_cost=0.12,
+    "dli_bp_groups", "4 DLI-BP in a group", run_dli_bp, block_size=lambda exp: exp.condition.lockstep, cpu_cost=0.21,
     rung=4, twin=True, tags=("group",),
     description="the DLI drives one lure among [condition] fish virtual fish in the twin's arena (the group ladder)"))
 CONDITIONS.add(Condition(
