@@ -265,7 +265,7 @@ CONDITIONS = Registry()
 # by its simulated seconds, measured on the 2-core development machine while it was shared (load average
 # 6-16; docs/analysis.md, "Floors and sizes"); on a quiet machine the same ladder ran about 3.5 times faster.
 # The group rungs': the group ladder of 4 × 300 s against the real fish_only groups (docs/runner.md, "The group
-# ladder"), the machine shared the same way (fish groups of 6 measured 0.018 there; 4.0e-4 is that of longer runs).
+# ladder"), the machine shared the same way (its fish groups of 6 took 0.018 there; fish_groups keeps its value).
 # Memory and file sizes per simulated second: peak RSS of a 10-hour virtual fish pair over its samples (about
 # 370 bytes a sample at 0.12 s), and the episode files' columns (30 Hz twin records, about 40 floats a sample).
 _KINEMATIC = dict(held_bytes=370 / 0.12, file_bytes=1.0e3)
