@@ -61,7 +61,8 @@ def _rungs(v):
     bad = [c for c in v if c not in CONDITIONS.rungs()]
     if not v or bad or len(set(v)) != len(v):
         return ("must name at least one condition" if not v else
-                f"not rung(s) of a ladder: {bad}; the rungs: {list(CONDITIONS.rungs())}" if bad else
+                f"not rung(s) of the ladder: {bad}; the rungs: {list(CONDITIONS.ladder())} (pairs), "
+                f"{list(CONDITIONS.ladder(groups=True))} (groups)" if bad else
                 "lists a condition twice")
     return None
 

@@ -66,7 +66,8 @@ def test_the_registry_refuses_a_second_condition_of_the_same_name(toy):
     with pytest.raises(ValueError, match="registered already"):
         CONDITIONS.add(Condition("still_pairs", "again", run_still_pairs))
     assert CONDITIONS.ladder() == ("fish_pairs", "dli_sp", "dli_ideal", "dli_bp", "dli_bp_tracked")
-    assert CONDITIONS.twin() == ("dli_bp", "plos2019", "dli_bp_tracked")
+    assert CONDITIONS.ladder(groups=True) == ("fish_groups", "dli_ideal_groups", "dli_bp_groups")
+    assert CONDITIONS.twin() == ("dli_bp", "plos2019", "dli_bp_groups", "dli_bp_tracked")
 
 
 def test_a_condition_without_a_rung_is_not_a_rung_of_the_gap_ladder(toy):
