@@ -127,3 +127,27 @@ def test_an_arena_other_than_the_references_is_refused(tmp_path, model_reference
     exp = group_gap(twin={"preset": "plos2019", "arena": "disc"})
     with pytest.raises(ValueError, match=r"\[twin\] arena: its arena"):
         run_gap(exp, tmp_path, executor=SerialExecutor(), log=lambda *a: None, reference=model_reference)
+
+
+GROUPS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "groups" / "fish_only"
+
+
+@pytest.mark.skipif(not GROUPS.is_dir(), reason=f"the real zebrafish groups are not at {GROUPS} (../shared/data)")
+def test_real_group_trials_select_the_group_ladder_by_their_n(tmp_path):
+    """Real data: a folder of trial folders is read as one episode per trial (6 zebrafish, the ring corridor, the
+    group preprocessing), and the command runs the group ladder of their N, refusing another N by name."""
+    import subprocess
+    import sys
+
+    from lurebot_sim.runner.gap import _ladder_for, group_size, read_reference
+
+    real, info = read_reference(GROUPS, fps=15, log=lambda *a: None)
+    assert info["episodes"] == 8 and all(ep.n_agents == 6 and ep.dt == pytest.approx(0.12) for ep in real)
+    assert all(ep.walls == RING_2019 for ep in real)
+    exp = _ladder_for(None, real, log=lambda *a: None)
+    assert list(exp.gap.conditions) == DEFAULT_GAP_GROUPS["gap"]["conditions"] and group_size(exp, real) == 6
+    r = subprocess.run([sys.executable, "-m", "lurebot_sim.cli", "gap", "--reference", str(GROUPS), "--fps", "15",
+                        "--quick", "--set", "gap.agents=5", "--out", str(tmp_path / "o"), "--no-progress"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "[gap] agents = 5: the reference's groups hold 6 individuals" in r.stderr
