@@ -203,16 +203,36 @@ def run_dli_ideal(exp, block: Block) -> list:
     return _write(exp, block, eps, seed_from_episode=True)
 
 
-def _group_arena(exp, model) -> None:
-    """A lure among a group: the DLI's arena (its weights') must be the fish's (``[fish]``) and the twin's."""
+def same_walls(a, b) -> bool:
+    """Whether two :class:`~lurebot_sim.walls.Walls` are one arena (radii within 0.1 mm)."""
+    return math.isclose(a.outer, b.outer, abs_tol=1e-4) and math.isclose(a.inner, b.inner, abs_tol=1e-4)
+
+
+def group_walls(exp, model=None, twin: bool = True):
+    """The one arena of a lure among a group: the DLI's (``[dli] weights``, or ``model``) must be the fish's
+    (``[fish]``) and, with ``twin``, the twin's (``[twin]``); a ValueError names the table that differs.
+    Returns the walls (m)."""
+    from lurebot_sim.physics.scene import arena_walls
+    from lurebot_sim.walls import DISC
+
+    if model is None:
+        from lurebot_sim.dli.model import load_weights
+
+        model = load_weights(None if exp.dli.weights == "default" else exp.dli.weights)
+    fish = exp.fish.walls_m
+    hint = ("a lure among a group runs in one arena (e.g. [dli] weights = \"dli_groups_pair\", [fish] preset = "
+            "\"zebrafish_groups\", [twin] preset = \"plos2019\")")
+    if not same_walls(fish, model.walls):
+        raise ValueError(f"[dli] weights: the DLI's arena {model.walls} is not the fish's ([fish]: {fish}); {hint}")
+    tank = arena_walls(exp.arena) or DISC
+    if twin and not same_walls(tank, model.walls):
+        raise ValueError(f"[twin] arena: the twin's arena {tank} is not the DLI's ({model.walls}); {hint}")
+    return fish
+
+
+def _group_fish(exp) -> None:
     if exp.condition.fish < 1:
         raise ValueError(f"[condition] fish: a DLI lure among a group needs at least 1 fish; got {exp.condition.fish}")
-    fish = exp.fish.walls_m
-    if not (math.isclose(fish.outer, model.walls.outer, abs_tol=1e-6)
-            and math.isclose(fish.inner, model.walls.inner, abs_tol=1e-6)):
-        raise ValueError(f"[dli] weights: the DLI's arena {model.walls} is not the fish's ([fish]: {fish}); a lure "
-                         "among a group runs in one arena (e.g. weights = \"dli_groups_pair\", [fish] preset = "
-                         "\"zebrafish_groups\")")
 
 
 def run_dli_ideal_groups(exp, block: Block) -> list:
@@ -221,7 +241,8 @@ def run_dli_ideal_groups(exp, block: Block) -> list:
     from lurebot_sim.dli.rollout import simulate_dli_with_fish
 
     seed, model, duration = _dli_block(exp, block)
-    _group_arena(exp, model)
+    _group_fish(exp)
+    group_walls(exp, model, twin=False)
     eps = simulate_dli_with_fish(lambda: VirtualFish(params=exp.fish), model, n_episodes=len(block.indices),
                                  duration=duration, seed=seed, var_coef=exp.behaviour.var_coef,
                                  n_fish=exp.condition.fish, selection=exp.dli.selection)
@@ -242,6 +263,16 @@ def run_plos2019(exp, block: Block) -> list:
     block's episodes stepped together in the one closed loop."""
     return run_episodes(exp, block.indices, block.seeds, block.paths, diverge_radius=block.diverge_radius,
                         metadata=block.metadata, progress_files=block.progress_files or None)
+
+
+def run_dli_bp_groups(exp, block: Block) -> list:
+    """DLI-BP in a group: the closed loop of DLI-BP, one lure among ``[condition] fish`` virtual fish, the DLI
+    seeing every fish, in one arena (the weights', the fish's and the twin's: checked first)."""
+    model = load_network(exp.dli.weights)
+    _group_fish(exp)
+    group_walls(exp, model)
+    return run_episodes(exp, block.indices, block.seeds, block.paths, diverge_radius=block.diverge_radius,
+                        metadata=block.metadata, progress_files=block.progress_files or None, network=model)
 
 
 def _dli_bp_block_size(exp) -> int:
@@ -295,7 +326,7 @@ CONDITIONS.add(Condition(
     cpu_cost=0.13, rung=3, tags=("kinematic", "group"), **_KINEMATIC,
     description="a DLI agent placed exactly where it says among [condition] fish virtual fish (the group ladder)"))
 CONDITIONS.add(Condition(
-    "dli_bp_groups", "4 DLI-BP in a group", run_dli_bp, block_size=lambda exp: exp.condition.lockstep, cpu_cost=0.21,
+    "dli_bp_groups", "4 DLI-BP in a group", run_dli_bp_groups, block_size=_dli_bp_block_size, cpu_cost=0.21,
     rung=4, twin=True, tags=("group",),
     description="the DLI drives one lure among [condition] fish virtual fish in the twin's arena (the group ladder)"))
 CONDITIONS.add(Condition(

@@ -172,23 +172,16 @@ def group_size(exp: Experiment, reference: list | None = None) -> int:
 
 
 def group_arena(exp: Experiment, reference: list | None = None):
-    """The walls of the group ladder ``exp``: its fish's (``[fish]``), which its DLI's (``[dli] weights``), its
-    twin's (``[twin]``) and the reference's recorded walls must equal (ValueError naming the one that differs)."""
-    from lurebot_sim.dli.model import load_weights
-    from lurebot_sim.physics.scene import arena_walls
-    from lurebot_sim.walls import DISC
+    """The walls of the group ladder ``exp``: its one arena (:func:`~lurebot_sim.runner.conditions.group_walls`:
+    ``[fish]``, ``[dli] weights`` and ``[twin]`` alike), which every reference episode's recorded walls must be
+    (ValueError naming the one that differs)."""
+    from lurebot_sim.runner.conditions import group_walls, same_walls
 
-    walls = exp.fish.walls_m
-    tables = [("[fish]", walls)]
-    tables.append(("[dli] weights", load_weights(None if exp.dli.weights == "default" else exp.dli.weights).walls))
-    tables.append(("[twin] arena", arena_walls(exp.arena) or DISC))
+    walls = group_walls(exp)
     for ep in reference or []:
-        tables.append((f"the reference ({ep.metadata.get('trial') or ep.metadata.get('source', '?')})", ep.walls))
-    for what, w in tables[1:]:
-        if not (math.isclose(w.outer, walls.outer, abs_tol=1e-4) and math.isclose(w.inner, walls.inner, abs_tol=1e-4)):
-            raise ValueError(f"{what}: its arena {w} is not the fish's {walls} ([fish]); the group ladder runs in one "
-                             "arena (the 2019 ring corridor: [fish] preset = \"zebrafish_groups\", [dli] weights = "
-                             "\"dli_groups_pair\", [twin] preset = \"plos2019\")")
+        if not same_walls(ep.walls, walls):
+            raise ValueError(f"the reference ({ep.metadata.get('trial') or ep.metadata.get('source', '?')}): its "
+                             f"arena {ep.walls} is not the ladder's {walls} ([fish], [dli] weights, [twin])")
     return walls
 
 

@@ -124,9 +124,20 @@ def test_pairs_to_the_group_ladder_and_mixed_ladders_are_refused(tmp_path):
 
 
 def test_an_arena_other_than_the_references_is_refused(tmp_path, model_reference):
+    from lurebot_sim.runner.episodes import run_condition
+
     exp = group_gap(twin={"preset": "plos2019", "arena": "disc"})
-    with pytest.raises(ValueError, match=r"\[twin\] arena: its arena"):
+    with pytest.raises(ValueError, match=r"\[twin\] arena: the twin's arena Walls\(outer=0.25, inner=0.0\)"):
         run_gap(exp, tmp_path, executor=SerialExecutor(), log=lambda *a: None, reference=model_reference)
+    # groups of four in BOBI's disc (the default fish): not the ladder's ring corridor
+    disc = validate({"experiment": {"kind": "episodes", "name": "disc", "seed": 1},
+                     "condition": {"name": "fish_groups", "episodes": 2, "duration": 12.0, "fish": 4},
+                     "execution": {"workers": 1, "progress": False}})
+    run_condition(disc, tmp_path / "disc", executor=SerialExecutor(), log=lambda *a: None)
+    with pytest.raises(ValueError, match=r"the reference \(.*\): its arena Walls\(outer=0.25, inner=0.0\) is not"):
+        run_gap(group_gap(), tmp_path / "out", executor=SerialExecutor(), log=lambda *a: None,
+                reference=tmp_path / "disc")
+    assert not (tmp_path / "out" / "episodes").exists()
 
 
 GROUPS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "groups" / "fish_only"
