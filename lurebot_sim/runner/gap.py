@@ -95,8 +95,8 @@ DEFAULT_GAP: dict[str, Any] = {
 #: The built-in group ladder, identical to experiments/gap_groups.toml (a test keeps them equal): the 2019 ring
 #: corridor's zebrafish groups. ``lurebot-sim gap --reference`` with group trials runs it. ``[gap] agents``: the
 #: individuals of a group episode (0: the reference's; 6 without one); the lure rungs hold one lure and
-#: ``agents − 1`` fish. Sizes: 8 × 600 s (80 simulated minutes per condition, about the real fish_only set's
-#: 1.86 h of complete groups), ``--quick`` 2 × 60 s.
+#: ``agents − 1`` fish. Sizes: 8 × 600 s (80 simulated minutes per condition, beside the real fish_only set's
+#: 1.86 h of complete groups), ``--quick`` 2 × 60 s; the tracked sizes are unused (the ladder has no tracked rung).
 DEFAULT_GAP_GROUPS: dict[str, Any] = {
     "experiment": {"kind": "gap", "name": "gap_groups", "seed": 2019},
     "gap": {
@@ -211,8 +211,9 @@ def describe_sizes(g: dict[str, Any], workers: int | None = None) -> str:
     c = predicted_cost(g, workers)
     side = {n: (g["tracked_episodes"] * g["tracked_duration"] if "rendered" in CONDITIONS[n].tags
                 else g["episodes"] * g["duration"]) for n in g["conditions"]}
-    lines = [f"sizes: {g['episodes']} × {g['duration']:g} s per condition, "
-             f"{g['tracked_episodes']} × {g['tracked_duration']:g} s tracked"]
+    tracked = any("rendered" in CONDITIONS[n].tags for n in g["conditions"])
+    lines = [f"sizes: {g['episodes']} × {g['duration']:g} s per condition"
+             + (f", {g['tracked_episodes']} × {g['tracked_duration']:g} s tracked" if tracked else "")]
     pf = []
     for name, a, b in gap_rungs(g["conditions"]):
         if a not in floors.FLOOR_COEF or b not in floors.FLOOR_COEF:
