@@ -12,12 +12,15 @@ import numpy as np
 import pytest
 
 from lurebot_sim.controllers.dli_behaviour import HISTORY, BehaviourConfig, DLIBehaviour
+from lurebot_sim.walls import DISC
 
 R, DT = 0.25, 0.12
 
 
 class FixedNet:
-    """A world-frame network whose every output is ``mu``, ``sigma`` (normalised units: R per s)."""
+    """A world-frame network whose every output is ``mu``, ``sigma`` (normalised units: R per s), in the disc."""
+
+    walls = DISC
 
     def __init__(self, mu, sigma=(1e-12, 1e-12)):
         self.mu, self.sigma = np.asarray(mu, float), np.asarray(sigma, float)
