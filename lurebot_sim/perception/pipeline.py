@@ -148,12 +148,18 @@ class TrackedObserver:
     :func:`lurebot_sim.perception.realism.look_names` at the twin's 512 px, e.g.
     ``"fasttrack_14"``; ``""``: the plain twin); ``calibration`` (a path or
     :class:`Calibration`) skips the render-based calibration done at construction.
+    ``estimator`` filters each frame as it reaches the controller
+    (:mod:`lurebot_sim.perception.estimator`: ``"kalman"`` with ``estimator_settings``,
+    or a ready object with ``step(TrackedPoses) -> TrackedPoses``); ``""`` hands over
+    the tracker's poses as they are.
     """
 
     def __init__(self, env, camera_noise: bool = False, blur: bool = False, distortion: bool = False,
                  latency_frames: int = 1, calibration=None, tracker: dict | None = None,
-                 background: str = "empty_tank", seed: int = 0, look: str = ""):
+                 background: str = "empty_tank", seed: int = 0, look: str = "", estimator="",
+                 estimator_settings: dict | None = None):
         from lurebot_sim.perception.calibration import calibrate_twin
+        from lurebot_sim.perception.estimator import make_estimator
         from lurebot_sim.perception.camera_model import CameraModel
         from lurebot_sim.perception.render import BOTTOM_TRACKING, TOP_TRACKING, CameraRenderer
         from lurebot_sim.perception.scene import TwinScene
@@ -199,6 +205,11 @@ class TrackedObserver:
         if background == "empty_tank":
             self.perception.tracker.set_background(self._empty_tank(physics))
         self.latency_frames = latency_frames
+        # A ready estimator (anything with step(TrackedPoses) -> TrackedPoses), or the name of one.
+        self.estimator = (make_estimator(estimator, estimator_settings, self.perception.tracker.config.n_targets)
+                          if isinstance(estimator, str) else estimator)
+        self._fed = None
+        self._estimated = None
         self._queue: collections.deque = collections.deque(maxlen=latency_frames + 1)
         self._previous = None
         self._last_obs: dict[str, np.ndarray] = {}
@@ -222,6 +233,8 @@ class TrackedObserver:
     def counts(self) -> dict[str, int]:
         out = dict(self._counts)
         out.update(self.perception.all_counts())
+        if self.estimator is not None and hasattr(self.estimator, "counts"):
+            out.update({f"estimator_{k}": v for k, v in self.estimator.counts.items()})
         out.update({f"camera_{k}": v for k, v in self.top_camera.counts.items()})
         return out
 
@@ -235,6 +248,10 @@ class TrackedObserver:
         self._counts["frames"] += 1
         self._queue.append(tracked)
         seen = self._queue[0]
+        if self.estimator is not None:  # each frame is filtered once, when it reaches the controller
+            if seen is not self._fed:
+                self._fed, self._estimated = seen, self.estimator.step(seen)
+            seen = self._estimated
         truth = timestep.observation
         obs = collections.OrderedDict()
         obs["robot_pose"] = self._value("robot_pose", seen.robot_pose, truth)

@@ -83,6 +83,23 @@ def _look(v):
     return None if v in look_names(512) else f"must be '' or one of {look_names(512)} (measured at the twin's 512 px)"
 
 
+def _estimators():
+    from lurebot_sim.perception.estimator import ESTIMATORS
+
+    return ESTIMATORS
+
+
+def _estimator_settings(v):
+    from lurebot_sim.perception.estimator import EstimatorConfig  # the keys are the estimator's
+    from lurebot_sim.tables import TableError
+
+    try:
+        EstimatorConfig.from_table(v)
+    except TableError as exc:
+        return str(exc)
+    return None
+
+
 @dataclass(frozen=True)
 class ExperimentTable(Table):
     """``[experiment]``."""
@@ -148,6 +165,11 @@ class PerceptionTable(Table):
     distortion: bool = value(False, doc="turn on lens distortion")
     look: str = value("", test=_look, doc="top camera rendered with a look and realism profile measured on real "
                       "footage (e.g. fasttrack_14; '' = the plain twin)")
+    estimator: str = value("", choices=_estimators, doc="state estimation between the tracker and the "
+                           "controller: 'kalman' (a constant-velocity filter per identity, docs/perception.md, "
+                           "\"State estimation\"); '' = the tracker's poses as they are")
+    estimator_settings: dict = value({}, test=_estimator_settings, doc="the estimator's noises and gates (keys of "
+                                     "lurebot_sim.perception.estimator.EstimatorConfig; {} = the fitted defaults)")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,333 @@
+"""State estimation on the tracker's poses: a constant-velocity Kalman filter per identity.
+
+The tracker (:class:`~lurebot_sim.perception.pipeline.Perception`) hands over, every
+camera frame, the robot's pose from the bottom camera and one (x, y, heading) per
+top identity (0 = the lure, then the fish), each with how it was obtained:
+measured on its own blob, measured on a blob it shares with another identity
+(``merged``), or the tracker's own prediction (not measured). :class:`Estimator`
+filters them: every identity, and the robot, is a constant-velocity target in
+(x, y, heading) driven by white acceleration (the discrete white-noise
+acceleration model, Bar-Shalom, Li & Kirubarajan 2001, *Estimation with
+Applications to Tracking and Navigation*, §6.2, doi:10.1002/0471221279), and the
+measurement noise follows the sample's confidence.
+
+What it does with each way a frame can go wrong:
+
+* **dropped frame / not measured**: predict only (the tracker's prediction is not a
+  measurement; the filter's own is used instead).
+* **merge** (two identities on one blob, the tracker's split): the measurement is
+  used with the larger noise ``sigma_merged`` (the split places each part at its
+  prediction, so its error is the prediction's, a few millimetres).
+* **swap** (the tracker's identities crossed): each measurement is gated by its
+  identity's innovation (Mahalanobis distance² above ``gate``: outside). When the
+  measurements of two identities are each outside their own gate and inside the
+  other's, they are *reassigned* (swapped back): both are consistent with the other
+  target, so the evidence says the labels crossed, not the targets. A measurement
+  outside its gate that is not part of such a pair is *rejected* (predict only): it
+  lies inside another identity's gate because it *is* that identity's blob, taken twice
+  (a merge the tracker did not flag), or it is an outlier. After
+  ``reacquire_frames`` rejections in a row the identity is restarted on its
+  measurement (the target really is there: the tracker re-acquired it).
+* **late frame** (a frame time-stamped before the filter's time): the filter keeps
+  its last ``history`` frames and the state before each; it rolls back to the state
+  before the late frame's time, applies it, and replays the frames after it, so the
+  result is the in-order estimate. A frame older than the whole history is dropped
+  (counted ``late_too_old``).
+
+Headings are wrapped with :func:`lurebot_sim.angles.wrap_angle`; a heading
+measurement more than ``heading_gate`` off the prediction (the tracker's head/tail
+flip) is not used (position is). Velocities are the filter's, not backward
+differences. ``predict_ahead`` (s) hands over the estimate extrapolated that far
+past the frame's time (0: the frame's time; the path tracker predicts over its own
+``latency`` from its commands).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from lurebot_sim.angles import wrap_angle
+from lurebot_sim.tables import Table, value
+
+_Q = "a white-acceleration spectral density; its square root is an acceleration change per √s"
+_SIGMA = "a measurement standard deviation; the tank is 0.5 m across"
+
+
+@dataclass(frozen=True)
+class EstimatorConfig(Table):
+    """The filter's noises (fitted on tracked twin episodes: docs/perception.md, "State estimation").
+
+    ``q_*``: process noise (white acceleration) of the robot, the lure, the fish, in position
+    (m²/s³) and heading (rad²/s³). ``sigma_*``: measurement noise of a pose measured on its
+    own blob, of one on a merged blob, of the robot's LED pose (m), of a heading (rad).
+    """
+
+    q_robot: float = value(0.5, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
+    q_lure: float = value(0.5, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
+    q_fish: float = value(0.5, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
+    q_heading: float = value(50.0, 0.0, 1e5, "rad²/s³", _Q, lo_open=True)
+    sigma_pos: float = value(0.001, 0.0, 0.5, "m", _SIGMA, lo_open=True)
+    sigma_merged: float = value(0.004, 0.0, 0.5, "m", _SIGMA, lo_open=True)
+    sigma_robot: float = value(0.0007, 0.0, 0.5, "m", _SIGMA, lo_open=True)
+    sigma_heading: float = value(0.1, 0.0, math.pi, "rad", "an angle's error lies in [0, π]", lo_open=True)
+    gate: float = value(13.8, 0.0, 1e4, "", "a squared Mahalanobis distance (2 degrees of freedom: 13.8 is the "
+                        "chi² 99.9 % point)", lo_open=True)
+    heading_gate: float = value(1.0, 0.0, math.pi, "rad", "a heading innovation lies in [0, π]", lo_open=True)
+    reacquire_frames: int = value(5, 1, 1000, "frames", "a restart needs at least one rejected frame")
+    history: int = value(10, 1, 1000, "frames", "a late frame is applied only within the kept frames")
+    predict_ahead: float = value(0.0, 0.0, 1.0, "s", "beyond a second a constant-velocity prediction of a fish "
+                                 "is a guess")
+
+
+class _Target:
+    """One constant-velocity target in (x, y, heading): state (x, y, θ, vx, vy, ω), its covariance, its time."""
+
+    __slots__ = ("x", "P", "t", "rejected", "q", "q_heading")
+
+    def __init__(self, q: float, q_heading: float):
+        self.q, self.q_heading = q, q_heading
+        self.x = np.full(6, np.nan)
+        self.P = np.zeros((6, 6))
+        self.t = -math.inf
+        self.rejected = 0
+
+    @property
+    def live(self) -> bool:
+        return bool(np.isfinite(self.x[0]))
+
+    def copy(self) -> "_Target":
+        c = _Target(self.q, self.q_heading)
+        c.x, c.P, c.t, c.rejected = self.x.copy(), self.P.copy(), self.t, self.rejected
+        return c
+
+    def start(self, t: float, z: np.ndarray, sigma: float, sigma_heading: float) -> None:
+        self.x = np.zeros(6)
+        self.x[:3] = z
+        if not np.isfinite(z[2]):
+            self.x[2] = 0.0
+        v0 = 0.3  # m/s: a target's speed is unknown at its first sight (the fish's bursts reach ~0.3 m/s)
+        self.P = np.diag([sigma**2, sigma**2, sigma_heading**2 if np.isfinite(z[2]) else math.pi**2,
+                          v0**2, v0**2, 10.0**2])
+        self.t, self.rejected = t, 0
+
+    def predicted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """State and covariance at ``t`` (≥ the target's time) without changing the target."""
+        dt = t - self.t
+        if dt <= 0.0:
+            return self.x.copy(), self.P.copy()
+        F = np.eye(6)
+        F[0, 3] = F[1, 4] = F[2, 5] = dt
+        x = F @ self.x
+        x[2] = wrap_angle(float(x[2]))
+        q3, q2, q1 = dt**3 / 3.0, dt**2 / 2.0, dt
+        Q = np.zeros((6, 6))
+        for axis, q in ((0, self.q), (1, self.q), (2, self.q_heading)):
+            Q[axis, axis], Q[axis, axis + 3] = q * q3, q * q2
+            Q[axis + 3, axis], Q[axis + 3, axis + 3] = q * q2, q * q1
+        return x, F @ self.P @ F.T + Q
+
+    def predict(self, t: float) -> None:
+        if self.live and t > self.t:
+            self.x, self.P = self.predicted(t)
+        self.t = max(self.t, t)
+
+    def innovation(self, z: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+        """Position innovation and its covariance (the target predicted to the frame's time already)."""
+        nu = z[:2] - self.x[:2]
+        S = self.P[:2, :2] + sigma**2 * np.eye(2)
+        return nu, S
+
+    def update(self, z: np.ndarray, sigma: float, sigma_heading: float, heading_gate: float) -> None:
+        use_heading = bool(np.isfinite(z[2])) and abs(wrap_angle(float(z[2] - self.x[2]))) <= heading_gate
+        rows = [0, 1, 2] if use_heading else [0, 1]
+        H = np.zeros((len(rows), 6))
+        H[range(len(rows)), rows] = 1.0
+        R = np.diag([sigma**2, sigma**2, sigma_heading**2][: len(rows)])
+        nu = z[rows] - self.x[rows]
+        if use_heading:
+            nu[2] = wrap_angle(float(nu[2]))
+        S = H @ self.P @ H.T + R
+        K = np.linalg.solve(S, H @ self.P).T
+        self.x = self.x + K @ nu
+        self.x[2] = wrap_angle(float(self.x[2]))
+        IKH = np.eye(6) - K @ H
+        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form: stays symmetric positive definite
+        self.rejected = 0
+
+
+def _d2(nu: np.ndarray, S: np.ndarray) -> float:
+    return float(nu @ np.linalg.solve(S, nu))
+
+
+@dataclass
+class _Frame:
+    t: float
+    poses: np.ndarray  # (N, 3)
+    measured: np.ndarray  # (N,) bool
+    merged: np.ndarray  # (N,) bool
+    robot: np.ndarray  # (3,)
+    robot_measured: bool
+
+
+class Estimator:
+    """Robot, lure and fish estimated from the tracker's frames, one :class:`EstimatorConfig`.
+
+    ``step(tracked)`` takes a :class:`~lurebot_sim.perception.pipeline.TrackedPoses` and returns one
+    with the filtered poses and velocities (flags and timing unchanged); ``update(...)`` does the
+    same on bare arrays. :attr:`counts` tallies what it did (``reassigned``, ``rejected``,
+    ``reacquired``, ``late_frames``, ``late_too_old``, ``merged_updates``, ``predicted_only``).
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None, n_targets: int = 2):
+        if n_targets < 1:
+            raise ValueError(f"n_targets must be >= 1 (the lure at least); got {n_targets}")
+        self.config = config or EstimatorConfig()
+        self.n = n_targets
+        self.reset()
+
+    def reset(self) -> None:
+        c = self.config
+        self.robot = _Target(c.q_robot, c.q_heading)
+        self.targets = [_Target(c.q_lure if i == 0 else c.q_fish, c.q_heading) for i in range(self.n)]
+        self.t = -math.inf
+        self._frames: list[_Frame] = []
+        self._states: list[tuple[_Target, list[_Target]]] = []  # the state before each kept frame
+        self.counts = {k: 0 for k in ("frames", "reassigned", "rejected", "reacquired", "late_frames",
+                                      "late_too_old", "merged_updates", "predicted_only")}
+
+    # ---- frames in and out of order -------------------------------------------------------------------
+    def update(self, t: float, poses, measured, merged, robot_pose, robot_measured: bool) -> None:
+        """Apply one frame (in order, or late: rolled back and replayed)."""
+        poses = np.asarray(poses, float).reshape(self.n, 3)
+        frame = _Frame(float(t), poses.copy(), np.asarray(measured, bool).copy(), np.asarray(merged, bool).copy(),
+                       np.asarray(robot_pose, float).reshape(3).copy(), bool(robot_measured))
+        if not math.isfinite(frame.t):
+            raise ValueError(f"a frame's time must be finite; got {t!r}")
+        self.counts["frames"] += 1
+        if frame.t >= self.t:
+            self._keep(frame)
+            self._apply(frame)
+            return
+        self.counts["late_frames"] += 1
+        k = bisect.bisect_right([f.t for f in self._frames], frame.t)
+        if k == 0:
+            self.counts["late_too_old"] += 1
+            return
+        later = self._frames[k:]
+        robot, targets = self._states[k]
+        self.robot, self.targets = robot.copy(), [x.copy() for x in targets]
+        self.t = self._frames[k - 1].t
+        del self._frames[k:], self._states[k:]
+        for f in [frame, *later]:
+            self._keep(f)
+            self._apply(f)
+
+    def _keep(self, frame: _Frame) -> None:
+        self._frames.append(frame)
+        self._states.append((self.robot.copy(), [x.copy() for x in self.targets]))
+        excess = len(self._frames) - self.config.history
+        if excess > 0:
+            del self._frames[:excess], self._states[:excess]
+
+    def _apply(self, f: _Frame) -> None:
+        c = self.config
+        self.t = f.t
+        # The robot: its own camera, its own target.
+        self.robot.predict(f.t)
+        if f.robot_measured and np.all(np.isfinite(f.robot[:2])):
+            self._measure(self.robot, f.t, f.robot, c.sigma_robot)
+        # The top identities: gate, reassign a crossed pair, update.
+        for x in self.targets:
+            x.predict(f.t)
+        z = f.poses
+        usable = f.measured & np.all(np.isfinite(z[:, :2]), axis=1)
+        sig = np.where(f.merged, c.sigma_merged, c.sigma_pos)
+        n = self.n
+        d2 = np.full((n, n), np.inf)  # d2[i, j]: measurement j against identity i
+        for i, x in enumerate(self.targets):
+            if x.live:
+                for j in np.flatnonzero(usable):
+                    d2[i, j] = _d2(*x.innovation(z[j], sig[j]))
+        assign = list(range(n))
+        outside = [bool(usable[i] and self.targets[i].live and d2[i, i] > c.gate) for i in range(n)]
+        for i in range(n):
+            for j in range(i + 1, n):
+                if (outside[i] and outside[j] and assign[i] == i and assign[j] == j
+                        and d2[i, j] <= c.gate and d2[j, i] <= c.gate):
+                    assign[i], assign[j] = j, i
+                    outside[i] = outside[j] = False
+                    self.counts["reassigned"] += 1
+        for i, x in enumerate(self.targets):
+            j = assign[i]
+            if not usable[j]:
+                self.counts["predicted_only"] += 1
+                continue
+            if outside[i]:
+                x.rejected += 1
+                self.counts["rejected"] += 1
+                if x.rejected < c.reacquire_frames:
+                    continue
+                self.counts["reacquired"] += 1
+                x.start(f.t, z[j], sig[j], c.sigma_heading)
+                continue
+            if f.merged[j]:
+                self.counts["merged_updates"] += 1
+            self._measure(x, f.t, z[j], sig[j])
+
+    def _measure(self, x: _Target, t: float, z: np.ndarray, sigma: float) -> None:
+        c = self.config
+        if not x.live:
+            x.start(t, z, sigma, c.sigma_heading)
+        else:
+            x.update(z, sigma, c.sigma_heading, c.heading_gate)
+
+    # ---- estimates ----------------------------------------------------------------------------------------
+    def estimate(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(robot (3,), poses (N, 3), velocities (N, 2)) at ``t`` (default: the last frame's time plus
+        ``predict_ahead``), NaN for a target never seen."""
+        t = self.t + self.config.predict_ahead if t is None else t
+        robot = self.robot.predicted(t)[0][:3] if self.robot.live else np.full(3, np.nan)
+        poses, vel = np.full((self.n, 3), np.nan), np.full((self.n, 2), np.nan)
+        for i, x in enumerate(self.targets):
+            if x.live:
+                s = x.predicted(t)[0]
+                poses[i], vel[i] = s[:3], s[3:5]
+        return robot, poses, vel
+
+    def step(self, tracked):
+        """The tracker's :class:`TrackedPoses` of one frame in, the estimate of that frame out."""
+        self.update(tracked.t, tracked.poses, tracked.measured, tracked.merged, tracked.robot_pose,
+                    tracked.robot_measured)
+        robot, poses, vel = self.estimate()
+        return replace(tracked, robot_pose=robot, poses=poses, velocities=vel)
+
+    __call__ = step
+
+
+#: Names of ``[perception] estimator``: "" (the tracker's poses as they are) or the filter.
+ESTIMATORS = ("", "kalman")
+
+
+def make_estimator(kind: str, settings: dict | None = None, n_targets: int = 2) -> Estimator | None:
+    """The estimator ``[perception] estimator`` names, with ``estimator_settings`` (keys of
+    :class:`EstimatorConfig`); None for ``""``."""
+    if kind not in ESTIMATORS:
+        raise ValueError(f"estimator must be one of {ESTIMATORS}; got {kind!r}")
+    if kind == "":
+        if settings:
+            raise ValueError(f"estimator_settings {settings!r} given without an estimator (estimator = '')")
+        return None
+    return Estimator(EstimatorConfig.from_table(settings or {}), n_targets=n_targets)
+
+
+def replay(frames, config: EstimatorConfig, n_targets: int = 2) -> dict[str, np.ndarray]:
+    """The estimates of a recorded sequence of :class:`TrackedPoses` (in order), as arrays over frames:
+    ``robot`` (T, 3), ``poses`` (T, N, 3), ``velocities`` (T, N, 2)."""
+    est = Estimator(config, n_targets)
+    out = [est.step(f) for f in frames]
+    return {"robot": np.array([o.robot_pose for o in out]), "poses": np.array([o.poses for o in out]),
+            "velocities": np.array([o.velocities for o in out])}

@@ -1,0 +1,177 @@
+"""The state estimator between the tracker and the controller: one test per way a frame goes wrong, and the
+filter's error on a noisy constant-velocity track against its analytic steady state."""
+
+from __future__ import annotations
+
+import lurebot_sim  # noqa: F401  (first: sets MUJOCO_GL before MuJoCo loads)
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are
+
+from lurebot_sim.perception.estimator import Estimator, EstimatorConfig, make_estimator
+from lurebot_sim.tables import TableError
+
+T = 1.0 / 30.0
+V = [np.array([0.1, 0.05]), np.array([-0.05, 0.08])]  # m/s
+X0 = [np.array([-0.1, 0.0]), np.array([0.05, -0.05])]  # m: 0.16 m apart, closing slowly
+
+
+def truth(k: int) -> np.ndarray:
+    """(2, 3): the two identities on straight lines at constant speed, heading along the motion."""
+    return np.array([[*(X0[i] + V[i] * k * T), np.arctan2(V[i][1], V[i][0])] for i in range(2)])
+
+
+def feed(est: Estimator, k: int, poses=None, measured=(True, True), merged=(False, False), t=None):
+    est.update(k * T if t is None else t, truth(k) if poses is None else poses, measured, merged,
+               [0.0, 0.0, 0.0], True)
+
+
+def converged(config: EstimatorConfig | None = None, frames: int = 60) -> Estimator:
+    est = Estimator(config or EstimatorConfig(), n_targets=2)
+    for k in range(frames):
+        feed(est, k)
+    return est
+
+
+def test_a_dropped_frame_is_predicted_only_the_trackers_prediction_ignored():
+    est = converged()
+    k0 = 59
+    x_before = [x.predicted(x.t)[0] for x in est.targets]
+    garbage = truth(k0 + 1) + [[0.01, -0.01, 1.0], [0.02, 0.0, 0.0]]  # what the tracker coasted, not measured
+    for j in range(1, 6):
+        feed(est, k0 + j, poses=garbage if j == 1 else np.full((2, 3), np.nan), measured=(False, False))
+    robot, poses, vel = est.estimate()
+    dt = 5 * T
+    for i in range(2):
+        # The filter's own constant-velocity extrapolation of its state before the dropout ...
+        expect = x_before[i][:2] + x_before[i][3:5] * dt
+        np.testing.assert_allclose(poses[i, :2], expect, atol=1e-12)
+        # ... which, after noiseless frames, is the truth's.
+        np.testing.assert_allclose(poses[i, :2], truth(k0 + 5)[i, :2], atol=1e-6)
+        np.testing.assert_allclose(vel[i], V[i], atol=1e-4)
+    assert est.counts["predicted_only"] == 10
+
+
+def test_a_merged_measurement_moves_the_estimate_by_the_merged_noise_gain():
+    cfg = EstimatorConfig(sigma_pos=0.001, sigma_merged=0.004)
+    offset = np.array([0.003, 0.0])  # the split put the part 3 mm off
+    moved = {}
+    for merged in (False, True):
+        est = converged(cfg)
+        x = est.targets[1]
+        x.predict(60 * T)
+        prior, p = x.x[:2].copy(), x.P[0, 0]
+        z = truth(60)
+        z[1, :2] = prior + offset
+        feed(est, 60, poses=z, merged=(merged, merged))
+        sigma = cfg.sigma_merged if merged else cfg.sigma_pos
+        # Position-only update along x: the gain is P / (P + sigma²) (x and y are uncorrelated here).
+        np.testing.assert_allclose(x.x[0] - prior[0], offset[0] * p / (p + sigma**2), rtol=1e-6)
+        moved[merged] = x.x[0] - prior[0]
+    assert moved[True] < 0.6 * moved[False]
+    assert est.counts["merged_updates"] == 2
+
+
+def test_swapped_identities_are_reassigned_and_a_duplicate_is_rejected():
+    ref = converged()
+    feed(ref, 60)
+    est = converged()
+    swapped = truth(60)[::-1].copy()
+    feed(est, 60, poses=swapped)
+    assert est.counts["reassigned"] == 1
+    # The pair was put back: the same estimate as the frame with the right labels.
+    np.testing.assert_allclose(est.estimate()[1], ref.estimate()[1], atol=1e-12)
+    # Without the gate the lure's estimate would have jumped most of the 0.1 m between them toward the fish.
+    for i in range(2):
+        assert np.hypot(*(est.estimate()[1][i, :2] - truth(60)[i, :2])) < 1e-4
+
+    # One identity's measurement sits on the other (a blob taken twice): rejected, that identity predicted.
+    est = converged()
+    pred = est.targets[1].predicted(60 * T)[0]
+    dup = truth(60)
+    dup[1] = dup[0]
+    feed(est, 60, poses=dup)
+    assert est.counts["rejected"] == 1 and est.counts["reassigned"] == 0
+    np.testing.assert_allclose(est.estimate()[1][1, :2], pred[:2], atol=1e-12)
+
+
+def test_a_rejected_identity_is_restarted_on_its_measurement_after_reacquire_frames():
+    est = converged(EstimatorConfig(reacquire_frames=3))
+    jump = np.array([0.1, 0.1, 0.0])  # the target really is elsewhere (the tracker re-acquired it)
+    for k in range(60, 63):
+        feed(est, k, poses=truth(k) + [np.zeros(3), jump])
+    assert est.counts["rejected"] == 3 and est.counts["reacquired"] == 1
+    np.testing.assert_allclose(est.estimate()[1][1, :2], (truth(62)[1] + jump)[:2], atol=1e-12)
+
+
+def test_a_late_frame_gives_the_in_order_estimate():
+    rng = np.random.default_rng(4)
+    frames = [(k, truth(k) + np.c_[rng.normal(0, 0.001, (2, 2)), rng.normal(0, 0.05, 2)]) for k in range(40)]
+    in_order = Estimator(EstimatorConfig(), 2)
+    for k, z in frames:
+        feed(in_order, k, poses=z)
+    late = Estimator(EstimatorConfig(), 2)
+    order = [f for f in frames if f[0] != 30] + [frames[30]]  # frame 30 arrives after frame 39
+    order = order[:33] + [frames[30]] + order[33:-1]  # ... after frame 33, within the history
+    for k, z in order:
+        feed(late, k, poses=z)
+    assert late.counts["late_frames"] == 1
+    for a, b in zip(late.estimate(), in_order.estimate()):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    # Applied at the filter's own time instead, the estimate is not the in-order one.
+    wrong = Estimator(EstimatorConfig(), 2)
+    for k, z in order:
+        feed(wrong, k, poses=z, t=max(k * T, wrong.t))
+    assert np.max(np.abs(wrong.estimate()[1] - in_order.estimate()[1])) > 1e-7
+    # A frame older than the kept history is dropped, counted.
+    feed(late, 0, poses=frames[0][1])
+    assert late.counts["late_too_old"] == 1
+
+
+def test_the_filter_reaches_its_analytic_steady_state_error_on_a_noisy_constant_velocity_track():
+    sigma, q = 0.002, 0.005
+    cfg = EstimatorConfig(sigma_pos=sigma, q_lure=q, q_fish=q)
+    F = np.array([[1.0, T], [0.0, 1.0]])
+    Q = q * np.array([[T**3 / 3, T**2 / 2], [T**2 / 2, T]])
+    H = np.array([[1.0, 0.0]])
+    # The steady-state prior covariance solves the filtering Riccati equation; the posterior follows.
+    P_prior = solve_discrete_are(F.T, H.T, Q, np.array([[sigma**2]]))
+    p_post = P_prior[0, 0] - P_prior[0, 0] ** 2 / (P_prior[0, 0] + sigma**2)
+    rng = np.random.default_rng(11)
+    est = Estimator(cfg, 1)
+    n = 6000
+    err, raw = [], []
+    x, v = np.array([0.0, 0.0]), np.array([0.05, -0.03])
+    for k in range(n):
+        # The truth follows the filter's own model: white acceleration of density q.
+        acc = rng.multivariate_normal(np.zeros(2), Q, size=2)  # per axis: (position, velocity) increments
+        x, v = x + v * T + acc[:, 0], v + acc[:, 1]
+        z = x + rng.normal(0.0, sigma, 2)
+        est.update(k * T, [[*z, np.nan]], [True], [False], [0.0, 0.0, 0.0], False)
+        if k >= 300:
+            err.append(est.estimate()[1][0, :2] - x)
+            raw.append(z - x)
+    err, raw = np.array(err), np.array(raw)
+    # The filter's own covariance is the analytic one ...
+    np.testing.assert_allclose(est.targets[0].P[0, 0], p_post, rtol=1e-6)
+    # ... and its error against the truth has that variance (5700 frames, correlated: 15 % tolerance).
+    np.testing.assert_allclose(np.mean(err**2), p_post, rtol=0.15)
+    assert np.mean(err**2) < 0.6 * np.mean(raw**2)
+
+
+def test_the_estimator_is_named_by_the_perception_table_and_refuses_bad_settings():
+    assert make_estimator("", None) is None
+    est = make_estimator("kalman", {"q_fish": 2.0}, n_targets=2)
+    assert est.config.q_fish == 2.0
+    with pytest.raises(ValueError, match="estimator must be one of .*got 'kalmn'"):
+        make_estimator("kalmn")
+    with pytest.raises(TableError, match="q_fsh.*did you mean 'q_fish'"):
+        make_estimator("kalman", {"q_fsh": 1.0})
+    with pytest.raises(TableError, match="sigma_pos"):
+        EstimatorConfig(sigma_pos=-1.0)
+    from lurebot_sim.runner.config import PerceptionTable
+
+    assert PerceptionTable(estimator="kalman").estimator == "kalman"
+    with pytest.raises(TableError, match="estimator_settings.*q_fsh"):
+        PerceptionTable(estimator="kalman", estimator_settings={"q_fsh": 1.0})
