@@ -83,10 +83,11 @@ def record(experiment, episodes: int = 2, duration: float = 60.0, seed: int | No
     return out
 
 
-def errors(episodes: list[dict], config: EstimatorConfig | None) -> dict[str, float]:
+def errors(episodes: list[dict], config: EstimatorConfig | None, measured: bool = False) -> dict[str, float]:
     """Root-mean-square position (m) and velocity (m/s) errors of the robot, lure and fish against the truth,
     for the filter of ``config`` (None: the tracker's poses and backward-difference velocities as they are).
-    The first second of each episode (the filter's start) is left out."""
+    The first second of each episode (the filter's start) is left out; ``measured``: only the frames where
+    the tracker measured the identity (for the robot: its LEDs were seen)."""
     sq = {k: [] for k in ("robot", "lure", "fish", "lure_v", "fish_v")}
     for ep in episodes:
         frames, truth = ep["frames"], ep["truth"]
@@ -97,13 +98,17 @@ def errors(episodes: list[dict], config: EstimatorConfig | None) -> dict[str, fl
             est = replay(frames, config, n_targets=truth["poses"].shape[1])
         t = np.array([f.t for f in frames])
         keep = t >= t[0] + 1.0
-        d = {"robot": est["robot"][keep, :2] - truth["robot"][keep, :2],
-             "lure": est["poses"][keep, 0, :2] - truth["poses"][keep, 0, :2],
-             "fish": est["poses"][keep, 1, :2] - truth["poses"][keep, 1, :2],
-             "lure_v": est["velocities"][keep, 0] - truth["velocities"][keep, 0],
-             "fish_v": est["velocities"][keep, 1] - truth["velocities"][keep, 1]}
+        seen = {"robot": np.array([f.robot_measured for f in frames]), "lure": np.array([f.measured[0] for f in frames]),
+                "fish": np.array([f.measured[1] for f in frames])}
+        seen["lure_v"], seen["fish_v"] = seen["lure"], seen["fish"]
+        d = {"robot": est["robot"][:, :2] - truth["robot"][:, :2],
+             "lure": est["poses"][:, 0, :2] - truth["poses"][:, 0, :2],
+             "fish": est["poses"][:, 1, :2] - truth["poses"][:, 1, :2],
+             "lure_v": est["velocities"][:, 0] - truth["velocities"][:, 0],
+             "fish_v": est["velocities"][:, 1] - truth["velocities"][:, 1]}
         for k, v in d.items():
-            sq[k].append(np.sum(v**2, axis=1))
+            rows = keep & seen[k] if measured else keep
+            sq[k].append(np.sum(v[rows] ** 2, axis=1))
     out = {}
     for k, v in sq.items():
         v = np.concatenate(v)
@@ -117,10 +122,12 @@ def _objective(e: dict[str, float]) -> float:
 
 def fit(episodes: list[dict], start: EstimatorConfig | None = None, rounds: int = 2,
         names=FITTED, factors=FACTORS) -> tuple[EstimatorConfig, dict]:
-    """The noises of ``names`` that minimise the position RMSE (mean square of robot, lure and fish), by
+    """The noises of ``names`` that minimise the position RMSE (mean square of robot, lure and fish) over the
+    frames where the tracker measured each (a frame where it lost the fish scores its coasting, not the
+    noises: the tracker's mask ends 4 mm inside the wall, docs/perception.md, "State estimation"), by
     coordinate descent from ``start`` over ``value × factors``; returns the config and a report."""
     cfg = start or EstimatorConfig()
-    best = _objective(errors(episodes, cfg))
+    best = _objective(errors(episodes, cfg, measured=True))
     trail = [{"config": {k: getattr(cfg, k) for k in names}, "rmse_m": best}]
     for _ in range(rounds):
         moved = False
@@ -133,7 +140,7 @@ def fit(episodes: list[dict], start: EstimatorConfig | None = None, rounds: int 
                     c = replace(cfg, **{name: v0 * f})
                 except ValueError:
                     continue  # outside the key's bound
-                e = _objective(errors(episodes, c))
+                e = _objective(errors(episodes, c, measured=True))
                 if e < best - 1e-9:
                     best, cfg, moved = e, c, True
             trail.append({"config": {k: getattr(cfg, k) for k in names}, "rmse_m": best})
@@ -158,7 +165,10 @@ def main(argv=None) -> int:
               "seeds": [e["seed"] for e in eps], "frames": sum(len(e["frames"]) for e in eps),
               "fitted": {k: getattr(cfg, k) for k in FITTED},
               "errors_tracker": errors(eps, None), "errors_default": errors(eps, EstimatorConfig()),
-              "errors_fitted": errors(eps, cfg), "record_s": t1 - t0, "fit_s": time.perf_counter() - t1,
+              "errors_fitted": errors(eps, cfg),
+              "errors_measured_frames": {"tracker": errors(eps, None, True),
+                                         "default": errors(eps, EstimatorConfig(), True),
+                                         "fitted": errors(eps, cfg, True)}, "record_s": t1 - t0, "fit_s": time.perf_counter() - t1,
               "trail": rep["trail"]}
     text = json.dumps(report, indent=1)
     print(text)

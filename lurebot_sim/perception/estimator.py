@@ -52,6 +52,7 @@ import numpy as np
 
 from lurebot_sim.angles import wrap_angle
 from lurebot_sim.tables import Table, value
+from lurebot_sim.walls import DISC, Walls
 
 _Q = "a white-acceleration spectral density; its square root is an acceleration change per √s"
 _SIGMA = "a measurement standard deviation; the tank is 0.5 m across"
@@ -63,15 +64,16 @@ class EstimatorConfig(Table):
 
     ``q_*``: process noise (white acceleration) of the robot, the lure, the fish, in position
     (m²/s³) and heading (rad²/s³). ``sigma_*``: measurement noise of a pose measured on its
-    own blob, of one on a merged blob, of the robot's LED pose (m), of a heading (rad).
+    own blob, of one on a merged blob, of the robot's LED pose (m), of a heading (rad). A target unmeasured
+    for longer than ``coast`` (s) is held where it is (its velocity zeroed), not extrapolated further.
     """
 
-    q_robot: float = value(0.5, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
-    q_lure: float = value(0.5, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
-    q_fish: float = value(0.5, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
+    q_robot: float = value(0.125, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
+    q_lure: float = value(20.0, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
+    q_fish: float = value(5.0, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
     q_heading: float = value(50.0, 0.0, 1e5, "rad²/s³", _Q, lo_open=True)
     sigma_pos: float = value(0.001, 0.0, 0.5, "m", _SIGMA, lo_open=True)
-    sigma_merged: float = value(0.004, 0.0, 0.5, "m", _SIGMA, lo_open=True)
+    sigma_merged: float = value(0.016, 0.0, 0.5, "m", _SIGMA, lo_open=True)
     sigma_robot: float = value(0.0007, 0.0, 0.5, "m", _SIGMA, lo_open=True)
     sigma_heading: float = value(0.1, 0.0, math.pi, "rad", "an angle's error lies in [0, π]", lo_open=True)
     gate: float = value(13.8, 0.0, 1e4, "", "a squared Mahalanobis distance (2 degrees of freedom: 13.8 is the "
@@ -79,88 +81,125 @@ class EstimatorConfig(Table):
     heading_gate: float = value(1.0, 0.0, math.pi, "rad", "a heading innovation lies in [0, π]", lo_open=True)
     reacquire_frames: int = value(5, 1, 1000, "frames", "a restart needs at least one rejected frame")
     history: int = value(10, 1, 1000, "frames", "a late frame is applied only within the kept frames")
+    coast: float = value(0.2, 0.0, 60.0, "s", "a minute unseen is a lost target", lo_open=True)
     predict_ahead: float = value(0.0, 0.0, 1.0, "s", "beyond a second a constant-velocity prediction of a fish "
                                  "is a guess")
 
 
 class _Target:
-    """One constant-velocity target in (x, y, heading): state (x, y, θ, vx, vy, ω), its covariance, its time."""
+    """One constant-velocity target in (x, y, heading).
 
-    __slots__ = ("x", "P", "t", "rejected", "q", "q_heading")
+    The three axes are independent in this model (white acceleration on each, a diagonal
+    measurement noise, a diagonal start), so the 6-state filter is three 2-state filters
+    (position, rate) run in plain floats: ``s[a] = [position, rate]``, ``c[a] = [P_pp, P_pr, P_rr]``.
+    :attr:`x` and :attr:`P` give the joint state (x, y, θ, vx, vy, ω) and its covariance.
+    """
+
+    __slots__ = ("s", "c", "t", "rejected", "q", "seen")
 
     def __init__(self, q: float, q_heading: float):
-        self.q, self.q_heading = q, q_heading
-        self.x = np.full(6, np.nan)
-        self.P = np.zeros((6, 6))
-        self.t = -math.inf
+        self.q = (q, q, q_heading)
+        self.s = [[math.nan, math.nan] for _ in range(3)]
+        self.c = [[0.0, 0.0, 0.0] for _ in range(3)]
+        self.t = self.seen = -math.inf
         self.rejected = 0
 
     @property
     def live(self) -> bool:
-        return bool(np.isfinite(self.x[0]))
+        return math.isfinite(self.s[0][0])
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.array([a[0] for a in self.s] + [a[1] for a in self.s])
+
+    @property
+    def P(self) -> np.ndarray:
+        P = np.zeros((6, 6))
+        for a, (pp, pr, rr) in enumerate(self.c):
+            P[a, a], P[a, a + 3], P[a + 3, a], P[a + 3, a + 3] = pp, pr, pr, rr
+        return P
 
     def copy(self) -> "_Target":
-        c = _Target(self.q, self.q_heading)
-        c.x, c.P, c.t, c.rejected = self.x.copy(), self.P.copy(), self.t, self.rejected
+        c = _Target.__new__(_Target)
+        c.q, c.t, c.rejected, c.seen = self.q, self.t, self.rejected, self.seen
+        c.s, c.c = [list(a) for a in self.s], [list(a) for a in self.c]
         return c
 
     def start(self, t: float, z: np.ndarray, sigma: float, sigma_heading: float) -> None:
-        self.x = np.zeros(6)
-        self.x[:3] = z
-        if not np.isfinite(z[2]):
-            self.x[2] = 0.0
         v0 = 0.3  # m/s: a target's speed is unknown at its first sight (the fish's bursts reach ~0.3 m/s)
-        self.P = np.diag([sigma**2, sigma**2, sigma_heading**2 if np.isfinite(z[2]) else math.pi**2,
-                          v0**2, v0**2, 10.0**2])
-        self.t, self.rejected = t, 0
-
-    def predicted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """State and covariance at ``t`` (≥ the target's time) without changing the target."""
-        dt = t - self.t
-        if dt <= 0.0:
-            return self.x.copy(), self.P.copy()
-        F = np.eye(6)
-        F[0, 3] = F[1, 4] = F[2, 5] = dt
-        x = F @ self.x
-        x[2] = wrap_angle(float(x[2]))
-        q3, q2, q1 = dt**3 / 3.0, dt**2 / 2.0, dt
-        Q = np.zeros((6, 6))
-        for axis, q in ((0, self.q), (1, self.q), (2, self.q_heading)):
-            Q[axis, axis], Q[axis, axis + 3] = q * q3, q * q2
-            Q[axis + 3, axis], Q[axis + 3, axis + 3] = q * q2, q * q1
-        return x, F @ self.P @ F.T + Q
-
-    def predict(self, t: float) -> None:
-        if self.live and t > self.t:
-            self.x, self.P = self.predicted(t)
-        self.t = max(self.t, t)
-
-    def innovation(self, z: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
-        """Position innovation and its covariance (the target predicted to the frame's time already)."""
-        nu = z[:2] - self.x[:2]
-        S = self.P[:2, :2] + sigma**2 * np.eye(2)
-        return nu, S
-
-    def update(self, z: np.ndarray, sigma: float, sigma_heading: float, heading_gate: float) -> None:
-        use_heading = bool(np.isfinite(z[2])) and abs(wrap_angle(float(z[2] - self.x[2]))) <= heading_gate
-        rows = [0, 1, 2] if use_heading else [0, 1]
-        H = np.zeros((len(rows), 6))
-        H[range(len(rows)), rows] = 1.0
-        R = np.diag([sigma**2, sigma**2, sigma_heading**2][: len(rows)])
-        nu = z[rows] - self.x[rows]
-        if use_heading:
-            nu[2] = wrap_angle(float(nu[2]))
-        S = H @ self.P @ H.T + R
-        K = np.linalg.solve(S, H @ self.P).T
-        self.x = self.x + K @ nu
-        self.x[2] = wrap_angle(float(self.x[2]))
-        IKH = np.eye(6) - K @ H
-        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form: stays symmetric positive definite
+        heading = float(z[2]) if math.isfinite(z[2]) else 0.0
+        self.s = [[float(z[0]), 0.0], [float(z[1]), 0.0], [heading, 0.0]]
+        self.c = [[sigma**2, 0.0, v0**2], [sigma**2, 0.0, v0**2],
+                  [sigma_heading**2 if math.isfinite(z[2]) else math.pi**2, 0.0, 10.0**2]]
+        self.t = self.seen = t
         self.rejected = 0
 
+    def _ahead(self, dt: float):
+        s, c = [], []
+        for (p, r), (pp, pr, rr), q in zip(self.s, self.c, self.q):
+            s.append([p + r * dt, r])
+            c.append([pp + 2.0 * dt * pr + dt * dt * rr + q * dt**3 / 3.0, pr + dt * rr + q * dt * dt / 2.0,
+                      rr + q * dt])
+        s[2][0] = wrap_angle(s[2][0])
+        return s, c
 
-def _d2(nu: np.ndarray, S: np.ndarray) -> float:
-    return float(nu @ np.linalg.solve(S, nu))
+    def predicted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """State (x, y, θ, vx, vy, ω) and covariance at ``t`` (≥ the target's time), the target unchanged."""
+        if t > self.t:
+            keep = self.s, self.c
+            self.s, self.c = self._ahead(t - self.t)
+            out = self.x, self.P
+            self.s, self.c = keep
+            return out
+        return self.x, self.P
+
+    def predict(self, t: float, walls: Walls | None = None) -> None:
+        if self.live and t > self.t:
+            self.s, self.c = self._ahead(t - self.t)
+            if walls is not None:
+                self.keep_inside(walls)
+        self.t = max(self.t, t)
+
+    def keep_inside(self, walls: Walls) -> None:
+        """A predicted position beyond a wall is put back on it and the velocity into the wall removed
+        (the constraint applied to the estimate by projection: Simon 2010, doi:10.1049/iet-cta.2009.0032)."""
+        x, y = self.s[0][0], self.s[1][0]
+        cx, cy = walls.clamp_point(x, y)
+        if (cx, cy) == (x, y):
+            return
+        nx, ny = x - cx, y - cy
+        n = math.hypot(nx, ny)
+        self.s[0][0], self.s[1][0] = cx, cy
+        out = (self.s[0][1] * nx + self.s[1][1] * ny) / n
+        if out > 0.0:
+            self.s[0][1] -= out * nx / n
+            self.s[1][1] -= out * ny / n
+
+    def d2(self, z: np.ndarray, sigma: float) -> float:
+        """Squared Mahalanobis distance of a position measurement (the target predicted to its time already)."""
+        r = sigma * sigma
+        return ((z[0] - self.s[0][0]) ** 2 / (self.c[0][0] + r) + (z[1] - self.s[1][0]) ** 2 / (self.c[1][0] + r))
+
+    def update(self, z: np.ndarray, sigma: float, sigma_heading: float, heading_gate: float) -> None:
+        use_heading = math.isfinite(z[2]) and abs(wrap_angle(float(z[2]) - self.s[2][0])) <= heading_gate
+        for a in range(3 if use_heading else 2):
+            (p, rate), (pp, pr, rr) = self.s[a], self.c[a]
+            nu = float(z[a]) - p
+            if a == 2:
+                nu = wrap_angle(nu)
+            S = pp + (sigma if a < 2 else sigma_heading) ** 2
+            kp, kr = pp / S, pr / S
+            self.s[a] = [p + kp * nu, rate + kr * nu]
+            self.c[a] = [pp - kp * kp * S, pr - kp * kr * S, rr - kr * kr * S]
+        self.s[2][0] = wrap_angle(self.s[2][0])
+        self.rejected = 0
+        self.seen = self.t
+
+    def hold_if_lost(self, coast: float) -> None:
+        """Unmeasured for longer than ``coast``: stop extrapolating (the rates zeroed)."""
+        if self.live and self.t - self.seen > coast:
+            for a in self.s:
+                a[1] = 0.0
 
 
 @dataclass
@@ -178,15 +217,18 @@ class Estimator:
 
     ``step(tracked)`` takes a :class:`~lurebot_sim.perception.pipeline.TrackedPoses` and returns one
     with the filtered poses and velocities (flags and timing unchanged); ``update(...)`` does the
-    same on bare arrays. :attr:`counts` tallies what it did (``reassigned``, ``rejected``,
+    same on bare arrays. Lure and fish are kept inside ``walls`` (the arena, a
+    :class:`~lurebot_sim.walls.Walls`; None: anywhere): a prediction that leaves it (a fish coasting
+    along the wall, unseen) is put back on the wall. :attr:`counts` tallies what it did (``reassigned``, ``rejected``,
     ``reacquired``, ``late_frames``, ``late_too_old``, ``merged_updates``, ``predicted_only``).
     """
 
-    def __init__(self, config: EstimatorConfig | None = None, n_targets: int = 2):
+    def __init__(self, config: EstimatorConfig | None = None, n_targets: int = 2, walls: Walls | None = DISC):
         if n_targets < 1:
             raise ValueError(f"n_targets must be >= 1 (the lure at least); got {n_targets}")
         self.config = config or EstimatorConfig()
         self.n = n_targets
+        self.walls = walls
         self.reset()
 
     def reset(self) -> None:
@@ -238,11 +280,13 @@ class Estimator:
         self.t = f.t
         # The robot: its own camera, its own target.
         self.robot.predict(f.t)
+        self.robot.hold_if_lost(c.coast)
         if f.robot_measured and np.all(np.isfinite(f.robot[:2])):
             self._measure(self.robot, f.t, f.robot, c.sigma_robot)
         # The top identities: gate, reassign a crossed pair, update.
         for x in self.targets:
-            x.predict(f.t)
+            x.predict(f.t, self.walls)
+            x.hold_if_lost(c.coast)
         z = f.poses
         usable = f.measured & np.all(np.isfinite(z[:, :2]), axis=1)
         sig = np.where(f.merged, c.sigma_merged, c.sigma_pos)
@@ -251,7 +295,7 @@ class Estimator:
         for i, x in enumerate(self.targets):
             if x.live:
                 for j in np.flatnonzero(usable):
-                    d2[i, j] = _d2(*x.innovation(z[j], sig[j]))
+                    d2[i, j] = x.d2(z[j], sig[j])
         assign = list(range(n))
         outside = [bool(usable[i] and self.targets[i].live and d2[i, i] > c.gate) for i in range(n)]
         for i in range(n):
@@ -294,8 +338,8 @@ class Estimator:
         poses, vel = np.full((self.n, 3), np.nan), np.full((self.n, 2), np.nan)
         for i, x in enumerate(self.targets):
             if x.live:
-                s = x.predicted(t)[0]
-                poses[i], vel[i] = s[:3], s[3:5]
+                st = x.predicted(t)[0]
+                poses[i], vel[i] = st[:3], st[3:5]
         return robot, poses, vel
 
     def step(self, tracked):
@@ -312,7 +356,8 @@ class Estimator:
 ESTIMATORS = ("", "kalman")
 
 
-def make_estimator(kind: str, settings: dict | None = None, n_targets: int = 2) -> Estimator | None:
+def make_estimator(kind: str, settings: dict | None = None, n_targets: int = 2,
+                   walls: Walls | None = DISC) -> Estimator | None:
     """The estimator ``[perception] estimator`` names, with ``estimator_settings`` (keys of
     :class:`EstimatorConfig`); None for ``""``."""
     if kind not in ESTIMATORS:
@@ -321,13 +366,13 @@ def make_estimator(kind: str, settings: dict | None = None, n_targets: int = 2) 
         if settings:
             raise ValueError(f"estimator_settings {settings!r} given without an estimator (estimator = '')")
         return None
-    return Estimator(EstimatorConfig.from_table(settings or {}), n_targets=n_targets)
+    return Estimator(EstimatorConfig.from_table(settings or {}), n_targets=n_targets, walls=walls)
 
 
-def replay(frames, config: EstimatorConfig, n_targets: int = 2) -> dict[str, np.ndarray]:
+def replay(frames, config: EstimatorConfig, n_targets: int = 2, walls: Walls | None = DISC) -> dict[str, np.ndarray]:
     """The estimates of a recorded sequence of :class:`TrackedPoses` (in order), as arrays over frames:
     ``robot`` (T, 3), ``poses`` (T, N, 3), ``velocities`` (T, N, 2)."""
-    est = Estimator(config, n_targets)
+    est = Estimator(config, n_targets, walls)
     out = [est.step(f) for f in frames]
     return {"robot": np.array([o.robot_pose for o in out]), "poses": np.array([o.poses for o in out]),
             "velocities": np.array([o.velocities for o in out])}

@@ -206,8 +206,8 @@ class TrackedObserver:
             self.perception.tracker.set_background(self._empty_tank(physics))
         self.latency_frames = latency_frames
         # A ready estimator (anything with step(TrackedPoses) -> TrackedPoses), or the name of one.
-        self.estimator = (make_estimator(estimator, estimator_settings, self.perception.tracker.config.n_targets)
-                          if isinstance(estimator, str) else estimator)
+        self.estimator = (make_estimator(estimator, estimator_settings, self.perception.tracker.config.n_targets,
+                                         walls=physics.walls()) if isinstance(estimator, str) else estimator)
         self._fed = None
         self._estimated = None
         self._queue: collections.deque = collections.deque(maxlen=latency_frames + 1)
