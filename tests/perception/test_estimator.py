@@ -9,12 +9,20 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
+from lurebot_sim.perception.calibration import calibrate_twin
 from lurebot_sim.perception.estimator import Estimator, EstimatorConfig, make_estimator
+from lurebot_sim.perception.pipeline import TrackedObserver
+from lurebot_sim.perception.scene import load_scene_model
 from lurebot_sim.tables import TableError
 
 T = 1.0 / 30.0
 V = [np.array([0.1, 0.05]), np.array([-0.05, 0.08])]  # m/s
 X0 = [np.array([-0.1, 0.0]), np.array([0.05, -0.05])]  # m: 0.16 m apart, closing slowly
+
+
+@pytest.fixture(scope="module")
+def calibration():
+    return calibrate_twin(load_scene_model(), n_views=12, grid=6)
 
 
 def truth(k: int) -> np.ndarray:
@@ -54,7 +62,7 @@ def test_a_dropped_frame_is_predicted_only_the_trackers_prediction_ignored():
 
 
 def test_a_merged_measurement_moves_the_estimate_by_the_merged_noise_gain():
-    cfg = EstimatorConfig(sigma_pos=0.001, sigma_merged=0.004)
+    cfg = EstimatorConfig(sigma_pos=0.001, sigma_merged=0.004, q_lure=0.05, q_fish=0.05)
     offset = np.array([0.003, 0.0])  # the split put the part 3 mm off
     moved = {}
     for merged in (False, True):
@@ -97,7 +105,7 @@ def test_swapped_identities_are_reassigned_and_a_duplicate_is_rejected():
 
 
 def test_a_rejected_identity_is_restarted_on_its_measurement_after_reacquire_frames():
-    est = converged(EstimatorConfig(reacquire_frames=3))
+    est = converged(EstimatorConfig(reacquire_frames=3, q_lure=0.05, q_fish=0.05))
     jump = np.array([0.1, 0.1, 0.0])  # the target really is elsewhere (the tracker re-acquired it)
     for k in range(60, 63):
         feed(est, k, poses=truth(k) + [np.zeros(3), jump])
@@ -139,7 +147,7 @@ def test_the_filter_reaches_its_analytic_steady_state_error_on_a_noisy_constant_
     P_prior = solve_discrete_are(F.T, H.T, Q, np.array([[sigma**2]]))
     p_post = P_prior[0, 0] - P_prior[0, 0] ** 2 / (P_prior[0, 0] + sigma**2)
     rng = np.random.default_rng(11)
-    est = Estimator(cfg, 1)
+    est = Estimator(cfg, 1, walls=None)  # the track leaves any tank: no walls
     n = 6000
     err, raw = [], []
     x, v = np.array([0.0, 0.0]), np.array([0.05, -0.03])
@@ -175,3 +183,44 @@ def test_the_estimator_is_named_by_the_perception_table_and_refuses_bad_settings
     assert PerceptionTable(estimator="kalman").estimator == "kalman"
     with pytest.raises(TableError, match="estimator_settings.*q_fsh"):
         PerceptionTable(estimator="kalman", estimator_settings={"q_fsh": 1.0})
+
+
+def test_an_unseen_target_stays_inside_the_walls_and_is_held_after_coast():
+    from lurebot_sim.walls import DISC
+
+    cfg = EstimatorConfig(q_fish=0.05, q_lure=0.05, coast=0.2)
+    est = Estimator(cfg, 1)
+    v = np.array([0.1, 0.0])  # straight at the wall
+    for k in range(30):
+        p = np.array([DISC.outer - 0.11, 0.0]) + v * k * T  # 1 cm from the wall at frame 29
+        est.update(k * T, [[*p, 0.0]], [True], [False], [0.0, 0.0, 0.0], True)
+    last = est.estimate()[1][0, :2]
+    positions = []
+    for k in range(30, 45):  # 0.5 s unseen: a constant-velocity prediction would leave the tank by 4 cm
+        est.update(k * T, [[np.nan] * 3], [False], [False], [0.0, 0.0, 0.0], True)
+        positions.append(est.estimate()[1][0, :2])
+    positions = np.array(positions)
+    assert np.all(np.hypot(*positions.T) <= DISC.outer + 1e-12)
+    assert np.hypot(*positions[-1]) == pytest.approx(DISC.outer)
+    assert est.estimate()[2][0, 0] <= 1e-12  # the velocity into the wall is gone
+    assert positions[0][0] > last[0]
+    # Beyond coast (0.2 s = 6 frames) the estimate no longer moves.
+    np.testing.assert_allclose(positions[-1], positions[-5], atol=1e-12)
+
+
+def test_the_tracked_observer_hands_the_controller_the_estimate(calibration):
+    env = lurebot_sim.load(seed=3, time_limit=float("inf"))
+    ts = env.reset()
+    obs = TrackedObserver(env, calibration=calibration, latency_frames=1, estimator="kalman")
+    assert isinstance(obs.estimator, Estimator)
+    for _ in range(20):
+        o = obs(ts)
+        ts = env.step(np.zeros(2))
+    _, poses, vel = obs.estimator.estimate()
+    np.testing.assert_allclose(o["fish_velocity"].reshape(-1)[:2], vel[1])
+    np.testing.assert_allclose(o["lure_pose"].reshape(-1)[:2], poses[0, :2])
+    truth = ts.observation
+    for key in ("robot_pose", "lure_pose", "fish_pose"):  # two frames old (latency + this step): a few mm
+        assert np.hypot(*(o[key].reshape(-1)[:2] - truth[key].reshape(-1)[:2])) < 0.01, key
+    assert obs.counts["estimator_frames"] == 19  # the first frame was handed over twice, filtered once
+    obs.close()
