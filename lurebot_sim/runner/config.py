@@ -91,7 +91,6 @@ def _estimators():
 
 def _estimator_settings(v):
     from lurebot_sim.perception.estimator import EstimatorConfig  # the keys are the estimator's
-    from lurebot_sim.tables import TableError
 
     try:
         EstimatorConfig.from_table(v)
@@ -170,6 +169,12 @@ class PerceptionTable(Table):
                            "\"State estimation\"); '' = the tracker's poses as they are")
     estimator_settings: dict = value({}, test=_estimator_settings, doc="the estimator's noises and gates (keys of "
                                      "lurebot_sim.perception.estimator.EstimatorConfig; {} = the fitted defaults)")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.estimator_settings and not self.estimator:
+            raise TableError("estimator_settings", f"{self.estimator_settings!r} given without an estimator "
+                             "(set estimator = \"kalman\")")
 
 
 @dataclass(frozen=True)

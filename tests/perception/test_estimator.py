@@ -183,6 +183,8 @@ def test_the_estimator_is_named_by_the_perception_table_and_refuses_bad_settings
     assert PerceptionTable(estimator="kalman").estimator == "kalman"
     with pytest.raises(TableError, match="estimator_settings.*q_fsh"):
         PerceptionTable(estimator="kalman", estimator_settings={"q_fsh": 1.0})
+    with pytest.raises(TableError, match="estimator_settings.*without an estimator"):
+        PerceptionTable(estimator_settings={"q_fish": 1.0})
 
 
 def test_an_unseen_target_stays_inside_the_walls_and_is_held_after_coast():
