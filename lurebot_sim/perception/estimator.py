@@ -20,14 +20,18 @@ What it does with each way a frame can go wrong:
   prediction, so its error is the prediction's, a few millimetres).
 * **swap** (the tracker's identities crossed): each measurement is gated by its
   identity's innovation (Mahalanobis distance² above ``gate``: outside). When the
-  measurements of two identities are each outside their own gate and inside the
-  other's, they are *reassigned* (swapped back): both are consistent with the other
-  target, so the evidence says the labels crossed, not the targets. A measurement
-  outside its gate that is not part of such a pair is *rejected* (predict only): it
-  lies inside another identity's gate because it *is* that identity's blob, taken twice
-  (a merge the tracker did not flag), or it is an outlier. After
-  ``reacquire_frames`` rejections in a row the identity is restarted on its
-  measurement (the target really is there: the tracker re-acquired it).
+  measurements of two *fish* are each outside their own gate and inside the other's,
+  they are *reassigned* (swapped back): both are consistent with the other target, so
+  the evidence says the labels crossed, not the targets. The lure (identity 0) is
+  never reassigned: the tracker re-anchors it on the robot's bottom-camera pose every
+  frame, evidence the filter does not have, so when it jumps back from a fish to the
+  lure a reassignment would lock the filter onto the fish (seen in tracked twin
+  episodes: docs/perception.md, "State estimation"). A measurement outside its gate
+  that is not part of such a pair is *rejected* (predict only): it lies inside
+  another identity's gate because it *is* that identity's blob, taken twice (a merge
+  the tracker did not flag), or it is an outlier. After ``reacquire_frames``
+  rejections in a row the identity is restarted on its measurement (the target
+  really is there: the tracker re-acquired it).
 * **late frame** (a frame time-stamped before the filter's time): the filter keeps
   its last ``history`` frames and the state before each; it rolls back to the state
   before the late frame's time, applies it, and replays the frames after it, so the
@@ -298,7 +302,7 @@ class Estimator:
                     d2[i, j] = x.d2(z[j], sig[j])
         assign = list(range(n))
         outside = [bool(usable[i] and self.targets[i].live and d2[i, i] > c.gate) for i in range(n)]
-        for i in range(n):
+        for i in range(1, n):  # fish among fish only: the lure's identity is the tracker's, anchored on the robot
             for j in range(i + 1, n):
                 if (outside[i] and outside[j] and assign[i] == i and assign[j] == j
                         and d2[i, j] <= c.gate and d2[j, i] <= c.gate):

@@ -81,18 +81,38 @@ def test_a_merged_measurement_moves_the_estimate_by_the_merged_noise_gain():
     assert est.counts["merged_updates"] == 2
 
 
-def test_swapped_identities_are_reassigned_and_a_duplicate_is_rejected():
-    ref = converged()
-    feed(ref, 60)
-    est = converged()
-    swapped = truth(60)[::-1].copy()
-    feed(est, 60, poses=swapped)
+def test_swapped_fish_are_reassigned_a_swapped_lure_rejected_and_a_duplicate_rejected():
+    # Three identities: the lure and two fish, on straight lines.
+    v3 = [V[0], V[1], np.array([0.02, -0.1])]
+    x3 = [X0[0], X0[1], np.array([0.1, 0.1])]
+
+    def truth3(k):
+        return np.array([[*(x3[i] + v3[i] * k * T), np.arctan2(v3[i][1], v3[i][0])] for i in range(3)])
+
+    def run(last):
+        est = Estimator(EstimatorConfig(q_lure=0.05, q_fish=0.05), n_targets=3)
+        for k in range(60):
+            est.update(k * T, truth3(k), [True] * 3, [False] * 3, [0.0, 0.0, 0.0], True)
+        if last is not None:
+            est.update(60 * T, last, [True] * 3, [False] * 3, [0.0, 0.0, 0.0], True)
+        return est
+
+    ref = run(truth3(60))
+    est = run(truth3(60)[[0, 2, 1]])  # the two fish's labels crossed
     assert est.counts["reassigned"] == 1
-    # The pair was put back: the same estimate as the frame with the right labels.
+    # The pair was put back: the same estimate as the frame with the right labels ...
     np.testing.assert_allclose(est.estimate()[1], ref.estimate()[1], atol=1e-12)
-    # Without the gate the lure's estimate would have jumped most of the 0.1 m between them toward the fish.
-    for i in range(2):
-        assert np.hypot(*(est.estimate()[1][i, :2] - truth(60)[i, :2])) < 1e-4
+    # ... where taking the swapped measurements would have moved each fish most of the ~0.2 m between them.
+    for i in range(3):
+        assert np.hypot(*(est.estimate()[1][i, :2] - truth3(60)[i, :2])) < 1e-4
+
+    # The lure's label crossed with a fish's: not reassigned (the tracker's lure is anchored on the robot);
+    # both rejected, each held at its prediction.
+    pred = [x.predicted(60 * T)[0][:2] for x in run(None).targets]
+    est = run(truth3(60)[[1, 0, 2]])
+    assert est.counts["reassigned"] == 0 and est.counts["rejected"] == 2
+    for i in (0, 1):
+        np.testing.assert_allclose(est.estimate()[1][i, :2], pred[i], atol=1e-12)
 
     # One identity's measurement sits on the other (a blob taken twice): rejected, that identity predicted.
     est = converged()
