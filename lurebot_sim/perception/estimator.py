@@ -25,8 +25,7 @@ What it does with each way a frame can go wrong:
   the evidence says the labels crossed, not the targets. The lure (identity 0) is
   never reassigned: the tracker re-anchors it on the robot's bottom-camera pose every
   frame, evidence the filter does not have, so when it jumps back from a fish to the
-  lure a reassignment would lock the filter onto the fish (seen in tracked twin
-  episodes: docs/perception.md, "State estimation"). A measurement outside its gate
+  lure a reassignment would lock the filter onto the fish. A measurement outside its gate
   that is not part of such a pair is *rejected* (predict only): it lies inside
   another identity's gate because it *is* that identity's blob, taken twice (a merge
   the tracker did not flag), or it is an outlier. After ``reacquire_frames``
