@@ -98,7 +98,8 @@ def errors(episodes: list[dict], config: EstimatorConfig | None, measured: bool 
             est = replay(frames, config, n_targets=truth["poses"].shape[1])
         t = np.array([f.t for f in frames])
         keep = t >= t[0] + 1.0
-        seen = {"robot": np.array([f.robot_measured for f in frames]), "lure": np.array([f.measured[0] for f in frames]),
+        seen = {"robot": np.array([f.robot_measured for f in frames]),
+                "lure": np.array([f.measured[0] for f in frames]),
                 "fish": np.array([f.measured[1] for f in frames])}
         seen["lure_v"], seen["fish_v"] = seen["lure"], seen["fish"]
         d = {"robot": est["robot"][:, :2] - truth["robot"][:, :2],
@@ -150,7 +151,8 @@ def fit(episodes: list[dict], start: EstimatorConfig | None = None, rounds: int 
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m lurebot_sim.calibration.estimator_fit", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m lurebot_sim.calibration.estimator_fit",
+                                 description=__doc__.split("\n\n")[0])
     ap.add_argument("experiment", help="a DLI-BP experiment file (its [perception] and controller drive the episodes)")
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per episode")
@@ -168,7 +170,8 @@ def main(argv=None) -> int:
               "errors_fitted": errors(eps, cfg),
               "errors_measured_frames": {"tracker": errors(eps, None, True),
                                          "default": errors(eps, EstimatorConfig(), True),
-                                         "fitted": errors(eps, cfg, True)}, "record_s": t1 - t0, "fit_s": time.perf_counter() - t1,
+                                         "fitted": errors(eps, cfg, True)},
+              "record_s": t1 - t0, "fit_s": time.perf_counter() - t1,
               "trail": rep["trail"]}
     text = json.dumps(report, indent=1)
     print(text)
