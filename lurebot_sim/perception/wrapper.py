@@ -62,7 +62,8 @@ class TrackedEnvironment(dm_env.Environment):
 
     ``observer``: a ready :class:`TrackedObserver` of ``env``; otherwise one is
     built from ``observer_kwargs`` (``camera_noise``, ``blur``, ``distortion``,
-    ``latency_frames``, ``calibration``, ``tracker``, ``background``, ``seed``, ``look``).
+    ``latency_frames``, ``calibration``, ``tracker``, ``background``, ``seed``, ``look``,
+    ``estimator``, ``estimator_settings``).
     Attributes the wrapper does not define (``physics``, ``task``,
     ``control_timestep``...) are the wrapped environment's.
     """
