@@ -53,6 +53,8 @@ VERBS: dict[str, tuple[str, str]] = {
     "crowd": ("lurebot_sim.perception.crowd",
               "render many twin fish, each its own look, with long complete overlaps; track them with identities by "
               "motion and by appearance and score both against the truth"),
+    "fit-estimator": ("lurebot_sim.calibration.estimator_fit",
+                      "fit the tracked loop's state estimator's noises on tracked twin episodes (truth known)"),
     "peer": ("lurebot_sim.perception.peer",
              "two trackers' outputs of one video side by side: IDF1 both ways, the identity map, where they disagree"),
 }

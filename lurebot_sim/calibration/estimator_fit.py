@@ -10,12 +10,11 @@ identities and episodes, the robot, lure and fish each weighted by its own
 frames), by coordinate descent over a logarithmic grid of each noise in turn, the
 recorded frames replayed through the filter at each point.
 
-    python -m lurebot_sim.calibration.estimator_fit experiments/dli_bp_best.toml --episodes 2 --duration 60
+    lurebot-sim fit-estimator experiments/dli_bp_best.toml --episodes 2 --duration 60
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
@@ -150,20 +149,34 @@ def fit(episodes: list[dict], start: EstimatorConfig | None = None, rounds: int 
     return cfg, {"rmse_m": best, "trail": trail}
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m lurebot_sim.calibration.estimator_fit",
-                                 description=__doc__.split("\n\n")[0])
-    ap.add_argument("experiment", help="a DLI-BP experiment file (its [perception] and controller drive the episodes)")
-    ap.add_argument("--episodes", type=int, default=2)
-    ap.add_argument("--duration", type=float, default=60.0, help="seconds per episode")
-    ap.add_argument("--seed", type=int, default=None, help="root seed (default: the file's)")
-    ap.add_argument("--out", default=None, help="write the fit as JSON here")
-    a = ap.parse_args(argv)
+def configure(parser) -> None:
+    """``fit-estimator``'s flags."""
+    from lurebot_sim import cliflags
+
+    parser.add_argument("experiment", help="a DLI-BP experiment file (its [perception] and controller drive the "
+                                           "episodes)")
+    parser.add_argument("--episodes", type=cliflags.count, default=2, metavar="N",
+                        help="tracked episodes to record (default 2)")
+    parser.add_argument("--duration", type=cliflags.positive, default=60.0, metavar="S",
+                        help="seconds per episode (default 60)")
+    cliflags.add_seed(parser, None, "root seed of the episodes")
+    cliflags.add_out(parser, suffix=".json", name="estimator_fit.json", what="the fit, as JSON")
+
+
+def run(args) -> int:
+    """``lurebot-sim fit-estimator``: record tracked episodes, fit the noises, print and write the report."""
+    from pathlib import Path
+
+    from lurebot_sim.cliflags import OutputError
+
+    out = Path(args.out)
+    if out.exists() and not args.fresh:
+        raise OutputError(f"--out {out}: holds an earlier fit; --fresh replaces it, or give another --out")
     t0 = time.perf_counter()
-    eps = record(a.experiment, a.episodes, a.duration, a.seed)
+    eps = record(args.experiment, args.episodes, args.duration, args.seed)
     t1 = time.perf_counter()
     cfg, rep = fit(eps)
-    report = {"experiment": a.experiment, "episodes": a.episodes, "duration_s": a.duration,
+    report = {"experiment": args.experiment, "episodes": args.episodes, "duration_s": args.duration,
               "seeds": [e["seed"] for e in eps], "frames": sum(len(e["frames"]) for e in eps),
               "fitted": {k: getattr(cfg, k) for k in FITTED},
               "errors_tracker": errors(eps, None), "errors_default": errors(eps, EstimatorConfig()),
@@ -175,11 +188,7 @@ def main(argv=None) -> int:
               "trail": rep["trail"]}
     text = json.dumps(report, indent=1)
     print(text)
-    if a.out:
-        with open(a.out, "w") as fh:
-            fh.write(text)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text + "\n")
+    print(f"written: {out}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -14,7 +14,7 @@ from lurebot_sim import cli, cliflags
 
 ROOT = Path(__file__).resolve().parents[2]
 #: Verbs that run an experiment file: their --seed and --workers default to the file's.
-EXPERIMENT_VERBS = {"gap", "run", "compare-controllers"}
+EXPERIMENT_VERBS = {"gap", "run", "compare-controllers", "fit-estimator"}
 #: Verbs that run for minutes to hours at their default sizes: a progress bar, and --no-progress.
 LONG_VERBS = {"gap", "run", "train-dli", "calibrate-fish", "calibrate-twin", "compare-controllers", "bench",
               "dli-heldout", "check-physics", "crowd"}
@@ -25,7 +25,7 @@ RESUMING_VERBS = {"gap", "run", "compare-controllers", "calibrate-twin", "calibr
 #: Verbs that only print.
 PRINTING_VERBS = {"check-physics", "check-fish", "pair-structure", "dli-axes"}
 #: The smallest arguments each verb parses (none of them is read before --out is checked).
-ARGS = {"run": ["experiments/fish_pairs.toml"], "report": ["x.parquet"], "calibrate-fish": ["data"],
+ARGS = {"run": ["experiments/fish_pairs.toml"], "fit-estimator": ["experiments/dli_bp_best.toml"], "report": ["x.parquet"], "calibrate-fish": ["data"],
         "track": ["v.avi"], "compare-controllers": ["a=experiments/dli_bp.toml"],
         "dli-heldout": ["data", "--test", "x"], "realism": ["measure", "v.avi"], "check-physics": ["figures"],
         "pair-structure": ["data", "--calibration", "c.toml"], "dli-axes": ["data"],
