@@ -23,6 +23,9 @@ from lurebot_sim.perception.bottom import LedConfig, LedTracker
 from lurebot_sim.perception.calibration import Calibration
 from lurebot_sim.perception.tracker import FrameResult, Tracker, TrackerConfig
 
+#: How :class:`TrackedObserver` renders its cameras: only the pixels the trackers read, or whole frames.
+RENDER_PATHS = ("cropped", "full")
+
 #: Frame rate of both cameras, Hz: they run at the control rate (docs/facts.md, "Clocks").
 CAMERA_RATE_HZ = 1.0 / constants.CONTROL_TIMESTEP
 
@@ -148,16 +151,23 @@ class TrackedObserver:
     :func:`lurebot_sim.perception.realism.look_names` at the twin's 512 px, e.g.
     ``"fasttrack_14"``; ``""``: the plain twin); ``calibration`` (a path or
     :class:`Calibration`) skips the render-based calibration done at construction.
+
+    ``render`` (one of :data:`RENDER_PATHS`): ``"cropped"`` rasterises of each camera only the
+    boxes about the bodies that move, pasted onto the scene without them rendered once
+    (:meth:`CameraRenderer.render_pinhole` with ``region="moving"``: the same images);
+    ``"full"`` rasterises every pixel of both frames (docs/perception.md, "Benchmarks").
     """
 
     def __init__(self, env, camera_noise: bool = False, blur: bool = False, distortion: bool = False,
                  latency_frames: int = 1, calibration=None, tracker: dict | None = None,
-                 background: str = "empty_tank", seed: int = 0, look: str = ""):
+                 background: str = "empty_tank", seed: int = 0, look: str = "", render: str = "cropped"):
         from lurebot_sim.perception.calibration import calibrate_twin
         from lurebot_sim.perception.camera_model import CameraModel
         from lurebot_sim.perception.render import BOTTOM_TRACKING, TOP_TRACKING, CameraRenderer
         from lurebot_sim.perception.scene import TwinScene
 
+        if render not in RENDER_PATHS:
+            raise ValueError(f"render must be one of {RENDER_PATHS}; got {render!r}")
         if latency_frames < 0:
             raise ValueError(f"latency_frames must be >= 0; got {latency_frames}")
         if background not in ("empty_tank", "learn"):
@@ -195,6 +205,8 @@ class TrackedObserver:
             top_settings = TOP_TRACKING
         self.look = look
         self.top = CameraRenderer(model, "top", top_settings, camera_model=self.top_camera)
+        self.render_path = render
+        self._region = "moving" if render == "cropped" else "full"
         self.bottom = CameraRenderer(model, "bottom", BOTTOM_TRACKING, camera_model=self.bottom_camera, share=self.top)
         if background == "empty_tank":
             self.perception.tracker.set_background(self._empty_tank(physics))
@@ -228,8 +240,8 @@ class TrackedObserver:
     def __call__(self, timestep) -> collections.OrderedDict:
         t0 = time.perf_counter()
         physics = self.env.physics
-        top = self.top.render(physics, self._previous, self._period)
-        bottom = self.bottom.render(physics)
+        top = self.top.render(physics, self._previous, self._period, region=self._region)
+        bottom = self.bottom.render(physics, region=self._region)
         self._previous = self.top.snapshot(physics)
         tracked = self.perception.process(top, bottom, float(physics.data.time))
         self._counts["frames"] += 1

@@ -25,8 +25,9 @@ from lurebot_sim.perception.camera_model import CameraModel
 #: The bodies under the tank's opaque floor: invisible from the top camera (each agent's, by base name:
 #: ``lurebot`` stands for ``lurebot0``, ``lurebot1``...; :func:`agent_bodies`).
 UNDER_FLOOR = ("lurebot", "left_wheel", "right_wheel", "robot_plate")
-#: The bodies above the floor: invisible from the bottom camera.
-ABOVE_FLOOR = ("lure", "fish")
+#: The bodies above the floor: invisible from the bottom camera (the fish's tail segments are bodies of
+#: their own; the floor hides them: a full bottom render is the same without them, tests/perception/test_cropped.py).
+ABOVE_FLOOR = ("lure", "fish", "fish_tail_a", "fish_tail_b", "fish_fin")
 #: The fish's last two tail segments (``Look.tail_rgb_scale``).
 TAIL_END = ("fish_tail_b", "fish_fin")
 
@@ -243,6 +244,27 @@ TOP_TRACKING = RenderSettings(hidden_bodies=UNDER_FLOOR, hidden_geom_prefixes=("
 BOTTOM_TRACKING = RenderSettings(height=480, width=640, grayscale=False, light_scale=1.0, hidden_bodies=ABOVE_FLOOR)
 
 
+def _merge_boxes(boxes: list[tuple[int, int, int, int]], slack_px: int = 32) -> list[tuple[int, int, int, int]]:
+    """Boxes merged while two of them, grown by ``slack_px``, overlap (one render instead of two: each
+    render has a fixed cost of about a 32-px square's pixels)."""
+    boxes = list(boxes)
+    merged = True
+    while merged and len(boxes) > 1:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                a, b = boxes[i], boxes[j]
+                if (a[0] - slack_px < b[2] and b[0] - slack_px < a[2]
+                        and a[1] - slack_px < b[3] and b[1] - slack_px < a[3]):
+                    boxes[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                    del boxes[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return boxes
+
+
 def _model_of(physics_or_model):
     m = getattr(physics_or_model, "model", physics_or_model)
     return getattr(m, "ptr", m)
@@ -329,11 +351,18 @@ class CameraRenderer:
         self._scene = mujoco.MjvScene(self.model, maxgeom=2000)
         self._option = mujoco.MjvOption()
         self._option.geomgroup[self._HIDDEN_GROUP] = 0
+        self._option.sitegroup[self._HIDDEN_GROUP] = 0
         self._cam = mujoco.MjvCamera()
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._cam.fixedcamid = self.camera_id
         self._rect = mujoco.MjrRect(0, 0, s.width, s.height)
         self._rgb = np.empty((s.height, s.width, 3), np.uint8)
+        self._static = None  # the scene without its moving bodies (region renders paste onto it)
+        self._crop_rgb: dict[tuple[int, int], np.ndarray] = {}
+        self._moving = None  # the drawn geoms of bodies that move, found on the first region render
+        self._moving_sites = np.zeros(0, int)
+        self._drawn = np.zeros(0, int)  # every geom the camera draws
+        self._static_boxes = None  # the static geoms' boxes (the moving ones' are recomputed every frame)
         self._closed = False
         self.camera_model = camera_model or CameraModel()
         look = s.look
@@ -454,11 +483,42 @@ class CameraRenderer:
         d = _data_of(source)
         return d.qpos.copy(), d.mocap_pos.copy(), d.mocap_quat.copy()
 
-    def render_pinhole(self) -> np.ndarray:
-        """The ideal pinhole image of the scratch data's current pose."""
+    #: what :meth:`render_pinhole` renders: ``"full"`` the whole frame, ``"moving"`` only the boxes about
+    #: the bodies that move, pasted onto a render of the scene without them (the same image)
+    REGIONS = ("full", "moving")
+    #: pixels added around each moving geom's projected bounding sphere (rasterisation, rounding)
+    BOX_MARGIN_PX = 3
+
+    def render_pinhole(self, region: str = "full") -> np.ndarray:
+        """The ideal pinhole image of the scratch data's current pose.
+
+        ``region = "moving"`` rasterises only the boxes that hold the projected bounding spheres of the
+        geoms of moving bodies (joints or mocap; :meth:`moving_boxes`), each through a frustum cut to the
+        box so that its pixels are those a full render gives (tests/perception/test_cropped.py), and pastes
+        them onto the scene without its moving bodies, rendered once. Where nothing but those bodies moves
+        (a fixed camera and fixed lights, no shadows or reflections: checked) the image is the full
+        render's, at a cost that falls with the boxes' area (docs/perception.md, "Benchmarks").
+        """
         s = self.settings
         if self._closed:
             raise RuntimeError("render_pinhole() after close()")
+        if region not in self.REGIONS:
+            raise ValueError(f"region must be one of {self.REGIONS}; got {region!r}")
+        if region == "moving":
+            img = self._render_moving()
+        else:
+            img = self._render_box(None)
+        if s.look is not None and s.look.blur_px:
+            img = cv2.GaussianBlur(img, (0, 0), s.look.blur_px)
+        if self._texture is not None:
+            tex = self._texture if img.ndim == 2 else self._texture[..., None]
+            img = np.clip(np.rint(img * tex), 0, 255).astype(np.uint8)
+        return img
+
+    def _render_box(self, box) -> np.ndarray:
+        """MuJoCo's image (grayscale or BGR, no look) of the whole frame (``box`` None) or of the pixels
+        [x0, x1) × [y0, y1) of ``box`` = (x0, y0, x1, y1)."""
+        s = self.settings
         mujoco.mjv_updateScene(self.model, self.data, self._option, None, self._cam,
                                mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
         flags = self._scene.flags
@@ -466,16 +526,146 @@ class CameraRenderer:
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = s.reflections
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = s.skybox
         self._gl.make_current()
-        mujoco.mjr_render(self._rect, self._scene, self._gl.mjr)
-        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._gl.mjr)
+        if box is None:
+            rect, buf = self._rect, self._rgb
+        else:
+            x0, y0, x1, y1 = box
+            w, h = x1 - x0, y1 - y0
+            self._cut_frustum(x0, y0, w, h)
+            buf = self._crop_rgb.get((h, w))
+            if buf is None:
+                buf = self._crop_rgb[(h, w)] = np.empty((h, w, 3), np.uint8)
+            rect = mujoco.MjrRect(0, 0, w, h)
+        mujoco.mjr_render(rect, self._scene, self._gl.mjr)
+        mujoco.mjr_readPixels(buf, None, rect, self._gl.mjr)
         # OpenGL reads rows bottom-up
-        rgb = self._rgb[::-1]
-        img = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY if s.grayscale else cv2.COLOR_RGB2BGR)
-        if s.look is not None and s.look.blur_px:
-            img = cv2.GaussianBlur(img, (0, 0), s.look.blur_px)
-        if self._texture is not None:
-            tex = self._texture if img.ndim == 2 else self._texture[..., None]
-            img = np.clip(np.rint(img * tex), 0, 255).astype(np.uint8)
+        return cv2.cvtColor(buf[::-1], cv2.COLOR_RGB2GRAY if s.grayscale else cv2.COLOR_RGB2BGR)
+
+    def _cut_frustum(self, x0: int, y0: int, w: int, h: int) -> None:
+        """Narrow the scene's frustum (its near-plane window) to the pixels [x0, x0 + w) × [y0, y0 + h) of
+        the full image: an off-centre window of the same projection, drawn into a w × h viewport.
+
+        MuJoCo's renderer spans the frustum's bottom-top over the viewport's height, and a half-width of
+        (viewport width / height) × half that span about ``frustum_center`` (square pixels); the cut window
+        keeps the near-plane size of a pixel, so the same holds for it."""
+        s = self.settings
+        for cam in (self._scene.camera[0], self._scene.camera[1]):
+            bottom, top, centre = cam.frustum_bottom, cam.frustum_top, cam.frustum_center
+            per_px = (top - bottom) / s.height  # near-plane units per pixel, both axes
+            left = centre - 0.5 * s.width * per_px
+            cam.frustum_center = left + (x0 + 0.5 * w) * per_px
+            cam.frustum_top = top - y0 * per_px
+            cam.frustum_bottom = top - (y0 + h) * per_px
+            cam.frustum_width = 0.5 * w * per_px
+
+    def _find_moving(self) -> np.ndarray:
+        """The drawn geoms of bodies that move (a joint or a mocap body on their chain to the world); refuses
+        a scene where anything else the camera sees could change: the camera or a light on a moving body,
+        shadows or reflections drawn."""
+        m, s = self.model, self.settings
+        if s.shadows or s.reflections:
+            raise ValueError(f"region 'moving' needs shadows and reflections off (they show moving bodies "
+                             f"outside their boxes); the {self.camera} camera has shadows={s.shadows}, "
+                             f"reflections={s.reflections}")
+
+        def moves(body: int) -> bool:
+            while body > 0:
+                if m.body_jntnum[body] > 0 or m.body_mocapid[body] >= 0:
+                    return True
+                body = m.body_parentid[body]
+            return False
+
+        if moves(int(m.cam_bodyid[self.camera_id])):
+            raise ValueError(f"region 'moving': the {self.camera} camera sits on a moving body")
+        for i in range(m.nlight):
+            if m.light_active[i] and moves(int(m.light_bodyid[i])):
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_LIGHT, i) or f"light {i}"
+                raise ValueError(f"region 'moving': light {name!r} sits on a moving body")
+        opt = self._option
+        self._moving_sites = np.array([i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)]
+                                       and m.site_rgba[i, 3] > 0 and moves(int(m.site_bodyid[i]))], int)
+        self._drawn = np.array([g for g in range(m.ngeom) if opt.geomgroup[min(int(m.geom_group[g]), 5)]
+                                and m.geom_rgba[g, 3] > 0], int)
+        return np.array([g for g in self._drawn if moves(int(m.geom_bodyid[g]))], int)
+
+    def _sphere_boxes(self, centres: np.ndarray, radius: np.ndarray) -> np.ndarray:
+        """(n, 4) int boxes (x0, y0, x1, y1; x1, y1 exclusive, clipped to the image; x1 <= x0 when outside
+        it) of spheres seen by this camera, widened by :attr:`BOX_MARGIN_PX`; the whole image for a sphere
+        that reaches the camera's side (or of radius 0: a plane, unbounded)."""
+        s, m = self.settings, self.model
+        pos, rot = self.data.cam_xpos[self.camera_id], self.data.cam_xmat[self.camera_id].reshape(3, 3)
+        local = (np.asarray(centres, float) - pos) @ rot  # camera frame: x right, y up, looking along −z
+        depth = -local[:, 2]
+        near = depth - radius
+        f = (s.height / 2) / np.tan(np.radians(m.cam_fovy[self.camera_id]) / 2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = s.width / 2 - 0.5 + f * local[:, 0] / depth
+            v = s.height / 2 - 0.5 - f * local[:, 1] / depth
+            r = f * radius / near + self.BOX_MARGIN_PX
+        out = np.stack([np.floor(u - r), np.floor(v - r), np.ceil(u + r) + 1, np.ceil(v + r) + 1], axis=1)
+        whole = ~(near > 0) | ~(radius > 0) | ~np.all(np.isfinite(out), axis=1)
+        out[whole] = (0, 0, s.width, s.height)
+        out = np.clip(out, 0, [s.width, s.height, s.width, s.height])
+        return out.astype(int)
+
+    def _geom_radius(self, g: np.ndarray, changing: bool = True) -> np.ndarray:
+        """Bounding radii of geoms ``g`` (0: a plane); ``changing``: at least twice the largest size, for
+        moving geoms whose size may change (the look's fin jitter) after MuJoCo computed ``geom_rbound``."""
+        m = self.model
+        if not changing:
+            return m.geom_rbound[g].copy()
+        return np.where(m.geom_rbound[g] > 0, np.maximum(m.geom_rbound[g], 2.0 * m.geom_size[g].max(axis=1)), 0.0)
+
+    def moving_boxes(self) -> list[tuple[int, int, int, int]]:
+        """Boxes (x0, y0, x1, y1; x1, y1 exclusive) that hold every drawn geom and site of a moving body in
+        the scratch data's pose as this camera sees it: each one's bounding sphere (at least twice its
+        largest size, for shapes that change) projected, widened by :attr:`BOX_MARGIN_PX`, clipped to the
+        image, boxes that overlap or nearly touch merged."""
+        if self._moving is None:
+            self._moving = self._find_moving()
+        g, st = self._moving, self._moving_sites
+        if g.size + st.size == 0:
+            return []
+        boxes = self._sphere_boxes(np.concatenate([self.data.geom_xpos[g], self.data.site_xpos[st]]),
+                                   np.concatenate([self._geom_radius(g), 2.0 * self.model.site_size[st].max(axis=1)]))
+        return _merge_boxes([tuple(int(v) for v in b) for b in boxes if b[2] > b[0] and b[3] > b[1]])
+
+    def _render_moving(self) -> np.ndarray:
+        if self._static is None:
+            if self._moving is None:
+                self._moving = self._find_moving()
+            m, st = self.model, self._moving_sites
+            groups, site_groups = m.geom_group[self._moving].copy(), m.site_group[st].copy()
+            m.geom_group[self._moving] = self._HIDDEN_GROUP
+            m.site_group[st] = self._HIDDEN_GROUP
+            self._option.sitegroup[self._HIDDEN_GROUP] = 0
+            try:
+                self._static = self._render_box(None)
+            finally:
+                m.geom_group[self._moving] = groups
+                m.site_group[st] = site_groups
+        img = self._static.copy()
+        boxes = self.moving_boxes()
+        if not boxes:
+            return img
+        # Each box is rasterised with only the geoms whose bounding spheres reach into it: every geom costs
+        # its vertices in every render, wherever it lands (the 48 wall panels cost about 2 ms a render).
+        m = self.model
+        drawn = self._drawn
+        if self._static_boxes is None:
+            self._static_boxes = self._sphere_boxes(self.data.geom_xpos[drawn], self._geom_radius(drawn, False))
+        geom_boxes = self._static_boxes.copy()
+        moving = np.isin(drawn, self._moving)
+        geom_boxes[moving] = self._sphere_boxes(self.data.geom_xpos[drawn[moving]], self._geom_radius(drawn[moving]))
+        groups = m.geom_group[drawn].copy()
+        try:
+            for x0, y0, x1, y1 in boxes:
+                outside = ((geom_boxes[:, 2] <= x0) | (geom_boxes[:, 0] >= x1)
+                           | (geom_boxes[:, 3] <= y0) | (geom_boxes[:, 1] >= y1))
+                m.geom_group[drawn] = np.where(outside, self._HIDDEN_GROUP, groups)
+                img[y0:y1, x0:x1] = self._render_box((x0, y0, x1, y1))
+        finally:
+            m.geom_group[drawn] = groups
         return img
 
     def finish(self, image: np.ndarray) -> np.ndarray:
@@ -520,12 +710,13 @@ class CameraRenderer:
         win = bank[oy:oy + h, ox:ox + w]
         return win if len(shape) == 2 else win[..., None]
 
-    def render(self, source, previous=None, frame_period: float | None = None) -> np.ndarray:
+    def render(self, source, previous=None, frame_period: float | None = None, region: str = "full") -> np.ndarray:
         """One camera image of the simulation's current state, through the camera model.
 
         Motion blur (``camera_model.exposure_s > 0``) needs ``previous`` (the
         :meth:`snapshot` of the state one ``frame_period`` earlier): the sub-frames are
-        rendered at poses interpolated between the two.
+        rendered at poses interpolated between the two. ``region``: what is rasterised
+        (:meth:`render_pinhole`; the image is the same).
         """
         cm = self.camera_model
         t = float(_data_of(source).time)
@@ -534,10 +725,10 @@ class CameraRenderer:
             subs = []
             for ts in times:
                 self.sync(source, previous, alpha=1.0 - (t - ts) / frame_period)
-                subs.append(self.render_pinhole())
+                subs.append(self.render_pinhole(region))
         else:
             self.sync(source)
-            subs = [self.render_pinhole()]
+            subs = [self.render_pinhole(region)]
         if cm.is_ideal and len(subs) == 1:
             return self.finish(subs[0])
         return self.finish(cm.apply(subs, t, self.intrinsics()))
