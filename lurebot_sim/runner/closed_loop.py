@@ -208,7 +208,8 @@ def run_closed_loop(exp, index: int, seed: int, path: str | Path | None = None, 
 
 def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Sequence | None = None,
                  diverge_radius: float | None = None, tracked: bool = False, metadata: Sequence[dict] | None = None,
-                 network=None, groups: Sequence | None = None, progress_files: Sequence | None = None) -> list:
+                 network=None, groups: Sequence | None = None, progress_files: Sequence | None = None,
+                 modelled: bool = False) -> list:
     """DLI-BP episodes ``indices`` (seeds ``seeds``) stepped together; one result per episode.
 
     Parameters
@@ -220,6 +221,9 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
     diverge_radius : metres; a lure or robot beyond it stops its episode as :class:`Unstable` (sweeps: every
         step checked; otherwise the recorded samples and the last state).
     tracked : the controllers see the rendered cameras through the tracker (DLI-BP-tracked).
+    modelled : the controllers see the true poses through the perception error model
+        (:mod:`lurebot_sim.perception.error_model`, DLI-BP-modelled), which refuses settings it was not
+        validated on; nothing is rendered.
     metadata : each episode's record (condition, index, seed, config), written with it.
     network : the DLI network (default: the ``[dli] weights``, loaded once).
     groups : which episodes share a network call (the same value), in episode order; default
@@ -252,6 +256,8 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
             raise ValueError("the episodes stepped together share [dli] weights")
     if groups is None:
         groups = [int(i) // e.condition.lockstep for i, e in zip(indices, exps)]
+    if tracked and modelled:
+        raise ValueError("run_episodes: an episode is tracked (rendered) or modelled, not both")
     group_sizes = {g: list(groups).count(g) for g in set(groups)}
     ring = getattr(exps[0], "lure", None) is not None
     if any((getattr(e, "lure", None) is not None) != ring for e in exps):
@@ -280,6 +286,15 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
         if env.control_timestep() != period or int(round(env.control_timestep() / env.physics.timestep())) != n_sub:
             raise ValueError("the episodes stepped together share the control period and the physics rate")
     pairs, n_fish = p0.n_pairs, p0.n_fish
+    if modelled:
+        from lurebot_sim.perception.error_model import ErrorModel, settings_of  # the perception room's model
+
+        error_model = ErrorModel.load()
+        for j in range(n):
+            arena = getattr(exps[j], "arena", None)
+            error_model.check(settings_of(exps[j].perception.to_table(), "" if arena is None else str(arena),
+                                          exps[j].physics, pairs, n_fish, 1.0 / period))
+        observers = [error_model.observer(pairs, n_fish, seed=[int(seeds[j]) % (2**31), 0x5EE]) for j in range(n)]
     links = [e.link for e in exps]
     firmware = Firmware([c for env, _ in envs for c in env.task.firmware.configs])
     firmware.reset(np.repeat([p.time() for p in physics], pairs))
@@ -303,7 +318,7 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
     chunk = min(max(1, int(round(cond.chunk / dt))), n_steps // every + 1)
     pair_shape = (lambda s: s) if pairs == 1 else (lambda s: (pairs, *s))
     shapes = {k: pair_shape(s) for k, s in EXTRA_SHAPES.items()}
-    if tracked:
+    if tracked or modelled:
         shapes.update({"tracked_lure": pair_shape((3,)), "tracked_robot": pair_shape((3,)),
                        "tracked_fish": (3,) if n_fish == 1 else (n_fish, 3)})
     agents, roles = agent_names(pairs, n_fish)
@@ -317,6 +332,8 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
                      "policy": policy.describe(j * pairs), "always_current_pos": exps[j].behaviour.always_current_pos,
                      "var_coef": exps[j].behaviour.var_coef, "physics_overrides": dict(exps[j].physics),
                      "tracked": tracked, "capture_radius_m": float(physics[j].capture_radius())})
+        if modelled:
+            meta["perception_model"] = {"modelled": True, **error_model.provenance}
         if pairs > 1 or n_fish > 1:
             meta["agents"] = {"pairs": pairs, "fish": n_fish}
         if getattr(exps[j], "arena", None) is not None:  # the episode is measured in its own walls (Trajectories.walls)
@@ -358,6 +375,8 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
             seen = (lure, robot, fishp)
             if tracked:
                 seen = _tracked(observers, envs, state, pairs, n_fish, active)
+            elif modelled:
+                seen = _modelled(observers, state, pairs, n_fish, active)
             s_lure, s_robot, s_fish = latency.push(*seen) if latency.k.any() else seen
             robot_active = np.repeat(active, pairs)
             seen_fish = _group(s_fish, n, pairs, n_fish) if group_view else _neighbours(s_lure, s_fish, pairs, n_fish)
@@ -371,7 +390,7 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
             if step % every == 0:
                 k = rec.next_row(sink, active)
                 _record(rec, k, state, policy.record, twins.record(), action, pairs, n_fish)
-                if tracked:
+                if tracked or modelled:
                     for key, value in zip(("tracked_lure", "tracked_robot", "tracked_fish"), seen):
                         rec.extra[key][k] = value[:, :3].reshape(n, *shapes[key])
                 if not check_every_step:
@@ -426,6 +445,8 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
         c.update(twins.counts_of(j))
         if tracked:
             c.update({f"tracker_{k}": int(v) for k, v in observers[j].counts.items()})
+        if modelled:
+            c.update({f"modelled_{k}": int(v) for k, v in observers[j].counts.items()})
         share = cpu / n
         final = {"counts": c, "wall_seconds": wall, "thread_cpu_seconds": share, "lockstep": group_sizes[groups[j]],
                  "real_time_factor": n * duration / wall if wall > 0 else None,
@@ -517,6 +538,17 @@ def _tracked(observers, envs, state, pairs, n_fish, active):
                  "fish_velocity": env.physics.fish_velocity()}
         seen = obs(_Truth(truth))
         lure[r], robot[r], fish[f] = seen["lure_pose"], seen["robot_pose"], seen["fish_pose"]
+    return lure, robot, fish
+
+
+def _modelled(observers, state, pairs, n_fish, active):
+    """What the controllers see through each episode's perception error model (the true state where not active)."""
+    lure, robot, fish = (state[k].copy() for k in ("lure", "robot", "fish"))
+    for j, obs in enumerate(observers):
+        if not active[j]:
+            continue
+        r, f = slice(j * pairs, (j + 1) * pairs), slice(j * n_fish, (j + 1) * n_fish)
+        lure[r], robot[r], fish[f] = obs(state["lure"][r][:, :3], state["robot"][r][:, :3], state["fish"][f][:, :3])
     return lure, robot, fish
 
 

@@ -227,6 +227,13 @@ def run_dli_bp_tracked(exp, block: Block) -> list:
                         groups=list(range(len(block.indices))))
 
 
+def run_dli_bp_modelled(exp, block: Block) -> list:
+    """DLI-BP-modelled: as DLI-BP, the controllers seeing the true poses through the perception error model fitted
+    on DLI-BP-tracked episodes (:mod:`lurebot_sim.perception.error_model`; nothing rendered), in lockstep groups."""
+    return run_episodes(exp, block.indices, block.seeds, block.paths, diverge_radius=block.diverge_radius,
+                        modelled=True, metadata=block.metadata, progress_files=block.progress_files or None)
+
+
 #: The registry of conditions.
 CONDITIONS = Registry()
 
@@ -259,3 +266,8 @@ CONDITIONS.add(Condition(
 CONDITIONS.add(Condition(
     "dli_bp_tracked", "5 DLI-BP-tracked", run_dli_bp_tracked, cpu_cost=0.95, rung=5, twin=True, tags=("rendered",),
     description="as DLI-BP, seen through the rendered cameras and the tracker"))
+CONDITIONS.add(Condition(
+    "dli_bp_modelled", "5m DLI-BP-modelled", run_dli_bp_modelled, block_size=_dli_bp_block_size, cpu_cost=0.07,
+    rung=6, twin=True, tags=("modelled",),
+    description="as DLI-BP-tracked, the cameras and the tracker replaced by the perception error model fitted on "
+                "its episodes (validated settings only)"))

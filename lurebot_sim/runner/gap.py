@@ -79,12 +79,14 @@ def gap_rungs(present: Sequence[str], reference: str = "fish_pairs") -> list[tup
     are measured from it; with real pairs as the reference, ``fish`` = H(0, 1) is added.
     """
     present = set(present)
-    top = "dli_bp_tracked" if "dli_bp_tracked" in present else "dli_bp"  # without perception: what the twin adds up to
+    # without perception: what the twin adds up to; the error model stands in for the renders when they are absent
+    top = next((c for c in ("dli_bp_tracked", "dli_bp_modelled", "dli_bp") if c in present), "dli_bp")
     rungs = []
     if reference == REAL:
         rungs.append(("fish", REAL, "fish_pairs"))
     rungs += [("model", reference, "dli_ideal"), ("physics", "dli_ideal", "dli_bp"),
-              ("perception", "dli_bp", "dli_bp_tracked"), ("total", reference, top)]
+              ("perception", "dli_bp", "dli_bp_tracked"), ("perception_modelled", "dli_bp", "dli_bp_modelled"),
+              ("error_model", "dli_bp_tracked", "dli_bp_modelled"), ("total", reference, top)]
     return [r for r in rungs if r[1] in present and r[2] in present]
 
 

@@ -1,0 +1,432 @@
+"""What the cameras and the tracker make of the true poses, without rendering: a perception error model.
+
+An :class:`ErrorModel` is fitted (:func:`fit_error_model`) on DLI-BP-tracked episodes of the twin,
+whose records hold both the true poses (``positions``, ``yaw``) and what the controllers saw
+(``extra["tracked_lure"]``, ``["tracked_robot"]``, ``["tracked_fish"]``: x, y, heading). For each
+role (lure, robot, fish) and each bin of the true fish–lure distance (the state where the two
+blobs touch, merge and swap: :data:`DISTANCE_BINS_M`), it measures on the frames of the fit:
+
+- ``latency_frames``: the whole number of camera frames by which the report lags the truth (the lag
+  that minimises the lure's median position error);
+- ``p_hold``: how often the report repeats the previous one exactly (a frame without a fix, held);
+- ``p_outlier``: how often the error leaves the core (position error beyond :data:`OUTLIER_SDS` robust
+  SDs of its bin or :data:`OUTLIER_MIN_M`, or heading error beyond :data:`OUTLIER_HEADING_RAD`: a
+  merge, a swap, a blob cut by the mask), and the outlying errors themselves (kept, to draw from);
+- ``sd_xy``, ``sd_heading``: the robust SDs (1.4826 × MAD) of the core's errors, per bin;
+- ``rho_xy``, ``rho_heading``: the core errors' lag-one autocorrelation (all bins together).
+
+:class:`ModelledObserver` turns the true poses of each control step into modelled reports: the
+truth ``latency_frames`` frames back, plus an AR(1) core error with the bin's SD and the fit's
+correlation, replaced by a drawn outlier with the bin's ``p_outlier``, the previous report held with
+its ``p_hold``. The model knows the settings it was fitted and validated on
+(``validated``: the ``[perception]`` table, the arena, the agents, the control rate) and refuses
+others (:meth:`ErrorModel.check`), naming the setting. The shipped model is
+``lurebot_sim/perception/error_model.json`` (fit command and validation in docs/perception.md,
+"The perception error model").
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from lurebot_sim.angles import wrap_angle
+
+#: Edges (m) of the bins of the true fish–lure distance the rates and SDs are measured in.
+DISTANCE_BINS_M = (0.0, 0.03, 0.06, 0.12, np.inf)
+#: A position error beyond this many robust SDs of its bin is an outlier (or beyond OUTLIER_MIN_M).
+OUTLIER_SDS = 5.0
+#: The smallest position error (m) counted as an outlier, whatever the bin's SD.
+OUTLIER_MIN_M = 0.004
+#: A heading error beyond this (rad) is an outlier (a head-tail flip, a merged blob's orientation).
+OUTLIER_HEADING_RAD = 0.6
+#: Outlying errors kept per role and bin (drawn from with replacement).
+MAX_OUTLIERS = 400
+#: The roles in the order of a report.
+ROLES = ("lure", "robot", "fish")
+#: The file of the shipped model.
+DEFAULT_PATH = Path(__file__).with_name("error_model.json")
+
+
+class UnvalidatedSetting(ValueError):
+    """A run asked the error model for a setting it was not fitted and validated on."""
+
+
+@dataclass
+class RoleErrors:
+    """One role's errors per distance bin (arrays of length ``len(DISTANCE_BINS_M) - 1``)."""
+
+    frames: np.ndarray
+    p_hold: np.ndarray
+    p_outlier: np.ndarray
+    sd_xy: np.ndarray  # (bins, 2)
+    sd_heading: np.ndarray
+    rho_xy: float
+    rho_heading: float
+    outliers: list  # per bin: (k, 3) errors (dx, dy, dheading)
+
+    def to_dict(self) -> dict:
+        return {"frames": self.frames.tolist(), "p_hold": self.p_hold.tolist(), "p_outlier": self.p_outlier.tolist(),
+                "sd_xy": self.sd_xy.tolist(), "sd_heading": self.sd_heading.tolist(), "rho_xy": self.rho_xy,
+                "rho_heading": self.rho_heading, "outliers": [np.round(o, 6).tolist() for o in self.outliers]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RoleErrors":
+        nb = len(DISTANCE_BINS_M) - 1
+        out = cls(np.asarray(d["frames"], int), np.asarray(d["p_hold"], float), np.asarray(d["p_outlier"], float),
+                  np.asarray(d["sd_xy"], float).reshape(nb, 2), np.asarray(d["sd_heading"], float),
+                  float(d["rho_xy"]), float(d["rho_heading"]),
+                  [np.asarray(o, float).reshape(-1, 3) for o in d["outliers"]])
+        for name in ("frames", "p_hold", "p_outlier", "sd_heading"):
+            if getattr(out, name).shape != (nb,):
+                raise ValueError(f"error model: {name} needs {nb} bins; got {getattr(out, name).shape}")
+        if len(out.outliers) != nb:
+            raise ValueError(f"error model: outliers needs {nb} bins; got {len(out.outliers)}")
+        return out
+
+
+@dataclass
+class ErrorModel:
+    """A fitted perception error model: its latency, each role's errors, the settings it holds for."""
+
+    latency_frames: int
+    roles: dict[str, RoleErrors]
+    validated: dict[str, Any]
+    provenance: dict[str, Any] = field(default_factory=dict)
+    validation: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.latency_frames < 0:
+            raise ValueError(f"latency_frames must be >= 0; got {self.latency_frames}")
+        missing = [r for r in ROLES if r not in self.roles]
+        if missing:
+            raise ValueError(f"error model: no errors for role(s) {missing}")
+
+    # ------------------------------------------------------------------ the settings it holds for
+    def check(self, settings: dict[str, Any]) -> None:
+        """Refuse (:class:`UnvalidatedSetting`, naming it) any setting that differs from the validated ones."""
+        for key, value in settings.items():
+            if key not in self.validated:
+                raise UnvalidatedSetting(f"the perception error model was not validated for {key} = {value!r} "
+                                         f"(it knows {sorted(self.validated)})")
+            want = self.validated[key]
+            same = (np.isclose(float(value), float(want)) if isinstance(want, float) and not isinstance(want, bool)
+                    else value == want)
+            if not same:
+                raise UnvalidatedSetting(f"the perception error model was fitted and validated with {key} = {want!r}; "
+                                         f"this run has {key} = {value!r} (fit it for these settings: "
+                                         f"docs/perception.md, 'The perception error model')")
+
+    # ------------------------------------------------------------------ files
+    def to_dict(self) -> dict:
+        return {"latency_frames": self.latency_frames, "distance_bins_m": [float(b) for b in DISTANCE_BINS_M],
+                "roles": {r: e.to_dict() for r, e in self.roles.items()}, "validated": self.validated,
+                "provenance": self.provenance, "validation": self.validation}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ErrorModel":
+        bins = [float(b) for b in d.get("distance_bins_m", DISTANCE_BINS_M)]
+        if bins != [float(b) for b in DISTANCE_BINS_M]:
+            raise ValueError(f"error model: distance bins {bins} differ from this version's {list(DISTANCE_BINS_M)}")
+        return cls(int(d["latency_frames"]), {r: RoleErrors.from_dict(e) for r, e in d["roles"].items()},
+                   dict(d["validated"]), dict(d.get("provenance", {})), dict(d.get("validation", {})))
+
+    def save(self, path) -> Path:
+        path = Path(path)
+        path.write_text(json.dumps(self.to_dict(), indent=1, default=float) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, path=None) -> "ErrorModel":
+        path = Path(path) if path is not None else DEFAULT_PATH
+        if not path.exists():
+            raise FileNotFoundError(f"no perception error model at {path} (fit one: docs/perception.md)")
+        return cls.from_dict(json.loads(path.read_text()))
+
+    def observer(self, pairs: int, n_fish: int, seed) -> "ModelledObserver":
+        return ModelledObserver(self, pairs, n_fish, seed)
+
+
+def _bin(distance: np.ndarray) -> np.ndarray:
+    d = np.where(np.isfinite(distance), distance, np.inf)
+    return np.clip(np.searchsorted(DISTANCE_BINS_M, d, side="right") - 1, 0, len(DISTANCE_BINS_M) - 2)
+
+
+class ModelledObserver:
+    """The modelled reports of one episode, step by step: ``observer(lure, robot, fish) -> (lure, robot, fish)``
+    (arrays (pairs, 3), (pairs, 3), (n_fish, 3): x, y, heading), the pair's own fish–lure distance choosing the
+    bin (the nearest fish of each lure; each fish's nearest lure)."""
+
+    def __init__(self, model: ErrorModel, pairs: int, n_fish: int, seed):
+        self.model = model
+        self.rng = np.random.default_rng(seed)
+        self.sizes = {"lure": pairs, "robot": pairs, "fish": n_fish}
+        lag = model.latency_frames
+        self._truth: list = []  # the last lag + 1 true states
+        self._lag = lag
+        self._core = {r: np.zeros((n, 3)) for r, n in self.sizes.items()}
+        self._last: dict[str, np.ndarray | None] = {r: None for r in ROLES}
+        self.counts = {"frames": 0, "held": 0, "outliers": 0}
+
+    def __call__(self, lure: np.ndarray, robot: np.ndarray, fish: np.ndarray):
+        self._truth.append((np.array(lure, float), np.array(robot, float), np.array(fish, float)))
+        if len(self._truth) > self._lag + 1:
+            self._truth.pop(0)
+        lure_t, robot_t, fish_t = self._truth[0]  # the oldest kept: lag frames back (fewer at the start)
+        gap = np.hypot(*(lure_t[:, None, :2] - fish_t[None, :, :2]).transpose(2, 0, 1))  # (pairs, fish)
+        d = {"lure": gap.min(axis=1) if gap.size else np.full(len(lure_t), np.inf),
+             "robot": gap.min(axis=1) if gap.size else np.full(len(robot_t), np.inf),
+             "fish": gap.min(axis=0) if gap.size else np.full(len(fish_t), np.inf)}
+        out = []
+        for role, truth in zip(ROLES, (lure_t, robot_t, fish_t)):
+            out.append(self._report(role, truth, _bin(d[role])))
+        self.counts["frames"] += 1
+        return tuple(out)
+
+    def _report(self, role: str, truth: np.ndarray, bins: np.ndarray) -> np.ndarray:
+        e = self.model.roles[role]
+        n = len(truth)
+        rng = self.rng
+        core = self._core[role]
+        rx, rh = e.rho_xy, e.rho_heading
+        z = rng.standard_normal((n, 3))
+        core[:, :2] = rx * core[:, :2] + np.sqrt(1 - rx * rx) * e.sd_xy[bins] * z[:, :2]
+        core[:, 2] = rh * core[:, 2] + np.sqrt(1 - rh * rh) * e.sd_heading[bins] * z[:, 2]
+        err = core.copy()
+        u = rng.random((n, 2))
+        for i in range(n):
+            pool = e.outliers[bins[i]]
+            if u[i, 0] < e.p_outlier[bins[i]] and len(pool):
+                err[i] = pool[rng.integers(len(pool))]
+                self.counts["outliers"] += 1
+        rep = truth.copy()
+        rep[:, :2] += err[:, :2]
+        rep[:, 2] = wrap_angle(truth[:, 2] + err[:, 2])
+        last = self._last[role]
+        if last is not None:
+            hold = u[:, 1] < e.p_hold[bins]
+            rep[hold] = last[hold]
+            self.counts["held"] += int(hold.sum())
+        self._last[role] = rep.copy()
+        return rep
+
+
+# --------------------------------------------------------------------------- the fit
+
+
+def _role_series(ep) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """(truth (T, 3), report (T, 3)) per role of a one-pair, one-fish tracked episode."""
+    roles = {}
+    for role in ROLES:
+        key = f"tracked_{role}"
+        if key not in ep.extra:
+            raise ValueError(f"fit_error_model: an episode without {key!r}: fit on DLI-BP-tracked episodes")
+        i = ep.agent_index(role)
+        truth = np.concatenate([ep.positions[:, i], ep.yaw[:, i:i + 1]], axis=1)
+        rep = np.asarray(ep.extra[key], float).reshape(len(truth), 3)
+        roles[role] = (truth, rep)
+    return roles
+
+
+def _errors(truth: np.ndarray, rep: np.ndarray, lag: int) -> np.ndarray:
+    """(T − lag, 3) errors of the reports against the truth ``lag`` frames back."""
+    t, r = truth[: len(truth) - lag], rep[lag:]
+    return np.concatenate([r[:, :2] - t[:, :2], wrap_angle(r[:, 2:] - t[:, 2:])], axis=1)
+
+
+def _robust_sd(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    if x.size < 2:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+
+
+def _lag1(x: np.ndarray, ok: np.ndarray) -> float:
+    """The lag-one autocorrelation of the series x (T, k) over consecutive frames both ``ok``."""
+    both = ok[1:] & ok[:-1]
+    if both.sum() < 10:
+        return 0.0
+    a, b = x[1:][both], x[:-1][both]
+    a, b = a - a.mean(axis=0), b - b.mean(axis=0)
+    den = np.sqrt((a * a).sum() * (b * b).sum())
+    return float(np.clip((a * b).sum() / den, -0.99, 0.99)) if den > 0 else 0.0
+
+
+def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: dict[str, Any] | None = None,
+                    max_lag: int = 4, skip_s: float = 1.0) -> ErrorModel:
+    """Fit an :class:`ErrorModel` on DLI-BP-tracked episodes (one pair, one fish, every control step recorded).
+
+    ``validated``: the settings the episodes ran with (:func:`settings_of`); ``skip_s``: seconds dropped at
+    each episode's start (the tracker's first fixes)."""
+    if not episodes:
+        raise ValueError("fit_error_model: no episodes")
+    series = []
+    for ep in episodes:
+        every = ep.metadata.get("record_every", 1)
+        if every != 1:
+            raise ValueError(f"fit_error_model: episodes must record every control step (record_every = 1); "
+                             f"got record_every = {every}")
+        skip = int(round(skip_s / ep.dt))
+        series.append({r: (t[skip:], p[skip:]) for r, (t, p) in _role_series(ep).items()})
+    # latency: the lag that minimises the lure's median position error over all episodes
+    med = []
+    for lag in range(max_lag + 1):
+        e = np.concatenate([_errors(*s["lure"], lag) for s in series])
+        med.append(np.nanmedian(np.hypot(e[:, 0], e[:, 1])))
+    lag = int(np.argmin(med))
+    nb = len(DISTANCE_BINS_M) - 1
+    roles = {}
+    for role in ROLES:
+        errs, bins, holds = [], [], []
+        for s in series:
+            truth_l = s["lure"][0]
+            truth_f = s["fish"][0]
+            dist = np.hypot(*(truth_l[:, :2] - truth_f[:, :2]).T)[: len(truth_l) - lag]
+            truth, rep = s[role]
+            e = _errors(truth, rep, lag)
+            same = np.zeros(len(e), bool)
+            same[1:] = np.all(rep[lag + 1:] == rep[lag:-1], axis=1)
+            errs.append(e)
+            bins.append(_bin(dist))
+            holds.append(same)
+        e, b, held = np.concatenate(errs), np.concatenate(bins), np.concatenate(holds)
+        ok = np.all(np.isfinite(e), axis=1)
+        frames = np.array([int(((b == k) & ok).sum()) for k in range(nb)])
+        sd_xy = np.zeros((nb, 2))
+        sd_h = np.zeros(nb)
+        p_out = np.zeros(nb)
+        p_hold = np.zeros(nb)
+        pools = []
+        core = np.zeros(len(e), bool)
+        for k in range(nb):
+            sel = (b == k) & ok
+            if not sel.any():
+                pools.append(np.zeros((0, 3)))
+                continue
+            p_hold[k] = held[sel].mean()
+            live = sel & ~held
+            sx, sy = _robust_sd(e[live, 0]), _robust_sd(e[live, 1])
+            r = np.hypot(e[:, 0], e[:, 1])
+            lim = max(OUTLIER_SDS * np.hypot(sx, sy), OUTLIER_MIN_M)
+            out = live & ((r > lim) | (np.abs(e[:, 2]) > OUTLIER_HEADING_RAD))
+            inside = live & ~out
+            p_out[k] = out.sum() / max(live.sum(), 1)
+            sd_xy[k] = (np.std(e[inside, 0]), np.std(e[inside, 1])) if inside.sum() > 1 else (sx, sy)
+            sd_h[k] = float(np.std(e[inside, 2])) if inside.sum() > 1 else 0.0
+            pool = e[out]
+            if len(pool) > MAX_OUTLIERS:
+                pool = pool[np.linspace(0, len(pool) - 1, MAX_OUTLIERS).astype(int)]
+            pools.append(pool)
+            core |= inside
+        centred = e.copy()
+        roles[role] = RoleErrors(frames, p_hold, p_out, sd_xy, sd_h, _lag1(centred[:, :2], core),
+                                 _lag1(centred[:, 2:], core), pools)
+    prov = dict(provenance or {})
+    prov.update({"episodes": len(episodes), "frames": int(sum(len(s["lure"][0]) for s in series)),
+                 "latency_median_error_m_by_lag": [float(m) for m in med]})
+    return ErrorModel(lag, roles, dict(validated), prov)
+
+
+def settings_of(perception: dict, arena: str, physics: dict, pairs: int, fish: int,
+                control_rate_hz: float) -> dict[str, Any]:
+    """The settings an error model must have been fitted and validated on, as :meth:`ErrorModel.check` compares
+    them: the ``[perception]`` table, the arena, the ``[physics]`` overrides, the agents and the camera rate."""
+    out = {f"perception.{k}": v for k, v in sorted(perception.items())}
+    out.update({"twin.arena": str(arena or ""), "physics": json.dumps(dict(physics), sort_keys=True, default=str),
+                "pairs": int(pairs), "fish": int(fish), "control_rate_hz": float(control_rate_hz)})
+    return out
+
+
+# --------------------------------------------------------------------------- fit and validation from episode folders
+
+
+def _episodes(folder) -> list:
+    from lurebot_sim.trajectories import read_folder
+
+    folder = Path(folder)
+    eps = read_folder(folder / "episodes") if (folder / "episodes").is_dir() else read_folder(folder)
+    if not eps:
+        raise ValueError(f"no episode files in {folder}")
+    return eps
+
+
+def _settings_of_episode(ep) -> dict[str, Any]:
+    """The settings an episode ran with, from its record (``config``: the experiment's tables)."""
+    cfg = ep.metadata.get("config", {})
+    agents = ep.metadata.get("agents", {"pairs": 1, "fish": 1})
+    arena = (cfg.get("twin") or {}).get("arena", "") if isinstance(cfg.get("twin"), dict) else ""
+    return settings_of(cfg.get("perception", {}), arena, ep.metadata.get("physics_overrides", {}),
+                       agents.get("pairs", 1), agents.get("fish", 1), ep.metadata.get("control_rate_hz", 30.0))
+
+
+def fit_folder(folder, out=None, command: str = "") -> ErrorModel:
+    """Fit on the DLI-BP-tracked episodes of ``folder`` (a ``lurebot-sim run`` output), all of one setting."""
+    eps = _episodes(folder)
+    settings = [_settings_of_episode(ep) for ep in eps]
+    if any(s != settings[0] for s in settings[1:]):
+        raise ValueError(f"fit_error_model: the episodes of {folder} ran with different settings")
+    prov = {"fit_command": command, "fit_episodes": sorted(str(ep.metadata.get("seed")) for ep in eps),
+            "fit_condition": sorted({str(ep.metadata.get("condition")) for ep in eps})}
+    model = fit_error_model(eps, settings[0], prov)
+    if out is not None:
+        model.save(out)
+    return model
+
+
+def validate_folders(model_path, tracked_folder, modelled_folder, n_boot: int = 100, n_perm: int = 200,
+                     command: str = "") -> dict[str, Any]:
+    """The Hellinger distance, per observable, between DLI-BP-tracked and DLI-BP-modelled episodes, with its
+    p95 floor (:func:`lurebot_sim.analysis.compare`); written into the model's file as its ``validation``."""
+    from lurebot_sim import analysis
+
+    model = ErrorModel.load(model_path)
+    a, b = _episodes(tracked_folder), _episodes(modelled_folder)
+    for ep in b:
+        model.check(_settings_of_episode(ep))
+    c = analysis.compare(a, b, n_boot=n_boot, n_perm=n_perm, seed=0, label_a="tracked", label_b="modelled")
+    per = {k: {"H": float(c.h[k]), "se": float(c.se[k]), "floor_p95": float(c.floor_p95(k)),
+               "within_floor": bool(c.h[k] <= c.floor_p95(k))} for k in c.keys}
+    out = {"command": command, "H_mean": float(c.mean), "H_mean_se": float(c.mean_se),
+           "floor_p95_mean": float(c.floor_p95()), "within_floor": bool(c.mean <= c.floor_p95()),
+           "per_observable": per, "episodes": [len(a), len(b)], "seconds": [float(x) for x in c.durations]}
+    model.validation = out
+    model.save(model_path)
+    return out
+
+
+def main(argv=None) -> int:
+    import argparse
+    import shlex
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m lurebot_sim.perception.error_model",
+                                 description="fit or validate the perception error model")
+    sub = ap.add_subparsers(dest="verb", required=True)
+    f = sub.add_parser("fit", help="fit on a folder of DLI-BP-tracked episodes (a `lurebot-sim run` output)")
+    f.add_argument("episodes")
+    f.add_argument("--out", default=str(DEFAULT_PATH))
+    v = sub.add_parser("validate", help="H(tracked, modelled) per observable with its floor, into the model file")
+    v.add_argument("tracked")
+    v.add_argument("modelled")
+    v.add_argument("--model", default=str(DEFAULT_PATH))
+    v.add_argument("--n-boot", type=int, default=100)
+    args = ap.parse_args(argv)
+    command = "python -m lurebot_sim.perception.error_model " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
+    if args.verb == "fit":
+        model = fit_folder(args.episodes, args.out, command)
+        print(json.dumps({"latency_frames": model.latency_frames, **{
+            r: {"p_hold": e.p_hold.round(4).tolist(), "p_outlier": e.p_outlier.round(4).tolist(),
+                "sd_xy_mm": (1e3 * e.sd_xy).round(3).tolist(), "frames": e.frames.tolist()}
+            for r, e in model.roles.items()}}, indent=1))
+    else:
+        out = validate_folders(args.model, args.tracked, args.modelled, n_boot=args.n_boot, command=command)
+        print(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,91 @@
+"""Rasterising only the boxes about the moving bodies gives the full render's images and the same tracked poses."""
+
+from __future__ import annotations
+
+import lurebot_sim  # noqa: F401  (first: sets MUJOCO_GL before MuJoCo loads)
+
+import mujoco
+import numpy as np
+import pytest
+
+from lurebot_sim.perception.render import BOTTOM_TRACKING, TOP_TRACKING, CameraRenderer, _merge_boxes
+from lurebot_sim.perception.scene import TwinScene, load_scene_model
+from lurebot_sim.perception.validation import ScriptedMotion
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_scene_model()
+
+
+def test_moving_boxes_render_the_full_frame_of_a_scripted_episode(model):
+    scene = TwinScene(model)
+    data = mujoco.MjData(model)
+    motion = ScriptedMotion(seed=0, lure_magnet_offset=scene.lure_magnet_offset)
+    top = CameraRenderer(model, "top", TOP_TRACKING)
+    bottom = CameraRenderer(model, "bottom", BOTTOM_TRACKING, share=top)
+    n_px = {"top": 0, "bottom": 0}
+    n_big = 0
+    frames = 40
+    for k in range(frames):
+        t = 2.0 * k  # poses 2 s apart: the fish and lure all over the tank, close passes included
+        p = motion.poses(t)
+        scene.set(data, fish=p["fish"], lure=p["lure"], robot=p["robot"], fish_bend=motion.fish_bend(t, scene.fish_chain))
+        for cam in (top, bottom):
+            a, b = cam.render(data, region="full"), cam.render(data, region="moving")
+            assert a.shape == b.shape and a.dtype == b.dtype
+            d = np.abs(a.astype(int) - b)
+            d = d.reshape(d.shape[0], d.shape[1], -1).max(axis=2)
+            n_px[cam.camera] += int(np.count_nonzero(d))
+            n_big += int(np.count_nonzero(d > 1))
+            # the boxes hold every pixel that a moving body changes: outside them, the empty scene
+            boxes = cam.moving_boxes()
+            assert boxes, "the lure, the fish and the robot move"
+            assert sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in boxes) < 0.2 * a.shape[0] * a.shape[1]
+    # a box is rasterised through a cut frustum, whose vertices land a rounding error away: a pixel's shade may
+    # round the other way (one level), a pixel on an edge fall on the other side (rarely: 1 in 40 frames here)
+    for cam, n in n_px.items():
+        assert n <= 5 * frames, (cam, n)
+    assert n_big <= frames // 10, n_big
+    top.close()
+    bottom.close()
+
+
+def test_region_names_are_checked(model):
+    r = CameraRenderer(model, "top", TOP_TRACKING)
+    with pytest.raises(ValueError, match="'moved'"):
+        r.render_pinhole("moved")
+    r.close()
+
+
+def test_boxes_merge_when_they_nearly_touch():
+    assert _merge_boxes([(0, 0, 10, 10), (60, 60, 70, 70)], slack_px=32) == [(0, 0, 10, 10), (60, 60, 70, 70)]
+    assert _merge_boxes([(0, 0, 10, 10), (30, 5, 40, 12)], slack_px=32) == [(0, 0, 40, 12)]
+
+
+def test_cropped_and_full_observers_report_the_same_poses_within_the_tracking_noise():
+    from lurebot_sim.perception.pipeline import TrackedObserver
+    from lurebot_sim.task import load
+
+    runs = {}
+    for path in ("full", "cropped"):
+        env = load(seed=3, time_limit=float("inf"))
+        env.reset()
+        obs = TrackedObserver(env, render=path)
+        seen, truth = [], []
+        for k in range(90):
+            ts = env.step(np.array([[0.06 + 0.05 * np.sin(k / 17), 0.06 + 0.05 * np.cos(k / 29)]]))
+            o = obs(ts)
+            seen.append(np.concatenate([o["robot_pose"].ravel()[:2], o["lure_pose"].ravel()[:2], o["fish_pose"].ravel()[:2]]))
+            t = ts.observation
+            truth.append(np.concatenate([np.ravel(t["robot_pose"])[:2], np.ravel(t["lure_pose"])[:2],
+                                         np.ravel(t["fish_pose"])[:2]]))
+        obs.close()
+        runs[path] = (np.array(seen), np.array(truth))
+    (sf, tf), (sc, tc) = runs["full"], runs["cropped"]
+    np.testing.assert_array_equal(tf, tc)  # the same episode: the controllers' commands are scripted
+    err = np.hypot(*(sf[1:] - tf[:-1]).reshape(-1, 3, 2).transpose(2, 0, 1))  # one frame of latency
+    noise = np.median(err, axis=0)  # each agent's tracking error, m
+    diff = np.hypot(*(sf - sc).reshape(-1, 3, 2).transpose(2, 0, 1)).max(axis=0)
+    assert np.all(noise > 1e-4), noise
+    assert np.all(diff < 0.25 * noise), (diff, noise)
