@@ -188,6 +188,7 @@ def run(quick: bool = False) -> list[Row]:
     t = median_time(lambda: cam.apply(subs, 0.0, kmat), repeats=reps // 2)
     rows.append(Row("camera model, realistic (4 sub-frames, excl. their renders)", t * 1e3, "ms/frame"))
 
+    rows.extend(tracked_step_rows(quick))
     rows.extend(real_footage_rows(quick))
 
     if not quick:
@@ -195,6 +196,71 @@ def run(quick: bool = False) -> list[Row]:
         for n in (1, 2):
             rows.append(Row(f"top render, LP_NUM_THREADS={n} (fresh process)", _lp_threads(n) * 1e3, "ms/frame",
                             f"this process: LP_NUM_THREADS={cur}"))
+    return rows
+
+
+def tracked_step_rows(quick: bool = False) -> list[Row]:
+    """One tracked control step of the twin (``lurebot_sim.load``, scripted wheel commands), where its time goes
+    (CPU time of the process per frame, :func:`time.process_time`: all its threads, robust to the machine's load),
+    for the cropped render (``TrackedObserver(render="cropped")``) and the full one, in blocks of 50 frames
+    alternating in one process (each observer has its own GL context: blocks, so that contexts rarely switch)."""
+    from lurebot_sim.perception.bottom import LedTracker
+    from lurebot_sim.perception.pipeline import TrackedObserver
+    from lurebot_sim.task import load
+
+    block, n_blocks = 50, (4 if quick else 12)
+    paths = ("full", "cropped")
+    envs, observers, leds = {}, {}, {}
+    for path in paths:
+        env = load(seed=3, time_limit=float("inf"))
+        env.reset()
+        envs[path], observers[path], leds[path] = env, TrackedObserver(env, render=path), LedTracker()
+    stages = ("physics step (env.step)", "top render", "bottom render", "Perception.process (top tracker, LED "
+              "tracker, pixels to world)", "LED tracker alone (the same frame, a second LedTracker)")
+    cpu = {p: dict.fromkeys(stages, 0.0) for p in paths}
+    total = dict.fromkeys(paths, 0.0)
+    frames = dict.fromkeys(paths, 0)
+
+    def timed(path, stage, fn, *args, **kw):
+        c0 = time.process_time()
+        out = fn(*args, **kw)
+        cpu[path][stage] += time.process_time() - c0
+        return out
+
+    for b in range(n_blocks + 1):  # block 0 of each: warm-up, not counted
+        for path in (paths if b % 2 == 0 else paths[::-1]):
+            env, obs = envs[path], observers[path]
+            for k in range(b * block, (b + 1) * block):
+                action = np.array([[0.06 + 0.05 * np.sin(k / 17), 0.06 + 0.05 * np.cos(k / 29)]])
+                c0 = time.process_time()
+                timed(path, stages[0], env.step, action)
+                ph = env.physics
+                top = timed(path, stages[1], obs.top.render, ph, obs._previous, obs._period, region=obs._region)
+                bottom = timed(path, stages[2], obs.bottom.render, ph, region=obs._region)
+                obs._previous = obs.top.snapshot(ph)
+                timed(path, stages[3], obs.perception.process, top, bottom, float(ph.data.time))
+                if b:
+                    total[path] += time.process_time() - c0
+                    frames[path] += 1
+                timed(path, stages[4], leds[path].measure, bottom)  # outside the step's total
+                if not b:
+                    for st in stages:
+                        cpu[path][st] = 0.0
+    for obs in observers.values():
+        obs.close()
+    rows = []
+    per = {p: {st: 1e3 * v / frames[p] for st, v in cpu[p].items()} for p in paths}
+    for st in stages:
+        rows.append(Row(f"tracked step profile: {st}, CPU", per["cropped"][st], "ms/frame",
+                        f"full render: {per['full'][st]:.2f} ms"))
+    render = {p: per[p][stages[1]] + per[p][stages[2]] + per[p][stages[3]] for p in paths}
+    rows.append(Row("render top+bottom + track, full render (the path before), CPU", render["full"], "ms/frame"))
+    rows.append(Row("render top+bottom + track, cropped render, CPU", render["cropped"], "ms/frame",
+                    f"{render['full'] / render['cropped']:.2f}x faster than the full render, alternating blocks of "
+                    f"{block} frames, {frames['cropped']} frames each"))
+    rows.append(Row("tracked control step (physics + render + track), cropped, CPU", 1e3 * total["cropped"] / frames["cropped"],
+                    "ms/frame", f"full: {1e3 * total['full'] / frames['full']:.2f} ms; "
+                    f"{total['full'] / frames['full'] / (total['cropped'] / frames['cropped']):.2f}x"))
     return rows
 
 

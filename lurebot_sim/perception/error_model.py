@@ -8,17 +8,24 @@ blobs touch, merge and swap: :data:`DISTANCE_BINS_M`), it measures on the frames
 
 - ``latency_frames``: the whole number of camera frames by which the report lags the truth (the lag
   that minimises the lure's median position error);
-- ``p_hold``: how often the report repeats the previous one exactly (a frame without a fix, held);
+- ``p_hold``: how often the report repeats the previous one exactly although the truth moved (a frame
+  without a fix, held); where the truth did not move (by :data:`STILL_M`), the renders, and so the
+  reports, are the same as the frame before: the model repeats its report too;
 - ``p_outlier``: how often the error leaves the core (position error beyond :data:`OUTLIER_SDS` robust
   SDs of its bin or :data:`OUTLIER_MIN_M`, or heading error beyond :data:`OUTLIER_HEADING_RAD`: a
-  merge, a swap, a blob cut by the mask), and the outlying errors themselves (kept, to draw from);
-- ``sd_xy``, ``sd_heading``: the robust SDs (1.4826 × MAD) of the core's errors, per bin;
+  merge, a swap, a blob cut by the mask), ``p_stay``: how often an outlying frame follows an outlying
+  one (merges last), and the outlying errors themselves, in the order they came (kept, to replay);
+- ``bias_xy``, ``sd_xy``: the mean and SD of the core's position errors in the body frame of the true
+  pose (along, across the heading: a blob's centroid is not the body's reference point), per bin;
+  ``sd_heading``: the SD of the core's heading errors;
 - ``rho_xy``, ``rho_heading``: the core errors' lag-one autocorrelation (all bins together).
 
 :class:`ModelledObserver` turns the true poses of each control step into modelled reports: the
 truth ``latency_frames`` frames back, plus an AR(1) core error with the bin's SD and the fit's
 correlation, replaced by a drawn outlier with the bin's ``p_outlier``, the previous report held with
-its ``p_hold``. The model knows the settings it was fitted and validated on
+its ``p_hold``; an outlier run, once entered (at the rate that gives ``p_outlier`` with ``p_stay``),
+goes on with ``p_stay`` and replays consecutive outlying errors of the fit from a random start.
+The model knows the settings it was fitted and validated on
 (``validated``: the ``[perception]`` table, the arena, the agents, the control rate) and refuses
 others (:meth:`ErrorModel.check`), naming the setting. The shipped model is
 ``lurebot_sim/perception/error_model.json`` (fit command and validation in docs/perception.md,
@@ -46,6 +53,8 @@ OUTLIER_MIN_M = 0.004
 OUTLIER_HEADING_RAD = 0.6
 #: Outlying errors kept per role and bin (drawn from with replacement).
 MAX_OUTLIERS = 400
+#: A truth that moved less than this (m, or rad for the heading) since the frame before did not move.
+STILL_M = 1e-7
 #: The roles in the order of a report.
 ROLES = ("lure", "robot", "fish")
 #: The file of the shipped model.
@@ -63,15 +72,31 @@ class RoleErrors:
     frames: np.ndarray
     p_hold: np.ndarray
     p_outlier: np.ndarray
-    sd_xy: np.ndarray  # (bins, 2)
+    sd_xy: np.ndarray  # (bins, 2): along, across the true heading
     sd_heading: np.ndarray
     rho_xy: float
     rho_heading: float
-    outliers: list  # per bin: (k, 3) errors (dx, dy, dheading)
+    outliers: list  # per bin: (k, 3) errors (along, across, dheading)
+    bias_xy: np.ndarray | None = None  # (bins, 2): along, across the true heading
+    p_stay: np.ndarray | None = None  # P(outlier | outlier the frame before); None: = p_outlier (independent)
+
+    def __post_init__(self):
+        if self.bias_xy is None:
+            self.bias_xy = np.zeros_like(np.asarray(self.sd_xy, float))
+        if self.p_stay is None:
+            self.p_stay = np.asarray(self.p_outlier, float).copy()
+
+    @property
+    def p_enter(self) -> np.ndarray:
+        """P(outlier | not the frame before), so that the stationary rate is ``p_outlier``."""
+        p, q = self.p_outlier, self.p_stay
+        return np.clip(np.where(p < 1, p * (1 - q) / np.maximum(1 - p, 1e-12), 1.0), 0.0, 1.0)
 
     def to_dict(self) -> dict:
         return {"frames": self.frames.tolist(), "p_hold": self.p_hold.tolist(), "p_outlier": self.p_outlier.tolist(),
-                "sd_xy": self.sd_xy.tolist(), "sd_heading": self.sd_heading.tolist(), "rho_xy": self.rho_xy,
+                "sd_xy": self.sd_xy.tolist(), "bias_xy": np.asarray(self.bias_xy).tolist(),
+                "p_stay": np.asarray(self.p_stay).tolist(),
+                "sd_heading": self.sd_heading.tolist(), "rho_xy": self.rho_xy,
                 "rho_heading": self.rho_heading, "outliers": [np.round(o, 6).tolist() for o in self.outliers]}
 
     @classmethod
@@ -80,7 +105,9 @@ class RoleErrors:
         out = cls(np.asarray(d["frames"], int), np.asarray(d["p_hold"], float), np.asarray(d["p_outlier"], float),
                   np.asarray(d["sd_xy"], float).reshape(nb, 2), np.asarray(d["sd_heading"], float),
                   float(d["rho_xy"]), float(d["rho_heading"]),
-                  [np.asarray(o, float).reshape(-1, 3) for o in d["outliers"]])
+                  [np.asarray(o, float).reshape(-1, 3) for o in d["outliers"]],
+                  np.asarray(d.get("bias_xy", np.zeros((nb, 2))), float).reshape(nb, 2),
+                  np.asarray(d["p_stay"], float) if "p_stay" in d else None)
         for name in ("frames", "p_hold", "p_outlier", "sd_heading"):
             if getattr(out, name).shape != (nb,):
                 raise ValueError(f"error model: {name} needs {nb} bins; got {getattr(out, name).shape}")
@@ -169,7 +196,9 @@ class ModelledObserver:
         self._truth: list = []  # the last lag + 1 true states
         self._lag = lag
         self._core = {r: np.zeros((n, 3)) for r, n in self.sizes.items()}
+        self._run = {r: np.full(n, -1) for r, n in self.sizes.items()}  # index into the bin's pool; -1: no outlier
         self._last: dict[str, np.ndarray | None] = {r: None for r in ROLES}
+        self._last_truth: dict[str, np.ndarray | None] = {r: None for r in ROLES}
         self.counts = {"frames": 0, "held": 0, "outliers": 0}
 
     def __call__(self, lure: np.ndarray, robot: np.ndarray, fish: np.ndarray):
@@ -187,6 +216,9 @@ class ModelledObserver:
         self.counts["frames"] += 1
         return tuple(out)
 
+    def close(self) -> None:
+        """Nothing to free (the tracked observer's renderers hold GL contexts; this one renders nothing)."""
+
     def _report(self, role: str, truth: np.ndarray, bins: np.ndarray) -> np.ndarray:
         e = self.model.roles[role]
         n = len(truth)
@@ -197,21 +229,41 @@ class ModelledObserver:
         core[:, :2] = rx * core[:, :2] + np.sqrt(1 - rx * rx) * e.sd_xy[bins] * z[:, :2]
         core[:, 2] = rh * core[:, 2] + np.sqrt(1 - rh * rh) * e.sd_heading[bins] * z[:, 2]
         err = core.copy()
+        err[:, :2] += e.bias_xy[bins]
         u = rng.random((n, 2))
+        run = self._run[role]
         for i in range(n):
-            pool = e.outliers[bins[i]]
-            if u[i, 0] < e.p_outlier[bins[i]] and len(pool):
-                err[i] = pool[rng.integers(len(pool))]
+            k = bins[i]
+            pool = e.outliers[k]
+            if not len(pool):
+                run[i] = -1
+                continue
+            if run[i] >= 0 and u[i, 0] < e.p_stay[k]:
+                run[i] = (run[i] + 1) % len(pool)  # the run goes on: the next outlying error of the fit
+            elif run[i] < 0 and u[i, 0] < e.p_enter[k]:
+                run[i] = int(rng.integers(len(pool)))
+            else:
+                run[i] = -1
+            if run[i] >= len(pool):
+                run[i] = int(rng.integers(len(pool)))
+            if run[i] >= 0:
+                err[i] = pool[run[i]]
                 self.counts["outliers"] += 1
         rep = truth.copy()
-        rep[:, :2] += err[:, :2]
+        c, s = np.cos(truth[:, 2]), np.sin(truth[:, 2])
+        ok = np.isfinite(c)
+        c, s = np.where(ok, c, 1.0), np.where(ok, s, 0.0)
+        rep[:, 0] += c * err[:, 0] - s * err[:, 1]
+        rep[:, 1] += s * err[:, 0] + c * err[:, 1]
         rep[:, 2] = wrap_angle(truth[:, 2] + err[:, 2])
-        last = self._last[role]
+        last, before = self._last[role], self._last_truth[role]
         if last is not None:
-            hold = u[:, 1] < e.p_hold[bins]
+            still = np.all(np.abs(truth - before) <= STILL_M, axis=1)
+            hold = (u[:, 1] < e.p_hold[bins]) | still
             rep[hold] = last[hold]
-            self.counts["held"] += int(hold.sum())
+            self.counts["held"] += int((hold & ~still).sum())
         self._last[role] = rep.copy()
+        self._last_truth[role] = truth.copy()
         return rep
 
 
@@ -233,9 +285,12 @@ def _role_series(ep) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 
 def _errors(truth: np.ndarray, rep: np.ndarray, lag: int) -> np.ndarray:
-    """(T − lag, 3) errors of the reports against the truth ``lag`` frames back."""
+    """(T − lag, 3) errors of the reports against the truth ``lag`` frames back: position in the true pose's
+    body frame (along, across its heading), heading."""
     t, r = truth[: len(truth) - lag], rep[lag:]
-    return np.concatenate([r[:, :2] - t[:, :2], wrap_angle(r[:, 2:] - t[:, 2:])], axis=1)
+    d = r[:, :2] - t[:, :2]
+    c, s = np.cos(t[:, 2]), np.sin(t[:, 2])
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap_angle(r[:, 2] - t[:, 2])], axis=1)
 
 
 def _robust_sd(x: np.ndarray) -> float:
@@ -290,15 +345,22 @@ def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: d
             e = _errors(truth, rep, lag)
             same = np.zeros(len(e), bool)
             same[1:] = np.all(rep[lag + 1:] == rep[lag:-1], axis=1)
+            t = truth[: len(truth) - lag]
+            moved = np.ones(len(e), bool)
+            moved[1:] = np.any(np.abs(np.diff(t, axis=0)) > STILL_M, axis=1)
             errs.append(e)
             bins.append(_bin(dist))
-            holds.append(same)
-        e, b, held = np.concatenate(errs), np.concatenate(bins), np.concatenate(holds)
-        ok = np.all(np.isfinite(e), axis=1)
+            holds.append(np.where(moved, same, -1))
+        e, b, hold_code = np.concatenate(errs), np.concatenate(bins), np.concatenate(holds)
+        # frames whose truth did not move repeat the report (the same render): neither a hold nor a sample
+        ok = np.all(np.isfinite(e), axis=1) & (hold_code >= 0)
+        held = hold_code == 1
         frames = np.array([int(((b == k) & ok).sum()) for k in range(nb)])
         sd_xy = np.zeros((nb, 2))
+        bias = np.zeros((nb, 2))
         sd_h = np.zeros(nb)
         p_out = np.zeros(nb)
+        p_stay = np.zeros(nb)
         p_hold = np.zeros(nb)
         pools = []
         core = np.zeros(len(e), bool)
@@ -310,21 +372,29 @@ def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: d
             p_hold[k] = held[sel].mean()
             live = sel & ~held
             sx, sy = _robust_sd(e[live, 0]), _robust_sd(e[live, 1])
-            r = np.hypot(e[:, 0], e[:, 1])
+            mx, my = (np.median(e[live, 0]), np.median(e[live, 1])) if live.any() else (0.0, 0.0)
+            r = np.hypot(e[:, 0] - mx, e[:, 1] - my)
             lim = max(OUTLIER_SDS * np.hypot(sx, sy), OUTLIER_MIN_M)
             out = live & ((r > lim) | (np.abs(e[:, 2]) > OUTLIER_HEADING_RAD))
             inside = live & ~out
             p_out[k] = out.sum() / max(live.sum(), 1)
+            after = np.zeros(len(e), bool)
+            after[1:] = out[:-1] & live[1:]
+            after &= sel
+            p_stay[k] = (out & after).sum() / after.sum() if after.sum() else p_out[k]
             sd_xy[k] = (np.std(e[inside, 0]), np.std(e[inside, 1])) if inside.sum() > 1 else (sx, sy)
+            bias[k] = (np.mean(e[inside, 0]), np.mean(e[inside, 1])) if inside.any() else (mx, my)
             sd_h[k] = float(np.std(e[inside, 2])) if inside.sum() > 1 else 0.0
             pool = e[out]
-            if len(pool) > MAX_OUTLIERS:
-                pool = pool[np.linspace(0, len(pool) - 1, MAX_OUTLIERS).astype(int)]
+            if len(pool) > MAX_OUTLIERS:  # a stretch of consecutive ones from the middle: runs kept whole
+                start = (len(pool) - MAX_OUTLIERS) // 2
+                pool = pool[start:start + MAX_OUTLIERS]
             pools.append(pool)
             core |= inside
         centred = e.copy()
+        centred[:, :2] -= bias[b]
         roles[role] = RoleErrors(frames, p_hold, p_out, sd_xy, sd_h, _lag1(centred[:, :2], core),
-                                 _lag1(centred[:, 2:], core), pools)
+                                 _lag1(centred[:, 2:], core), pools, bias, p_stay)
     prov = dict(provenance or {})
     prov.update({"episodes": len(episodes), "frames": int(sum(len(s["lure"][0]) for s in series)),
                  "latency_median_error_m_by_lag": [float(m) for m in med]})
@@ -356,9 +426,10 @@ def _episodes(folder) -> list:
 
 def _settings_of_episode(ep) -> dict[str, Any]:
     """The settings an episode ran with, from its record (``config``: the experiment's tables)."""
-    cfg = ep.metadata.get("config", {})
+    cfg = ep.metadata.get("config", {}).get("tables", {})
     agents = ep.metadata.get("agents", {"pairs": 1, "fish": 1})
-    arena = (cfg.get("twin") or {}).get("arena", "") if isinstance(cfg.get("twin"), dict) else ""
+    arena = ep.metadata.get("arena") or ((cfg.get("twin") or {}).get("arena", "") if isinstance(cfg.get("twin"), dict)
+                                         else "")
     return settings_of(cfg.get("perception", {}), arena, ep.metadata.get("physics_overrides", {}),
                        agents.get("pairs", 1), agents.get("fish", 1), ep.metadata.get("control_rate_hz", 30.0))
 
@@ -420,7 +491,9 @@ def main(argv=None) -> int:
         model = fit_folder(args.episodes, args.out, command)
         print(json.dumps({"latency_frames": model.latency_frames, **{
             r: {"p_hold": e.p_hold.round(4).tolist(), "p_outlier": e.p_outlier.round(4).tolist(),
-                "sd_xy_mm": (1e3 * e.sd_xy).round(3).tolist(), "frames": e.frames.tolist()}
+                "sd_xy_mm": (1e3 * e.sd_xy).round(3).tolist(), "bias_xy_mm": (1e3 * e.bias_xy).round(3).tolist(),
+                "p_stay": e.p_stay.round(4).tolist(), "sd_heading": e.sd_heading.round(4).tolist(), "rho": [round(e.rho_xy, 3), round(e.rho_heading, 3)],
+                "frames": e.frames.tolist()}
             for r, e in model.roles.items()}}, indent=1))
     else:
         out = validate_folders(args.model, args.tracked, args.modelled, n_boot=args.n_boot, command=command)
