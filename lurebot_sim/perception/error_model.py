@@ -405,7 +405,8 @@ def settings_of(perception: dict, arena: str, physics: dict, pairs: int, fish: i
                 control_rate_hz: float) -> dict[str, Any]:
     """The settings an error model must have been fitted and validated on, as :meth:`ErrorModel.check` compares
     them: the ``[perception]`` table, the arena, the ``[physics]`` overrides, the agents and the camera rate."""
-    out = {f"perception.{k}": v for k, v in sorted(perception.items())}
+    # how the cameras are rasterised does not change their images (tests/perception/test_cropped.py)
+    out = {f"perception.{k}": v for k, v in sorted(perception.items()) if k != "render"}
     out.update({"twin.arena": str(arena or ""), "physics": json.dumps(dict(physics), sort_keys=True, default=str),
                 "pairs": int(pairs), "fish": int(fish), "control_rate_hz": float(control_rate_hz)})
     return out

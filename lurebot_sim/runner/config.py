@@ -148,6 +148,8 @@ class PerceptionTable(Table):
     distortion: bool = value(False, doc="turn on lens distortion")
     look: str = value("", test=_look, doc="top camera rendered with a look and realism profile measured on real "
                       "footage (e.g. fasttrack_14; '' = the plain twin)")
+    render: str = value("cropped", choices=("cropped", "full"), doc="rasterise only the boxes about the moving "
+                        "bodies ('cropped': the same images, faster) or every pixel of both cameras ('full')")
 
 
 @dataclass(frozen=True)

@@ -154,7 +154,7 @@ def test_resolve_prints_sizes_and_wall_time_before_starting(tmp_path):
     s = floors.ladder_sizes(0.05, perception_h=0.10)
     assert f"sizes: {s['episodes']} × 600 s per condition, {s['tracked_episodes']} × 300 s tracked" in r.stdout
     cost = sum(CPU_COST[n] * (s["tracked_episodes"] * 300 if n == "dli_bp_tracked" else s["episodes"] * 600)
-               for n in CPU_COST)
+               for n in gap_sizes(default_gap_experiment())["conditions"])
     assert f"predicted cost: {cost:.0f} CPU-s, about {cost / 2 / 60:.1f} min wall on 2 cores" in r.stdout
     assert f"model {s['p95']['model']:.3f}" in r.stdout
     assert r.stdout.index("sizes:") < len(r.stdout)

@@ -65,8 +65,8 @@ def test_a_toy_condition_runs_with_one_registration(toy, tmp_path):
 def test_the_registry_refuses_a_second_condition_of_the_same_name(toy):
     with pytest.raises(ValueError, match="registered already"):
         CONDITIONS.add(Condition("still_pairs", "again", run_still_pairs))
-    assert CONDITIONS.ladder() == ("fish_pairs", "dli_sp", "dli_ideal", "dli_bp", "dli_bp_tracked")
-    assert CONDITIONS.twin() == ("dli_bp", "plos2019", "dli_bp_tracked")
+    assert CONDITIONS.ladder() == ("fish_pairs", "dli_sp", "dli_ideal", "dli_bp", "dli_bp_tracked", "dli_bp_modelled")
+    assert CONDITIONS.twin() == ("dli_bp", "plos2019", "dli_bp_tracked", "dli_bp_modelled")
 
 
 def test_a_condition_without_a_rung_is_not_a_rung_of_the_gap_ladder(toy):
