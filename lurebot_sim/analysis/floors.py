@@ -225,8 +225,10 @@ class FloorModel:
 #: (the fit of docs/analysis.md, "Floors and sizes"); DLI-SP, DLI-ideal and DLI-BP by the permutation floor
 #: of 6 × 300 s against 6 × 300 s of the same condition (``experiments/floors.py --condition DIR`` on 12
 #: episodes of each, docs/analysis.md). The tracked condition is DLI-BP's motion seen through the tracker:
-#: it is given DLI-BP's coefficient until measured.
-FLOOR_COEF = {"fish_pairs": 2.15, "dli_sp": 1.85, "dli_ideal": 1.75, "dli_bp": 2.32, "dli_bp_tracked": 2.32}
+#: it is given DLI-BP's coefficient until measured, and so is the modelled one (DLI-BP's motion seen through
+#: the perception error model).
+FLOOR_COEF = {"fish_pairs": 2.15, "dli_sp": 1.85, "dli_ideal": 1.75, "dli_bp": 2.32, "dli_bp_tracked": 2.32,
+              "dli_bp_modelled": 2.32}
 
 
 def floor_p95(seconds_a: float, seconds_b: float, coef_a: float, coef_b: float | None = None) -> float:
