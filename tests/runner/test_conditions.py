@@ -130,3 +130,20 @@ def test_dli_bp_tracked(tmp_path):
     # the policy saw the tracker's lure, close to the true one (one frame of latency at < 0.35 m/s)
     assert np.nanmedian(err) < 0.02
     assert ep.metadata["counts"]["tracker_frames"] == 60
+
+
+def test_dli_bp_modelled_sees_the_error_model_and_refuses_unvalidated_settings(tmp_path):
+    from lurebot_sim.perception.error_model import UnvalidatedSetting
+
+    exp = _exp("dli_bp_modelled", episodes=1, duration=4.0, **_dli_tables())
+    ep = run_episode(exp, 0, 5, path=tmp_path / "m.parquet")
+    _closed_loop_checks(ep, 120)
+    c = ep.metadata["counts"]
+    assert c["modelled_frames"] == 120 and "tracker_frames" not in c  # modelled, not rendered
+    assert ep.metadata["perception_model"]["modelled"] is True
+    seen = ep.extra["tracked_lure"][1:, :2]
+    err = np.hypot(*(seen - ep.positions[:-1, 0]).T)  # one frame of latency
+    assert 0 < np.median(err) < 0.02  # noisy, close to the true lure
+    blurred = _exp("dli_bp_modelled", episodes=1, duration=1.0, perception={"blur": True}, **_dli_tables())
+    with pytest.raises(UnvalidatedSetting, match="perception.blur"):
+        run_episode(blurred, 0, 5)
