@@ -363,6 +363,8 @@ class CameraRenderer:
         self._moving_sites = np.zeros(0, int)
         self._drawn = np.zeros(0, int)  # every geom the camera draws
         self._static_boxes = None  # the static geoms' boxes (the moving ones' are recomputed every frame)
+        self._moving_rows = None  # where the moving geoms sit among the drawn ones
+        self._moving_geom_boxes = np.zeros((0, 4), int)
         self._closed = False
         self.camera_model = camera_model or CameraModel()
         look = s.look
@@ -628,6 +630,7 @@ class CameraRenderer:
             return []
         boxes = self._sphere_boxes(np.concatenate([self.data.geom_xpos[g], self.data.site_xpos[st]]),
                                    np.concatenate([self._geom_radius(g), 2.0 * self.model.site_size[st].max(axis=1)]))
+        self._moving_geom_boxes = boxes[:g.size]  # the moving geoms' own boxes, for the culling of each render
         return _merge_boxes([tuple(int(v) for v in b) for b in boxes if b[2] > b[0] and b[3] > b[1]])
 
     def _render_moving(self) -> np.ndarray:
@@ -649,14 +652,15 @@ class CameraRenderer:
         if not boxes:
             return img
         # Each box is rasterised with only the geoms whose bounding spheres reach into it: every geom costs
-        # its vertices in every render, wherever it lands (the 48 wall panels cost about 2 ms a render).
+        # its vertices in every render, wherever it lands (the 48 wall panels cost about 1.3 ms a render).
         m = self.model
         drawn = self._drawn
         if self._static_boxes is None:
             self._static_boxes = self._sphere_boxes(self.data.geom_xpos[drawn], self._geom_radius(drawn, False))
+        if self._moving_rows is None:
+            self._moving_rows = np.searchsorted(drawn, self._moving)  # both sorted; the moving ones are drawn
         geom_boxes = self._static_boxes.copy()
-        moving = np.isin(drawn, self._moving)
-        geom_boxes[moving] = self._sphere_boxes(self.data.geom_xpos[drawn[moving]], self._geom_radius(drawn[moving]))
+        geom_boxes[self._moving_rows] = self._moving_geom_boxes
         groups = m.geom_group[drawn].copy()
         try:
             for x0, y0, x1, y1 in boxes:
