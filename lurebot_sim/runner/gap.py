@@ -584,7 +584,8 @@ def write_gap_report(episodes: dict[str, list], out_dir: Path, n_boot: int = 200
              "rendered cameras and the tracker). " + ref_text)
     title = "lurebot-sim gap report" + (f" — {SMOKE_TEST}" if quick else "")
     an.write_report(conditions, out_dir, extra_sections=sections, n_boot=n_boot, n_perm=n_perm, seed=seed,
-                    title=title, intro=intro, reference=_label(reference))
+                    title=title, intro=intro,
+                    reference=_label(reference) if reference in episodes else None)  # else the first condition
     out = {"gaps": rows, "physics": diag, "skipped": skipped, "split_half": splits, "reference": reference,
            "reference_data": reference_info, "conditions": {k: len(v) for k, v in episodes.items()}}
     if quick:
