@@ -128,12 +128,15 @@ def gap_rungs(present: Sequence[str], reference: str | None = None) -> list[tupl
     groups = is_group_ladder([n for n in present if n not in REALS])
     at = {CONDITIONS[n].rung: n for n in CONDITIONS.ladder(groups=groups)}
     reference = reference or _real_key(present) or at[1]
-    top = at.get(5) if at.get(5) in present else at[4]  # without perception: what the twin adds up to
+    # without perception: what the twin adds up to; the error model (rung 6) stands in for the renders (rung 5)
+    # when they are absent
+    top = next((at[r] for r in (5, 6) if at.get(r) in present), at[4])
     rungs = []
     if reference in REALS:
         rungs.append(("fish", reference, at[1]))
     rungs += [("model", reference, at[3]), ("physics", at[3], at[4]),
-              ("perception", at[4], at.get(5)), ("total", reference, top)]
+              ("perception", at[4], at.get(5)), ("perception_modelled", at[4], at.get(6)),
+              ("error_model", at.get(5), at.get(6)), ("total", reference, top)]
     return [r for r in rungs if r[1] in present and r[2] in present]
 
 
@@ -737,7 +740,8 @@ def write_gap_report(episodes: dict[str, list], out_dir: Path, n_boot: int = 200
     intro = ((f"**{SMOKE_TEST[0].upper() + SMOKE_TEST[1:]}** (`--quick`).\n\n" if quick else "") + lines + ref_text)
     title = "lurebot-sim gap report" + (f" — {SMOKE_TEST}" if quick else "")
     an.write_report(conditions, out_dir, extra_sections=sections, n_boot=n_boot, n_perm=n_perm, seed=seed,
-                    title=title, intro=intro, reference=_label(reference))
+                    title=title, intro=intro,
+                    reference=_label(reference) if reference in episodes else None)  # else the first condition
     out = {"gaps": rows, "physics": diag, "skipped": skipped, "split_half": splits, "reference": reference,
            "reference_data": reference_info, "conditions": {k: len(v) for k, v in episodes.items()}}
     if quick:
