@@ -212,13 +212,6 @@ def _correlation_time(x: np.ndarray, step: float) -> float:
     return float(below[0] * step) if below.size else math.nan
 
 
-def _robust_sd(x: np.ndarray) -> float:
-    """1.4826 × the median absolute deviation of the finite values: the SD of a normal core, blind to the
-    lure's stops and the tracker's outliers."""
-    x = x[np.isfinite(x)]
-    return float(1.4826 * np.median(np.abs(x - np.median(x)))) if x.size else math.nan
-
-
 def path_wander(series: Sequence[dict], sigma: float = 0.0) -> dict[str, Any]:
     """The real lure's path as the ring behaviours' goal circle describes it, measured on lure series
     (:func:`real_lure`) and seen as :func:`lure_series` sees positions (averaged over :data:`SMOOTH`,
@@ -227,7 +220,8 @@ def path_wander(series: Sequence[dict], sigma: float = 0.0) -> dict[str, Any]:
     - ``centre_x``, ``centre_y`` (m): the centre of the least-squares circle through the lure's positions,
       in the corridor's frame (the mean over trials);
     - ``radius`` (m): that circle's radius (median over trials);
-    - ``radius_sd`` (m), ``radius_tau`` (s): the robust SD (:func:`_robust_sd`) of the distance to that
+    - ``radius_sd`` (m), ``radius_tau`` (s): the robust SD (:func:`~lurebot_sim.perception.realism.robust_sd`: 1.4826 × MAD)
+      of the distance to that
       centre, less the tracking noise ``sigma`` (m per axis, averaged as the positions are), and its
       correlation time;
     - ``speed_sd`` (rad/s), ``speed_tau`` (s): the robust SD of the angular velocity about that centre
@@ -235,6 +229,7 @@ def path_wander(series: Sequence[dict], sigma: float = 0.0) -> dict[str, Any]:
       pace's spread; the stops and slow stretches are not in it.
 
     ``trials`` holds each trial's values."""
+    from lurebot_sim.perception.realism import robust_sd
     from lurebot_sim.trajectories.arena import fit_circle
 
     rows = []
@@ -251,8 +246,8 @@ def path_wander(series: Sequence[dict], sigma: float = 0.0) -> dict[str, Any]:
         omega = (mid[:, 0] * v[:, 1] - mid[:, 1] * v[:, 0]) / np.where(r[1:-1] > 0, r[1:-1] ** 2, np.nan)
         noise = sigma ** 2 / k
         rows.append({"trial": s.get("trial"), "centre_x": cx, "centre_y": cy, "radius": radius,
-                     "radius_sd": math.sqrt(max(0.0, _robust_sd(r) ** 2 - noise)),
-                     "radius_tau": _correlation_time(r, h), "speed_sd": _robust_sd(omega),
+                     "radius_sd": math.sqrt(max(0.0, robust_sd(r) ** 2 - noise)),
+                     "radius_tau": _correlation_time(r, h), "speed_sd": robust_sd(omega),
                      "speed_tau": _correlation_time(omega, h)})
     if not rows:
         raise ValueError("path_wander needs at least one lure series")

@@ -293,13 +293,6 @@ def _errors(truth: np.ndarray, rep: np.ndarray, lag: int) -> np.ndarray:
     return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap_angle(r[:, 2] - t[:, 2])], axis=1)
 
 
-def _robust_sd(x: np.ndarray) -> float:
-    x = x[np.isfinite(x)]
-    if x.size < 2:
-        return 0.0
-    return float(1.4826 * np.median(np.abs(x - np.median(x))))
-
-
 def _lag1(x: np.ndarray, ok: np.ndarray) -> float:
     """The lag-one autocorrelation of the series x (T, k) over consecutive frames both ``ok``."""
     both = ok[1:] & ok[:-1]
@@ -317,6 +310,8 @@ def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: d
 
     ``validated``: the settings the episodes ran with (:func:`settings_of`); ``skip_s``: seconds dropped at
     each episode's start (the tracker's first fixes)."""
+    from lurebot_sim.perception.realism import robust_sd
+
     if not episodes:
         raise ValueError("fit_error_model: no episodes")
     series = []
@@ -371,7 +366,8 @@ def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: d
                 continue
             p_hold[k] = held[sel].mean()
             live = sel & ~held
-            sx, sy = _robust_sd(e[live, 0]), _robust_sd(e[live, 1])
+            # fewer than two finite errors give no spread
+            sx, sy = (robust_sd(c) if np.isfinite(c).sum() >= 2 else 0.0 for c in (e[live, 0], e[live, 1]))
             mx, my = (np.median(e[live, 0]), np.median(e[live, 1])) if live.any() else (0.0, 0.0)
             r = np.hypot(e[:, 0] - mx, e[:, 1] - my)
             lim = max(OUTLIER_SDS * np.hypot(sx, sy), OUTLIER_MIN_M)

@@ -71,9 +71,11 @@ BACKGROUND_FRAMES = 120
 MEDIAN_SD_FACTOR = 1.2533
 
 def robust_sd(x: np.ndarray) -> float:
-    """1.4826 × the median absolute deviation: the SD of a normal sample, robust to outliers."""
+    """1.4826 × the median absolute deviation of the finite values: the SD of a normal sample, robust to
+    outliers (NaN when none is finite)."""
     x = np.asarray(x, float).ravel()
-    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+    x = x[np.isfinite(x)]
+    return float(1.4826 * np.median(np.abs(x - np.median(x)))) if x.size else math.nan
 
 
 def vignetting_fit(image: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
