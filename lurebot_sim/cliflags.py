@@ -156,6 +156,26 @@ def setting(item: str) -> tuple[str, Any]:
         raise FlagError(f"{item!r}: give TABLE.KEY=VALUE (VALUE in TOML: 0.5, true, \"name\")") from None
 
 
+def split_outside(text: str, sep: str = ",") -> list[str]:
+    """``text`` split at each ``sep`` outside TOML's brackets, braces and quotes: ``a=1,b={c=2,d=3}`` gives
+    ``["a=1", "b={c=2,d=3}"]``."""
+    parts, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(text):
+        if quote:
+            quote = "" if ch == quote and text[i - 1] != "\\" else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == sep and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    return parts
+
+
 def settings(items, tables=None) -> dict[str, Any]:
     """The ``--set`` items as dotted overrides (``{"pid.kp_v": 1.2}``), their tables among ``tables`` if given."""
     out = {}

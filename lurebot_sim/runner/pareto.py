@@ -268,7 +268,7 @@ def parse_design(spec: str) -> tuple[str, str, dict[str, Any]]:
     name, sep, rest = spec.partition("=")
     if not sep or not name or not rest:
         raise ValueError(f"a design is NAME=FILE[,table.key=value...]; got {spec!r}")
-    parts = rest.split(",")
+    parts = cliflags.split_outside(rest)
     try:
         return name, parts[0], dict(cliflags.setting(p) for p in parts[1:])
     except cliflags.FlagError as exc:

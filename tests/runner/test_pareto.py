@@ -87,5 +87,10 @@ def test_design_strings():
     assert parse_design("pp=experiments/dli_bp_best.toml,controller.kind=\"pure_pursuit\",controller.lead=0.1") == (
         "pp", "experiments/dli_bp_best.toml", {"controller.kind": "pure_pursuit", "controller.lead": 0.1})
     assert parse_design("bobi=experiments/dli_bp.toml") == ("bobi", "experiments/dli_bp.toml", {})
+    # a TOML inline table or array is one setting: its commas do not split the design
+    assert parse_design('g=experiments/dli_bp.toml,perception.tracker={lure_offset_gain=0.3,max_coast_frames=9},'
+                        'x.names=["a,b", "c"]') == (
+        "g", "experiments/dli_bp.toml",
+        {"perception.tracker": {"lure_offset_gain": 0.3, "max_coast_frames": 9}, "x.names": ["a,b", "c"]})
     with pytest.raises(ValueError, match="NAME=FILE"):
         parse_design("experiments/dli_bp.toml")
