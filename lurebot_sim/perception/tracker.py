@@ -102,6 +102,16 @@ class TrackerConfig(Table):
     cost_heading_weight: float = value(0.05)
     #: no assignment farther than this from a track's prediction (px)
     max_match_distance_px: float = value(30.0, 0.0, unit="px", lo_open=True)
+    #: with a ``lure_hint`` (the robot's pose mapped into the image), the lure's (identity 0's) prediction is
+    #: the hint plus the lure's offset from it, learnt on the frames where the lure was matched alone while
+    #: anchored: offset <- (1 - g) offset + g (centroid - hint), g this gain (0: the hint itself, close to
+    #: BOBI, which takes the blob nearest the robot). The lure trails its magnet by up to 3 cm before a slip;
+    #: with the hint alone a fish passing nearer the robot then takes the lure's identity
+    #: (docs/perception.md, "The lure's identity")
+    lure_offset_gain: float = value(0.0, 0.0, 1.0)
+    #: a lure farther than this from the hint has slipped off its magnet (the magnet's capture radius, 3 cm
+    #: in the default twin: docs/control.md): its offset is not learnt but started afresh (px)
+    lure_offset_max_px: float = value(24.0, 0.0, unit="px", lo_open=True)
     #: a track keeps predicting through this many frames without a detection, then is lost
     max_coast_frames: int = value(30, 0)
     #: the constant-velocity prediction is extrapolated over at most this many frames
@@ -282,6 +292,7 @@ class Tracker:
         # running mean blob area of each identity (to weight the parts of a merged blob)
         self._track_area: dict[int, float] = {}
         self._conf: dict[int, float] = {}
+        self._lure_offset = np.zeros(2)  # the lure's learnt offset from the hint (lure_offset_gain), px
         self._conf_scale = 0.5 * (c.body_length_px if c.body_length_px else c.max_match_distance_px / 2)
 
     # ------------------------------------------------------------------ public
@@ -563,6 +574,8 @@ class Tracker:
             hint = np.asarray(lure_hint, float)
             # The lure rides over the robot's magnet; after a slip it does not, and it is
             # followed by its own motion until the robot comes back under it.
+            if c.lure_offset_gain > 0:
+                hint = hint + self._lure_offset
             if np.linalg.norm(hint - preds[0]) <= c.max_match_distance_px:
                 preds[0] = hint
                 anchored.add(0)
@@ -684,6 +697,17 @@ class Tracker:
                 self._conf[t.id] = 0.0
             else:
                 self.counts["unmatched_detections"] += 1
+        if c.lure_offset_gain > 0 and hint is not None:
+            # The offset is learnt while the lure rides its magnet and is seen alone; a slip, a merge or a new
+            # lure identity starts it afresh.
+            d = matched.get(0)
+            if 0 not in anchored or d is None:
+                self._lure_offset = np.zeros(2)
+            elif not d.merged and d.owner < 0:
+                off = d.centroid - hint
+                g = c.lure_offset_gain
+                self._lure_offset = (np.zeros(2) if np.linalg.norm(off) > c.lure_offset_max_px
+                                     else (1 - g) * self._lure_offset + g * off)
         return matched
 
     def _relink(self, free: list[Detection], matched: dict[int, Detection], hint) -> list[Detection]:

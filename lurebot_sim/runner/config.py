@@ -90,6 +90,16 @@ def _estimators():
     return ESTIMATORS
 
 
+def _tracker_settings(v):
+    from lurebot_sim.perception.tracker import TrackerConfig  # the keys are the tracker's
+
+    try:
+        TrackerConfig.from_table(v)
+    except TableError as exc:
+        return str(exc)
+    return None
+
+
 def _estimator_settings(v):
     from lurebot_sim.perception.estimator import EstimatorConfig  # the keys are the estimator's
 
@@ -167,6 +177,9 @@ class PerceptionTable(Table):
                       "footage (e.g. fasttrack_14; '' = the plain twin)")
     render: str = value("cropped", choices=("cropped", "full"), doc="rasterise only the boxes about the moving "
                         "bodies ('cropped': the same images, faster) or every pixel of both cameras ('full')")
+    tracker: dict = value({}, test=_tracker_settings, doc="the top tracker's settings (keys of lurebot_sim."
+                          "perception.tracker.TrackerConfig, e.g. {lure_offset_gain = 0.3}; "
+                          "{} = BOBI's)")
     estimator: str = value("", choices=_estimators, doc="state estimation between the tracker and the "
                            "controller: 'kalman' (a constant-velocity filter per identity, docs/perception.md, "
                            "\"State estimation\"); '' = the tracker's poses as they are")

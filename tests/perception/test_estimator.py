@@ -205,6 +205,12 @@ def test_the_estimator_is_named_by_the_perception_table_and_refuses_bad_settings
         PerceptionTable(estimator="kalman", estimator_settings={"q_fsh": 1.0})
     with pytest.raises(TableError, match="estimator_settings.*without an estimator"):
         PerceptionTable(estimator_settings={"q_fish": 1.0})
+    # the top tracker's settings are the tracker's own keys, checked the same way
+    assert PerceptionTable(tracker={"lure_offset_gain": 0.3}).tracker == {"lure_offset_gain": 0.3}
+    with pytest.raises(TableError, match="tracker.*lure_ofset_gain.*did you mean 'lure_offset_gain'"):
+        PerceptionTable(tracker={"lure_ofset_gain": 0.3})
+    with pytest.raises(TableError, match="tracker.*lure_offset_gain"):
+        PerceptionTable(tracker={"lure_offset_gain": 2.0})
 
 
 def test_an_unseen_target_stays_inside_the_walls_and_is_held_after_coast():

@@ -196,8 +196,10 @@ def test_lure_hint_fixes_identity_zero_on_the_lure():
     assert np.all(err[-30:] < 1.0)
 
 
-def test_a_slipped_lure_is_followed_by_its_own_motion():
-    # The robot (hint) drives away from the lure after 30 frames: the lure stays identity 0.
+@pytest.mark.parametrize("gain", [0.0, 0.3, 1.0])
+def test_a_slipped_lure_is_followed_by_its_own_motion(gain):
+    # The robot (hint) drives away from the lure after 30 frames: the lure stays identity 0, whether or not
+    # the tracker learns the lure's offset from the hint.
     p, h = straight_line(n=80, speed=0.03)
     q, g = straight_line(n=80, speed=0.03, start=(0.05, 0.1), heading=-2.0)
     pos, head = np.stack([p, q], 1), np.stack([h, g], 1)
@@ -205,10 +207,37 @@ def test_a_slipped_lure_is_followed_by_its_own_motion():
     truth_px = world_to_pixel(pos)
     hints = truth_px[:, 1].copy()
     hints[30:] += np.linspace(0, 120, 50)[:, None] * [1.0, 0.5]
-    tr, out = run(frames, hints=hints)
+    tr, out = run(frames, TrackerConfig(lure_offset_gain=gain), hints=hints)
     err = np.array([np.linalg.norm(out[k].positions[0] - truth_px[k][1]) for k in range(len(pos))])
     assert np.all(err < 1.0), err.max()
     assert tr.counts["lure_hint_ignored"] > 0 and tr.counts["lost_tracks"] == 0
+
+
+@pytest.mark.parametrize("lead_m", [0.02, 0.025])  # inside the 3 cm capture radius
+def test_a_fish_passing_under_the_robot_takes_the_trailing_lure_unless_its_offset_is_learnt(lead_m):
+    # The robot (the hint) runs lead_m ahead of the lure, as before a slip; a fish overtakes the lure, merges
+    # with it and passes under the robot. With the hint alone (BOBI) identity 0 goes to the fish; with the
+    # lure's offset from the hint learnt while the two were apart, it stays on the lure.
+    n, dt = 90, 1 / 30
+    t = np.arange(n) * dt
+    lure = np.stack([-0.10 + 0.06 * t, np.zeros(n)], 1)
+    fish = np.stack([-0.14 + 0.12 * t, np.full(n, 0.006)], 1)
+    pos = np.stack([lure, fish], 1)
+    frames = [draw_top_frame(pos[k], np.zeros(2)) for k in range(n)]
+    truth_px = world_to_pixel(pos)
+    hints = truth_px[:, 0] + [lead_m / PX, 0.0]
+    errors = {}
+    for gain in (0.0, 1.0):
+        _, out = run(frames, TrackerConfig(lure_offset_gain=gain), hints=hints)
+        errors[gain] = np.array([np.linalg.norm(out[k].positions[0] - truth_px[k][0]) for k in range(n)])
+    assert np.all(errors[1.0] < 1.0), errors[1.0].max()
+    apart = 0.5 * np.linalg.norm(truth_px[-30:, 1] - truth_px[-30:, 0], axis=1)
+    assert np.all(~(errors[0.0][-30:] < apart)), errors[0.0][-30:]  # on the fish (or lost: NaN)
+
+
+def test_the_lures_offset_gain_is_checked():
+    with pytest.raises(ValueError, match="lure_offset_gain"):
+        TrackerConfig(lure_offset_gain=1.5)
 
 
 def test_mog2_settings_are_applied():
