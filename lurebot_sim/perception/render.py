@@ -12,6 +12,7 @@ render; see docs/perception.md for the measured figures).
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -191,7 +192,7 @@ class RenderSettings:
     #: The twin's lights saturate its light floor at 1.0; 0.6 puts the floor near 200/255, leaving
     #: headroom for brighter frames (MuJoCo's shading is linear in the light intensities until it clips).
     light_scale: float = 0.6
-    #: geoms not drawn, by body name or by geom-name prefix: culling what the camera cannot see
+    #: geoms not drawn, by body name (with the body's sites) or by geom-name prefix: culling what the camera cannot see
     #: (the robot under the opaque floor, for the top camera) or does not need (the wall panels
     #: lie outside the tracker's 200 px mask). Costs measured in docs/perception.md.
     hidden_bodies: tuple[str, ...] = ()
@@ -362,9 +363,11 @@ class CameraRenderer:
         self._moving = None  # the drawn geoms of bodies that move, found on the first region render
         self._moving_sites = np.zeros(0, int)
         self._drawn = np.zeros(0, int)  # every geom the camera draws
-        self._static_boxes = None  # the static geoms' boxes (the moving ones' are recomputed every frame)
-        self._moving_rows = None  # where the moving geoms sit among the drawn ones
-        self._moving_geom_boxes = np.zeros((0, 4), int)
+        self._drawn_sites = np.zeros(0, int)  # every site the camera draws
+        self._static_boxes = None  # the drawn geoms' and sites' boxes (the moving ones' are recomputed every frame)
+        self._moving_rows = None  # where the moving geoms and sites sit among the drawn ones
+        self._moving_elem_boxes = []  # the moving geoms' boxes, then the moving sites'
+        self._moving_radius = None  # their bounding radii
         self._closed = False
         self.camera_model = camera_model or CameraModel()
         look = s.look
@@ -391,6 +394,11 @@ class CameraRenderer:
             name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
             if m.geom_bodyid[g] in bodies or any(name.startswith(p) for p in s.hidden_geom_prefixes):
                 m.geom_group[g] = self._HIDDEN_GROUP
+        # the sites of a hidden body too: the floor that hides the body hides them (a site costs its vertices
+        # in every render, and a moving one a box of its own in region renders)
+        for i in range(m.nsite):
+            if m.site_bodyid[i] in bodies:
+                m.site_group[i] = self._HIDDEN_GROUP
 
     def _recolour_fish(self, scale: float, bodies: tuple[str, ...] | None = None) -> None:
         """Scale the colour of every visual geom of the fish's bodies (named ``fish*``, or ``bodies``)."""
@@ -584,8 +592,9 @@ class CameraRenderer:
                 name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_LIGHT, i) or f"light {i}"
                 raise ValueError(f"region 'moving': light {name!r} sits on a moving body")
         opt = self._option
-        self._moving_sites = np.array([i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)]
-                                       and m.site_rgba[i, 3] > 0 and moves(int(m.site_bodyid[i]))], int)
+        self._drawn_sites = np.array([i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)]
+                                      and m.site_rgba[i, 3] > 0], int)
+        self._moving_sites = np.array([i for i in self._drawn_sites if moves(int(m.site_bodyid[i]))], int)
         self._drawn = np.array([g for g in range(m.ngeom) if opt.geomgroup[min(int(m.geom_group[g]), 5)]
                                 and m.geom_rgba[g, 3] > 0], int)
         return np.array([g for g in self._drawn if moves(int(m.geom_bodyid[g]))], int)
@@ -594,21 +603,37 @@ class CameraRenderer:
         """(n, 4) int boxes (x0, y0, x1, y1; x1, y1 exclusive, clipped to the image; x1 <= x0 when outside
         it) of spheres seen by this camera, widened by :attr:`BOX_MARGIN_PX`; the whole image for a sphere
         that reaches the camera's side (or of radius 0: a plane, unbounded)."""
+        return np.array(self._sphere_box_list(centres, radius), int).reshape(-1, 4)
+
+    def _sphere_box_list(self, centres: np.ndarray, radius: np.ndarray) -> list[tuple[int, int, int, int]]:
+        """:meth:`_sphere_boxes` as a list of tuples. The few spheres of a frame are projected in Python
+        floats (the same IEEE operations as NumPy's, without its fixed cost per call on small arrays)."""
         s, m = self.settings, self.model
+        width, height = s.width, s.height
         pos, rot = self.data.cam_xpos[self.camera_id], self.data.cam_xmat[self.camera_id].reshape(3, 3)
-        local = (np.asarray(centres, float) - pos) @ rot  # camera frame: x right, y up, looking along −z
-        depth = -local[:, 2]
-        near = depth - radius
-        f = (s.height / 2) / np.tan(np.radians(m.cam_fovy[self.camera_id]) / 2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = s.width / 2 - 0.5 + f * local[:, 0] / depth
-            v = s.height / 2 - 0.5 - f * local[:, 1] / depth
-            r = f * radius / near + self.BOX_MARGIN_PX
-        out = np.stack([np.floor(u - r), np.floor(v - r), np.ceil(u + r) + 1, np.ceil(v + r) + 1], axis=1)
-        whole = ~(near > 0) | ~(radius > 0) | ~np.all(np.isfinite(out), axis=1)
-        out[whole] = (0, 0, s.width, s.height)
-        out = np.clip(out, 0, [s.width, s.height, s.width, s.height])
-        return out.astype(int)
+        local = ((np.asarray(centres, float) - pos) @ rot).tolist()  # camera frame: x right, y up, along −z
+        f = (height / 2) / np.tan(np.radians(m.cam_fovy[self.camera_id]) / 2)
+        f = float(f)
+        cu, cv = width / 2 - 0.5, height / 2 - 0.5
+        margin = self.BOX_MARGIN_PX
+        whole = (0, 0, width, height)
+        out = []
+        for (x, y, z), rad in zip(local, np.asarray(radius, float).tolist()):
+            depth = -z
+            near = depth - rad
+            if not (near > 0 and rad > 0):
+                out.append(whole)
+                continue
+            u = cu + f * x / depth
+            v = cv - f * y / depth
+            r = f * rad / near + margin
+            box = (u - r, v - r, u + r, v + r)
+            if not all(math.isfinite(b) for b in box):
+                out.append(whole)
+                continue
+            out.append((min(max(math.floor(box[0]), 0), width), min(max(math.floor(box[1]), 0), height),
+                        min(max(math.ceil(box[2]) + 1, 0), width), min(max(math.ceil(box[3]) + 1, 0), height)))
+        return out
 
     def _geom_radius(self, g: np.ndarray, changing: bool = True) -> np.ndarray:
         """Bounding radii of geoms ``g`` (0: a plane); ``changing``: at least twice the largest size, for
@@ -628,10 +653,13 @@ class CameraRenderer:
         g, st = self._moving, self._moving_sites
         if g.size + st.size == 0:
             return []
-        boxes = self._sphere_boxes(np.concatenate([self.data.geom_xpos[g], self.data.site_xpos[st]]),
-                                   np.concatenate([self._geom_radius(g), 2.0 * self.model.site_size[st].max(axis=1)]))
-        self._moving_geom_boxes = boxes[:g.size]  # the moving geoms' own boxes, for the culling of each render
-        return _merge_boxes([tuple(int(v) for v in b) for b in boxes if b[2] > b[0] and b[3] > b[1]])
+        if self._moving_radius is None or (self.settings.look is not None and self.settings.look.fin_scale_jitter):
+            # the sizes change only with the look's fin jitter
+            self._moving_radius = np.concatenate([self._geom_radius(g), 2.0 * self.model.site_size[st].max(axis=1)])
+        boxes = self._sphere_box_list(np.concatenate([self.data.geom_xpos[g], self.data.site_xpos[st]]),
+                                      self._moving_radius)
+        self._moving_elem_boxes = boxes  # the moving geoms' and sites' own boxes, for the culling of each render
+        return _merge_boxes([b for b in boxes if b[2] > b[0] and b[3] > b[1]])
 
     def _render_moving(self) -> np.ndarray:
         if self._static is None:
@@ -651,25 +679,31 @@ class CameraRenderer:
         boxes = self.moving_boxes()
         if not boxes:
             return img
-        # Each box is rasterised with only the geoms whose bounding spheres reach into it: every geom costs
-        # its vertices in every render, wherever it lands (the 48 wall panels cost about 1.3 ms a render).
+        # Each box is rasterised with only the geoms and sites whose bounding spheres reach into it: every geom
+        # or site costs its vertices in every render, wherever it lands (the 48 wall panels cost about 1.3 ms a
+        # render, the twin's 9 sites 0.6 ms).
         m = self.model
-        drawn = self._drawn
+        drawn, sites = self._drawn, self._drawn_sites
         if self._static_boxes is None:
-            self._static_boxes = self._sphere_boxes(self.data.geom_xpos[drawn], self._geom_radius(drawn, False))
-        if self._moving_rows is None:
-            self._moving_rows = np.searchsorted(drawn, self._moving)  # both sorted; the moving ones are drawn
-        geom_boxes = self._static_boxes.copy()
-        geom_boxes[self._moving_rows] = self._moving_geom_boxes
-        groups = m.geom_group[drawn].copy()
+            self._static_boxes = self._sphere_boxes(
+                np.concatenate([self.data.geom_xpos[drawn], self.data.site_xpos[sites]]),
+                np.concatenate([self._geom_radius(drawn, False), 2.0 * m.site_size[sites].max(axis=1, initial=0.0)]))
+            # both sorted; the moving ones are drawn
+            self._moving_rows = np.concatenate([np.searchsorted(drawn, self._moving),
+                                                drawn.size + np.searchsorted(sites, self._moving_sites)])
+        elem_boxes = self._static_boxes.copy()
+        elem_boxes[self._moving_rows] = self._moving_elem_boxes
+        groups, site_groups = m.geom_group[drawn].copy(), m.site_group[sites].copy()
         try:
             for x0, y0, x1, y1 in boxes:
-                outside = ((geom_boxes[:, 2] <= x0) | (geom_boxes[:, 0] >= x1)
-                           | (geom_boxes[:, 3] <= y0) | (geom_boxes[:, 1] >= y1))
-                m.geom_group[drawn] = np.where(outside, self._HIDDEN_GROUP, groups)
+                outside = ((elem_boxes[:, 2] <= x0) | (elem_boxes[:, 0] >= x1)
+                           | (elem_boxes[:, 3] <= y0) | (elem_boxes[:, 1] >= y1))
+                m.geom_group[drawn] = np.where(outside[:drawn.size], self._HIDDEN_GROUP, groups)
+                m.site_group[sites] = np.where(outside[drawn.size:], self._HIDDEN_GROUP, site_groups)
                 img[y0:y1, x0:x1] = self._render_box((x0, y0, x1, y1))
         finally:
             m.geom_group[drawn] = groups
+            m.site_group[sites] = site_groups
         return img
 
     def finish(self, image: np.ndarray) -> np.ndarray:
