@@ -238,7 +238,7 @@ def tracked_step_rows(quick: bool = False) -> list[Row]:
                 top = timed(path, stages[1], obs.top.render, ph, obs._previous, obs._period, region=obs._region)
                 bottom = timed(path, stages[2], obs.bottom.render, ph, region=obs._region)
                 obs._previous = obs.top.snapshot(ph)
-                timed(path, stages[3], obs.perception.process, top, bottom, float(ph.data.time))
+                timed(path, stages[3], obs.perception.process, top, bottom, float(ph.data.time), obs.top_regions())
                 if b:
                     total[path] += time.process_time() - c0
                     frames[path] += 1

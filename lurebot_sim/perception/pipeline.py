@@ -88,7 +88,10 @@ class Perception:
         mid = 0.5 * (f + b)
         return np.array([mid[0], mid[1], np.arctan2(f[1] - b[1], f[0] - b[0])])
 
-    def process(self, top_frame: np.ndarray | None, bottom_frame: np.ndarray | None, t: float) -> TrackedPoses:
+    def process(self, top_frame: np.ndarray | None, bottom_frame: np.ndarray | None, t: float,
+                top_regions=None) -> TrackedPoses:
+        """One frame pair. ``top_regions``: boxes outside which the top frame equals the tracker's still
+        frame (:meth:`Tracker.update`'s ``regions``)."""
         t0 = time.perf_counter()
         top = self.calibration.top
         robot = self.robot_from_bottom(bottom_frame) if bottom_frame is not None else np.full(3, np.nan)
@@ -108,15 +111,17 @@ class Perception:
             hint = top.world_to_pixel(lure_xy, self.plane_z[0])
         else:
             self.counts["lure_hint_missing"] += 1
-        res = self.tracker.update(top_frame, lure_hint=hint)
+        res = self.tracker.update(top_frame, lure_hint=hint, regions=top_regions)
         n = len(self.plane_z)
         poses = np.full((n, 3), np.nan)
         src = np.where(res.measured[:, None], res.positions, res.predicted)
-        for i in range(n):
-            if np.all(np.isfinite(src[i])):
-                poses[i, :2] = top.pixel_to_world(src[i], self.plane_z[i])
-                if np.isfinite(res.headings[i]):
-                    poses[i, 2] = top.heading_to_world(src[i], res.headings[i:i + 1], self.plane_z[i])[0]
+        # every identity in one call, each at its own height (the mapping is per point)
+        seen = np.all(np.isfinite(src), axis=1)
+        if seen.any():
+            poses[seen, :2] = top.pixel_to_world(src[seen], self.plane_z[seen])
+            headed = seen & np.isfinite(res.headings)
+            if headed.any():
+                poses[headed, 2] = top.heading_to_world(src[headed], res.headings[headed], self.plane_z[headed])
         self._history.append((t, poses[:, :2].copy()))
         vel = np.full((n, 2), np.nan)
         if len(self._history) >= 2:
@@ -216,6 +221,11 @@ class TrackedObserver:
         self.bottom = CameraRenderer(model, "bottom", BOTTOM_TRACKING, camera_model=self.bottom_camera, share=self.top)
         if background == "empty_tank":
             self.perception.tracker.set_background(self._empty_tank(physics))
+        # The cropped render's frames equal the scene without its moving bodies outside the boxes it rendered
+        # (no look, an ideal camera): the tracker then looks at those boxes only, with the same blobs
+        # (Tracker.update's regions); otherwise, and with a learned background, at the whole frame.
+        still = self.top.still_frame() if render == "cropped" and background == "empty_tank" else None
+        self._top_regions = still is not None and self.perception.tracker.set_still(still)
         self.latency_frames = latency_frames
         # A ready estimator (anything with step(TrackedPoses) -> TrackedPoses), or the name of one.
         self.estimator = (make_estimator(estimator, estimator_settings, self.perception.tracker.config.n_targets,
@@ -256,7 +266,7 @@ class TrackedObserver:
         top = self.top.render(physics, self._previous, self._period, region=self._region)
         bottom = self.bottom.render(physics, region=self._region)
         self._previous = self.top.snapshot(physics)
-        tracked = self.perception.process(top, bottom, float(physics.data.time))
+        tracked = self.perception.process(top, bottom, float(physics.data.time), self.top_regions())
         self._counts["frames"] += 1
         self._queue.append(tracked)
         seen = self._queue[0]
@@ -278,6 +288,10 @@ class TrackedObserver:
                 obs[key] = np.array(truth[key], copy=True)
         self.frame_times.append(time.perf_counter() - t0)
         return obs
+
+    def top_regions(self):
+        """The boxes outside which the last top frame equals the tracker's still frame, or None (whole frame)."""
+        return self.top.last_regions if self._top_regions else None
 
     def _value(self, key, value, truth) -> np.ndarray:
         value = np.asarray(value, float)

@@ -359,6 +359,9 @@ class CameraRenderer:
         self._rect = mujoco.MjrRect(0, 0, s.width, s.height)
         self._rgb = np.empty((s.height, s.width, 3), np.uint8)
         self._static = None  # the scene without its moving bodies (region renders paste onto it)
+        self._boxes: list[tuple[int, int, int, int]] = []  # the boxes the last region render rasterised
+        #: the boxes outside which the last :meth:`render` equals :meth:`still_frame` (None: no such promise)
+        self.last_regions: list[tuple[int, int, int, int]] | None = None
         self._crop_rgb: dict[tuple[int, int], np.ndarray] = {}
         self._moving = None  # the drawn geoms of bodies that move, found on the first region render
         self._moving_sites = np.zeros(0, int)
@@ -661,22 +664,40 @@ class CameraRenderer:
         self._moving_elem_boxes = boxes  # the moving geoms' and sites' own boxes, for the culling of each render
         return _merge_boxes([b for b in boxes if b[2] > b[0] and b[3] > b[1]])
 
+    def _render_static(self) -> None:
+        """The scene without its moving bodies, rendered once (:meth:`still_frame`)."""
+        if self._static is not None:
+            return
+        if self._moving is None:
+            self._moving = self._find_moving()
+        m, st = self.model, self._moving_sites
+        groups, site_groups = m.geom_group[self._moving].copy(), m.site_group[st].copy()
+        m.geom_group[self._moving] = self._HIDDEN_GROUP
+        m.site_group[st] = self._HIDDEN_GROUP
+        self._option.sitegroup[self._HIDDEN_GROUP] = 0
+        try:
+            self._static = self._render_box(None)
+        finally:
+            m.geom_group[self._moving] = groups
+            m.site_group[st] = site_groups
+
+    def still_frame(self) -> np.ndarray | None:
+        """The frame that every :meth:`render` with ``region="moving"`` equals outside its boxes
+        (:attr:`last_regions`): the scene without its moving bodies, where the image is MuJoCo's own (no
+        :class:`Look`, an ideal camera model); None otherwise (a look's noise, flicker and blur, a camera's
+        noise, distortion and blur change pixels beyond the boxes)."""
+        if not self._promises_regions():
+            return None
+        self._render_static()
+        return self._static
+
+    def _promises_regions(self) -> bool:
+        return self.settings.look is None and self.camera_model.is_ideal
+
     def _render_moving(self) -> np.ndarray:
-        if self._static is None:
-            if self._moving is None:
-                self._moving = self._find_moving()
-            m, st = self.model, self._moving_sites
-            groups, site_groups = m.geom_group[self._moving].copy(), m.site_group[st].copy()
-            m.geom_group[self._moving] = self._HIDDEN_GROUP
-            m.site_group[st] = self._HIDDEN_GROUP
-            self._option.sitegroup[self._HIDDEN_GROUP] = 0
-            try:
-                self._static = self._render_box(None)
-            finally:
-                m.geom_group[self._moving] = groups
-                m.site_group[st] = site_groups
+        self._render_static()
         img = self._static.copy()
-        boxes = self.moving_boxes()
+        self._boxes = boxes = self.moving_boxes()
         if not boxes:
             return img
         # Each box is rasterised with only the geoms and sites whose bounding spheres reach into it: every geom
@@ -759,6 +780,7 @@ class CameraRenderer:
         cm = self.camera_model
         t = float(_data_of(source).time)
         times = cm.subframe_times(t)
+        self.last_regions = None
         if len(times) > 1 and previous is not None and frame_period:
             subs = []
             for ts in times:
@@ -768,6 +790,8 @@ class CameraRenderer:
             self.sync(source)
             subs = [self.render_pinhole(region)]
         if cm.is_ideal and len(subs) == 1:
+            if region == "moving" and self._promises_regions():
+                self.last_regions = list(self._boxes)
             return self.finish(subs[0])
         return self.finish(cm.apply(subs, t, self.intrinsics()))
 

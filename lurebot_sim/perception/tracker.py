@@ -276,8 +276,17 @@ class Tracker:
             "coasted_track_frames": 0, "lost_tracks": 0, "reacquired_tracks": 0, "relinked_tracks": 0,
             "rejected_blobs_area": 0, "unmatched_detections": 0, "lure_hint_ignored": 0,
         }
+        #: how often :meth:`update` was given ``regions``: tracked on them, or on the whole frame instead (a
+        #: way of computing, not a fallback of the tracking: apart from :attr:`counts`, which it leaves as it was)
+        self.region_counts = {"region_frames": 0, "region_fallback_frames": 0}
         self.merge_events: list[dict] = []
         self._open_merges: dict[frozenset, dict] = {}
+        # the region path (:meth:`set_still`, ``update(regions=...)``): whether the still frame has no foreground,
+        # the full-size foreground buffers (zero but in the regions written last) and those regions
+        self._still_quiet = False
+        self._roi_raw = self._roi_fg = None
+        self._roi_written: list[tuple[int, int, int, int]] = []
+        self._fg_regions = None
         self._last_gain = 1.0
         # running mean blob area of each identity (to weight the parts of a merged blob)
         self._track_area: dict[int, float] = {}
@@ -297,8 +306,29 @@ class Tracker:
         self._bg_level = float(np.median(bg.ravel()[self._light_idx]))
         self._learned = self.config.learn_frames
 
-    def update(self, frame: np.ndarray | None, lure_hint: np.ndarray | None = None) -> FrameResult:
-        """Track one frame (uint8 grayscale, or BGR which is converted); ``None`` = dropped frame."""
+    def set_still(self, still: np.ndarray) -> bool:
+        """The frame without the animals that every frame given ``regions`` in :meth:`update` equals outside
+        them (e.g. a render of the scene without its moving bodies). Returns whether the region path is open:
+        the still frame must hold no foreground pixel against the frozen background (each per-pixel step
+        looks at one pixel, the dilation at its 3 × 3 neighbourhood, so a frame equal to the still frame
+        outside the regions has its foreground inside them, grown by the dilation). Set the background first."""
+        if not self.frozen:
+            raise ValueError("set_still() needs a frozen background (set_background() first)")
+        self._still_quiet = not np.any(self._pixel_foreground(self._gray(still)))
+        return self._still_quiet
+
+    def update(self, frame: np.ndarray | None, lure_hint: np.ndarray | None = None,
+               regions: list[tuple[int, int, int, int]] | None = None) -> FrameResult:
+        """Track one frame (uint8 grayscale, or BGR which is converted); ``None`` = dropped frame.
+
+        ``regions``: boxes (x0, y0, x1, y1; x1, y1 exclusive) outside which ``frame`` equals the frame given to
+        :meth:`set_still`: the per-pixel steps (background difference, thresholds, mask, dilation) and the
+        contours then run on the boxes only, with the same blobs as on the whole image
+        (tests/perception/test_cropped.py on rendered frames, test_tracker.py on drawn ones). Counted in :attr:`region_counts` (``region_frames``); the whole
+        image is used (``region_fallback_frames``) while the background is not frozen, when the still frame held
+        foreground, when the frame's light is normalised (a gain moves every pixel) or when two boxes,
+        grown by the dilation, touch.
+        """
         t0 = time.perf_counter()
         self.frame_index += 1
         self.counts["frames"] += 1
@@ -311,11 +341,11 @@ class Tracker:
             gray = self._gray(frame)
             #: the frame as the tracker saw it (grey, polarity applied): for the appearance crops
             self.last_gray = gray
-            fg = self._foreground(gray)
+            fg = self._foreground(gray, regions)
             if fg is None:
                 self.counts["unusable_frames"] += 1
             else:
-                dets = self._detect(gray, fg)
+                dets = self._detect(gray, fg, self._fg_regions)
                 n_blobs = len(dets)
                 matched = self._associate(dets, lure_hint)
         result = self._result(matched, n_blobs)
@@ -342,8 +372,42 @@ class Tracker:
             frame = cv2.bitwise_not(frame)
         return frame
 
-    def _foreground(self, gray: np.ndarray) -> np.ndarray | None:
+    def _pixel_foreground(self, gray: np.ndarray) -> np.ndarray:
+        """The frozen background's per-pixel test: darker than the threshold, darker than the background by
+        more than the margin, inside the mask (``gray`` and the background of the same shape: a whole frame or
+        the same box of both)."""
+        return self._box_foreground(gray, self.background, self.mask)
+
+    def _box_foreground(self, gray, background, mask) -> np.ndarray:
         c = self.config
+        diff = cv2.subtract(background, gray)
+        _, changed = cv2.threshold(diff, c.background_margin, 255, cv2.THRESH_BINARY)
+        if c.threshold <= 255:
+            _, dark = cv2.threshold(gray, c.threshold - 1, 255, cv2.THRESH_BINARY_INV)
+            changed = cv2.bitwise_and(dark, changed)
+        return cv2.bitwise_and(changed, mask)
+
+    def _regions(self, regions) -> list[tuple[int, int, int, int]] | None:
+        """The boxes grown by the dilation's reach and one pixel (a zero frame about every blob: its contour
+        is the one the whole image gives), clipped to the image; None where they touch."""
+        h, w = self.image_shape
+        grow = (self._kernel.shape[0] // 2 if self._kernel is not None else 0) + 1
+        out = []
+        for x0, y0, x1, y1 in regions:
+            x0, y0 = max(int(x0) - grow, 0), max(int(y0) - grow, 0)
+            x1, y1 = min(int(x1) + grow, w), min(int(y1) + grow, h)
+            if x1 > x0 and y1 > y0:
+                out.append((x0, y0, x1, y1))
+        for i, a in enumerate(out):
+            for b in out[i + 1:]:
+                if a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]:
+                    return None
+        return out
+
+    def _foreground(self, gray: np.ndarray, regions=None) -> np.ndarray | None:
+        c = self.config
+        self._fg_regions = None
+        normalised = False
         if self.frozen and c.normalise_light:
             # Fish cover < 1% of the tank, so the median ratio is the illumination ratio.
             level = float(np.median(gray.ravel()[self._light_idx]))
@@ -356,6 +420,14 @@ class Tracker:
             if abs(gain - 1.0) > c.light_tolerance:
                 self.counts["light_normalised_frames"] += 1
                 gray = cv2.convertScaleAbs(gray, alpha=1.0 / gain)
+                normalised = True
+        if regions is not None:
+            boxes = self._regions(regions) if (self.frozen and self._still_quiet and not normalised) else None
+            if boxes is None:
+                self.region_counts["region_fallback_frames"] += 1
+            else:
+                self.region_counts["region_frames"] += 1
+                return self._region_foreground(gray, boxes)
         if c.threshold <= 255 or not self.frozen:
             _, dark = cv2.threshold(gray, min(c.threshold, 256) - 1, 255, cv2.THRESH_BINARY_INV)
         if not self.frozen:
@@ -370,28 +442,61 @@ class Tracker:
             # frames): the dark pixels alone are used. A dim image (floor under the threshold)
             # therefore tracks nothing until the background is frozen (see docs/perception.md).
             fg = dark
+            fg = cv2.bitwise_and(fg, self.mask)
         else:
             # Frozen MOG2 ≡ a static background difference (and 100× cheaper than apply()).
-            diff = cv2.subtract(self.background, gray)
-            _, changed = cv2.threshold(diff, c.background_margin, 255, cv2.THRESH_BINARY)
-            fg = cv2.bitwise_and(dark, changed) if c.threshold <= 255 else changed
-        fg = cv2.bitwise_and(fg, self.mask)
+            fg = self._pixel_foreground(gray)
         self._raw_fg = fg
         if self._kernel is not None:
             fg = cv2.dilate(fg, self._kernel)
         return fg
 
-    def _detect(self, gray: np.ndarray, fg: np.ndarray) -> list[Detection]:
-        c = self.config
+    def _region_foreground(self, gray: np.ndarray, boxes) -> np.ndarray:
+        """:meth:`_foreground` of a frame whose foreground lies in ``boxes`` (:meth:`_regions`): the same
+        steps on each box, in full-size buffers that are zero elsewhere. The dilation's border adds nothing
+        (OpenCV's default border for a dilation is −∞), as the whole image's pixels beyond a box are zero."""
+        if self._roi_raw is None:
+            self._roi_raw = np.zeros(self.image_shape, np.uint8)
+            self._roi_fg = np.zeros(self.image_shape, np.uint8) if self._kernel is not None else self._roi_raw
+        raw, fg = self._roi_raw, self._roi_fg
+        for x0, y0, x1, y1 in self._roi_written:
+            raw[y0:y1, x0:x1] = 0
+            fg[y0:y1, x0:x1] = 0
+        for x0, y0, x1, y1 in boxes:
+            box = self._box_foreground(gray[y0:y1, x0:x1], self.background[y0:y1, x0:x1], self.mask[y0:y1, x0:x1])
+            raw[y0:y1, x0:x1] = box
+            if self._kernel is not None:
+                fg[y0:y1, x0:x1] = cv2.dilate(box, self._kernel)
+        self._roi_written = boxes
+        self._fg_regions = boxes
+        self._raw_fg = raw
+        return fg
+
+    @staticmethod
+    def _outer_contours(fg: np.ndarray, boxes=None) -> list[np.ndarray]:
+        """The blobs' outer boundaries in ``fg``, in OpenCV's order for the whole image: by their first
+        point in raster order, last first. With ``boxes`` (holding every blob with a zero frame about it),
+        each box's contours, offset into the image, merged into that order."""
         # Two-level hierarchy: a blob inside the hole of another (a fish inside a dark ring the
         # mask let in) is still an outer boundary; holes themselves are skipped.
-        contours, hierarchy = cv2.findContours(fg, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+        if boxes is None:
+            contours, hierarchy = cv2.findContours(fg, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+            return [cnt for i, cnt in enumerate(contours) if hierarchy[0][i][3] == -1]
+        out = []
+        for x0, y0, x1, y1 in boxes:
+            contours, hierarchy = cv2.findContours(fg[y0:y1, x0:x1], cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE,
+                                                   offset=(x0, y0))
+            out.extend(cnt for i, cnt in enumerate(contours) if hierarchy[0][i][3] == -1)
+        if len(boxes) > 1:
+            out.sort(key=lambda cnt: (int(cnt[0, 0, 1]), int(cnt[0, 0, 0])), reverse=True)
+        return out
+
+    def _detect(self, gray: np.ndarray, fg: np.ndarray, boxes=None) -> list[Detection]:
+        c = self.config
         dets = []
         # blobs this large may hold several animals: their pixels are kept for the k-means split
         keep_px = (c.single_area_px * 1.4) if c.split_method == "kmeans" else np.inf
-        for i, cnt in enumerate(contours):
-            if hierarchy[0][i][3] != -1:
-                continue
+        for cnt in self._outer_contours(fg, boxes):
             m = cv2.moments(cnt)
             area = m["m00"]
             if area < c.min_area_px or area > c.max_area_px * c.merged_area_factor:

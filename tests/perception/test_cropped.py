@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lurebot_sim.perception.render import BOTTOM_TRACKING, TOP_TRACKING, CameraRenderer, _merge_boxes
-from lurebot_sim.perception.scene import TwinScene, load_scene_model
+from lurebot_sim.perception.scene import Pose2D, TwinScene, load_scene_model
 from lurebot_sim.perception.validation import ScriptedMotion
 
 
@@ -89,3 +89,62 @@ def test_cropped_and_full_observers_report_the_same_poses_within_the_tracking_no
     diff = np.hypot(*(sf - sc).reshape(-1, 3, 2).transpose(2, 0, 1)).max(axis=0)
     assert np.all(noise > 1e-4), noise
     assert np.all(diff < 0.25 * noise), (diff, noise)
+
+
+def _result_arrays(res):
+    return [res.positions, res.headings, res.predicted, res.measured, res.merged, res.identity_confidence]
+
+
+def test_the_tracker_on_the_rendered_boxes_finds_the_blobs_of_the_whole_frame(model):
+    """The region path (the per-pixel steps and the contours on the cropped render's boxes) against the whole
+    frame, on the same rendered frames: the same foreground masks and the same tracked results. The same
+    integer pixels pass through the same operations, so the two agree exactly."""
+    from lurebot_sim.perception.tracker import Tracker
+
+    scene = TwinScene(model)
+    motion = ScriptedMotion(seed=1, lure_magnet_offset=scene.lure_magnet_offset)
+    top = CameraRenderer(model, "top", TOP_TRACKING)
+    empty = mujoco.MjData(model)  # the empty tank, as TrackedObserver records it: no fish, the lure far away
+    scene.hide_fish(empty)
+    scene.set(empty, lure=Pose2D(50.0, 0.0, 0.0))
+    background = top.render(empty)
+    whole, boxed = Tracker(), Tracker()
+    for tr in (whole, boxed):
+        tr.set_background(background)
+    data = mujoco.MjData(model)
+    assert boxed.set_still(top.still_frame())
+    n_two = n_merged_box = 0
+    for k in range(150):
+        t = 0.25 * k  # 4 frames a second of the scripted motion: close passes of fish and lure included
+        p = motion.poses(t)
+        scene.set(data, fish=p["fish"], lure=p["lure"], robot=p["robot"], fish_bend=motion.fish_bend(t, scene.fish_chain))
+        frame = top.render(data, region="moving")
+        regions = top.last_regions
+        assert regions, "a cropped render of an ideal camera promises its boxes"
+        a = whole.update(frame)
+        b = boxed.update(frame, regions=regions)
+        assert np.array_equal(whole._raw_fg, boxed._raw_fg)
+        for x, y in zip(_result_arrays(a), _result_arrays(b)):
+            np.testing.assert_array_equal(x, y)
+        assert a.n_blobs == b.n_blobs
+        n_two += a.n_blobs >= 2
+        n_merged_box += len(regions) == 1
+    assert boxed.region_counts["region_frames"] == 150 and boxed.region_counts["region_fallback_frames"] == 0
+    assert whole.region_counts["region_frames"] == 0 and whole.counts == boxed.counts
+    assert n_two > 100 and n_merged_box > 0, (n_two, n_merged_box)  # two blobs seen; fish and lure in one box
+    top.close()
+
+
+def test_the_region_path_falls_back_to_the_whole_frame_where_its_premise_fails(model):
+    from lurebot_sim.perception.camera_model import CameraModel
+    from lurebot_sim.perception.realism import look_settings
+
+    noisy = CameraRenderer(model, "top", TOP_TRACKING, camera_model=CameraModel(read_noise_dn=2.0))
+    looked = CameraRenderer(model, "top", look_settings("fasttrack_14"), share=noisy)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    for r in (noisy, looked):
+        r.render(data, region="moving")
+        assert r.last_regions is None and r.still_frame() is None
+    looked.close()
+    noisy.close()

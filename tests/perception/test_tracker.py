@@ -234,3 +234,61 @@ def test_unknown_setting_is_refused():
 def test_frame_of_wrong_shape_is_refused():
     with pytest.raises(ValueError, match="shape"):
         Tracker().update(np.zeros((100, 100), np.uint8))
+
+
+def test_contours_of_boxes_come_in_the_whole_images_order():
+    """Blobs (with holes, rings and blobs in holes) drawn inside boxes that do not touch: the boxes' outer
+    contours, offset and merged, are the whole image's, point for point and in its order."""
+    import cv2
+
+    rng = np.random.default_rng(4)
+    n_blobs = 0
+    for _ in range(300):
+        img = np.zeros((200, 200), np.uint8)
+        boxes = []
+        for x0, y0 in ((5, 5), (110, 8), (8, 120), (120, 115)):
+            w, h = (int(v) for v in rng.integers(10, 70, 2))
+            box = (x0, y0, x0 + w, y0 + h)
+            boxes.append(box)
+            for _ in range(int(rng.integers(1, 5))):
+                c = (int(rng.integers(x0 + 1, x0 + w - 1)), int(rng.integers(y0 + 1, y0 + h - 1)))
+                axes = (int(rng.integers(1, 15)), int(rng.integers(1, 10)))
+                cv2.ellipse(img, c, axes, float(rng.uniform(0, 180)), 0, 360, int(rng.choice([0, 255])),
+                            int(rng.choice([-1, 1, 2])))
+            img[[y0, y0 + h - 1], x0:x0 + w] = 0  # a zero frame about each box's blobs
+            img[y0:y0 + h, [x0, x0 + w - 1]] = 0
+        keep = np.zeros_like(img)
+        for x0, y0, x1, y1 in boxes:
+            keep[y0:y1, x0:x1] = img[y0:y1, x0:x1]
+        whole = Tracker._outer_contours(keep)
+        parts = Tracker._outer_contours(keep, boxes)
+        assert len(whole) == len(parts)
+        for a, b in zip(whole, parts):
+            np.testing.assert_array_equal(a, b)
+        n_blobs += len(whole)
+    assert n_blobs > 1000
+
+
+def test_the_region_path_needs_a_quiet_still_frame_and_an_unscaled_light():
+    pos, frames = light_episode(n=90, step_at=60)
+    empty = draw_top_frame(np.zeros((0, 2)), [])
+    with pytest.raises(ValueError, match="frozen background"):
+        Tracker().set_still(empty)
+    whole, boxed = Tracker(), Tracker()
+    for tr in (whole, boxed):
+        tr.set_background(empty)
+    assert not boxed.set_still(frames[0])  # a still frame with fish in it
+    assert boxed.set_still(empty)
+    truth = world_to_pixel(pos)
+    for k, f in enumerate(frames):
+        lo, hi = truth[k].min(axis=0).astype(int) - 30, truth[k].max(axis=0).astype(int) + 30
+        regions = [(lo[0], lo[1], hi[0], hi[1])]  # one box about both fish
+        a, b = whole.update(f), boxed.update(f, regions=regions)
+        np.testing.assert_array_equal(a.positions, b.positions)
+        np.testing.assert_array_equal(a.headings, b.headings)
+    # the darker frames are rescaled (every pixel moves): the whole frame is tracked then
+    assert boxed.counts["light_normalised_frames"] == 30
+    assert boxed.region_counts["region_fallback_frames"] == 30 and boxed.region_counts["region_frames"] == 60
+    # boxes that touch once grown by the dilation: the whole frame
+    boxed.update(frames[0], regions=[(100, 100, 150, 150), (152, 100, 200, 150)])
+    assert boxed.region_counts["region_fallback_frames"] == 31
