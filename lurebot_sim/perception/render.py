@@ -249,20 +249,26 @@ def _merge_boxes(boxes: list[tuple[int, int, int, int]], slack_px: int = 32) -> 
     """Boxes merged while two of them, grown by ``slack_px``, overlap (one render instead of two: each
     render has a fixed cost of about a 32-px square's pixels)."""
     boxes = list(boxes)
+    # Any order of merges ends in the same boxes (a box only grows, and a grown box overlaps whatever it
+    # overlapped before): each pass grows every box in turn by the later ones it overlaps, until a pass merges
+    # none. A merged box keeps the earlier one's place.
     merged = True
     while merged and len(boxes) > 1:
         merged = False
-        for i in range(len(boxes)):
-            for j in range(i + 1, len(boxes)):
-                a, b = boxes[i], boxes[j]
+        i = 0
+        while i < len(boxes):
+            a = boxes[i]
+            j = i + 1
+            while j < len(boxes):
+                b = boxes[j]
                 if (a[0] - slack_px < b[2] and b[0] - slack_px < a[2]
                         and a[1] - slack_px < b[3] and b[1] - slack_px < a[3]):
-                    boxes[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                    a = boxes[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
                     del boxes[j]
                     merged = True
-                    break
-            if merged:
-                break
+                else:
+                    j += 1
+            i += 1
     return boxes
 
 
@@ -621,6 +627,7 @@ class CameraRenderer:
         margin = self.BOX_MARGIN_PX
         whole = (0, 0, width, height)
         out = []
+        isfinite, floor, ceil = math.isfinite, math.floor, math.ceil
         for (x, y, z), rad in zip(local, np.asarray(radius, float).tolist()):
             depth = -z
             near = depth - rad
@@ -630,12 +637,13 @@ class CameraRenderer:
             u = cu + f * x / depth
             v = cv - f * y / depth
             r = f * rad / near + margin
-            box = (u - r, v - r, u + r, v + r)
-            if not all(math.isfinite(b) for b in box):
+            a, b, c, d = u - r, v - r, u + r, v + r
+            if not (isfinite(a) and isfinite(b) and isfinite(c) and isfinite(d)):
                 out.append(whole)
                 continue
-            out.append((min(max(math.floor(box[0]), 0), width), min(max(math.floor(box[1]), 0), height),
-                        min(max(math.ceil(box[2]) + 1, 0), width), min(max(math.ceil(box[3]) + 1, 0), height)))
+            x0, y0, x1, y1 = floor(a), floor(b), ceil(c) + 1, ceil(d) + 1
+            out.append((0 if x0 < 0 else width if x0 > width else x0, 0 if y0 < 0 else height if y0 > height else y0,
+                        0 if x1 < 0 else width if x1 > width else x1, 0 if y1 < 0 else height if y1 > height else y1))
         return out
 
     def _geom_radius(self, g: np.ndarray, changing: bool = True) -> np.ndarray:
