@@ -202,8 +202,12 @@ def run(quick: bool = False) -> list[Row]:
 def tracked_step_rows(quick: bool = False) -> list[Row]:
     """One tracked control step of the twin (``lurebot_sim.load``, scripted wheel commands), where its time goes
     (CPU time of the process per frame, :func:`time.process_time`: all its threads, robust to the machine's load),
-    for the cropped render (``TrackedObserver(render="cropped")``) and the full one, in blocks of 50 frames
-    alternating in one process (each observer has its own GL context: blocks, so that contexts rarely switch)."""
+    for the cropped render (``TrackedObserver(render="cropped")``: the moving bodies' boxes rasterised, the top
+    tracker on those boxes) and the full one (every pixel of both cameras rasterised and tracked: the path before),
+    in blocks of 50 frames alternating in one process (each observer has its own GL context: blocks, so that
+    contexts rarely switch). The stage rows are means over all counted frames; the render + track and whole-step
+    rows are medians over the blocks of each path's CPU time per frame, their ratio the ratio of those medians
+    (the spread: the smallest and largest ratio of a block to the other path's block beside it)."""
     from lurebot_sim.perception.bottom import LedTracker
     from lurebot_sim.perception.pipeline import TrackedObserver
     from lurebot_sim.task import load
@@ -220,6 +224,9 @@ def tracked_step_rows(quick: bool = False) -> list[Row]:
     cpu = {p: dict.fromkeys(stages, 0.0) for p in paths}
     total = dict.fromkeys(paths, 0.0)
     frames = dict.fromkeys(paths, 0)
+    # each counted block's CPU seconds per frame: render top + bottom + track, and the whole step (physics too)
+    block_render = {p: [] for p in paths}
+    block_step = {p: [] for p in paths}
 
     def timed(path, stage, fn, *args, **kw):
         c0 = time.process_time()
@@ -230,6 +237,8 @@ def tracked_step_rows(quick: bool = False) -> list[Row]:
     for b in range(n_blocks + 1):  # block 0 of each: warm-up, not counted
         for path in (paths if b % 2 == 0 else paths[::-1]):
             env, obs = envs[path], observers[path]
+            render0 = sum(cpu[path][st] for st in stages[1:4])
+            step0 = total[path]
             for k in range(b * block, (b + 1) * block):
                 action = np.array([[0.06 + 0.05 * np.sin(k / 17), 0.06 + 0.05 * np.cos(k / 29)]])
                 c0 = time.process_time()
@@ -246,6 +255,10 @@ def tracked_step_rows(quick: bool = False) -> list[Row]:
                 if not b:
                     for st in stages:
                         cpu[path][st] = 0.0
+            if b:
+                block_render[path].append((sum(cpu[path][st] for st in stages[1:4]) - render0) / block)
+                block_step[path].append((total[path] - step0) / block)
+    regions = observers["cropped"].perception.tracker.region_counts  # warm-up included
     for obs in observers.values():
         obs.close()
     rows = []
@@ -253,14 +266,18 @@ def tracked_step_rows(quick: bool = False) -> list[Row]:
     for st in stages:
         rows.append(Row(f"tracked step profile: {st}, CPU", per["cropped"][st], "ms/frame",
                         f"full render: {per['full'][st]:.2f} ms"))
-    render = {p: per[p][stages[1]] + per[p][stages[2]] + per[p][stages[3]] for p in paths}
-    rows.append(Row("render top+bottom + track, full render (the path before), CPU", render["full"], "ms/frame"))
-    rows.append(Row("render top+bottom + track, cropped render, CPU", render["cropped"], "ms/frame",
-                    f"{render['full'] / render['cropped']:.2f}x faster than the full render, alternating blocks of "
-                    f"{block} frames, {frames['cropped']} frames each"))
-    rows.append(Row("tracked control step (physics + render + track), cropped, CPU", 1e3 * total["cropped"] / frames["cropped"],
-                    "ms/frame", f"full: {1e3 * total['full'] / frames['full']:.2f} ms; "
-                    f"{total['full'] / frames['full'] / (total['cropped'] / frames['cropped']):.2f}x"))
+    med = {p: (1e3 * float(np.median(block_render[p])), 1e3 * float(np.median(block_step[p]))) for p in paths}
+    pair = np.array(block_render["full"]) / np.array(block_render["cropped"])
+    rows.append(Row("render top+bottom + track, full render (the path before), CPU", med["full"][0], "ms/frame",
+                    f"median of {n_blocks} blocks of {block} frames; {1e3 / med['full'][0]:.0f} frames/s"))
+    rows.append(Row("render top+bottom + track, cropped render, CPU", med["cropped"][0], "ms/frame",
+                    f"{med['full'][0] / med['cropped'][0]:.2f}x faster than the full render (block by block "
+                    f"{pair.min():.2f}-{pair.max():.2f}x); {1e3 / med['cropped'][0]:.0f} frames/s; median of "
+                    f"{n_blocks} blocks of {block} frames alternating with the full render's; the top tracker on the boxes "
+                    f"in {regions['region_frames']} frames, on the whole frame in {regions['region_fallback_frames']}"))
+    rows.append(Row("tracked control step (physics + render + track), cropped, CPU", med["cropped"][1], "ms/frame",
+                    f"full: {med['full'][1]:.2f} ms; {med['full'][1] / med['cropped'][1]:.2f}x (the physics step, "
+                    f"MuJoCo's own work, {per['cropped'][stages[0]]:.2f} ms of it)"))
     return rows
 
 
