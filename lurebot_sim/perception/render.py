@@ -272,6 +272,46 @@ def _merge_boxes(boxes: list[tuple[int, int, int, int]], slack_px: int = 32) -> 
     return boxes
 
 
+#: the share of an enclosing geom's size that a site's bounding cube must stay within (:func:`_enclosed_sites`):
+#: MuJoCo draws curved shapes as polygons inside them (28 slices and 16 stacks a sphere: within 2 % of its
+#: radius), and the depth buffer must still tell the two surfaces apart (0.25 mm at the least here)
+ENCLOSURE_SCALE = 0.9
+
+
+def _enclosed_sites(model: mujoco.MjModel, sites, geoms, scale: float = ENCLOSURE_SCALE) -> np.ndarray:
+    """The spherical sites among ``sites`` that a geom among ``geoms`` of their own body encloses: the geom (a
+    sphere, an ellipsoid, a cylinder or a box), shrunk about its centre to ``scale`` of its size, holds the
+    site's bounding cube. The geoms must be opaque and of a fixed size: then no viewpoint outside the geom
+    sees the site, whatever the body's pose, and drawing it only costs its vertices."""
+    corners = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
+    rot = np.empty(9)
+    out = []
+    for i in sites:
+        if model.site_type[i] != mujoco.mjtGeom.mjGEOM_SPHERE:
+            continue
+        for g in geoms:
+            if model.geom_bodyid[g] != model.site_bodyid[i]:
+                continue
+            mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+            # the cube's corners in the geom's frame (the body frame's offset turned by the geom's rotation)
+            p = np.abs((model.site_pos[i] - model.geom_pos[g]) @ rot.reshape(3, 3) + model.site_size[i, 0] * corners)
+            size, kind = scale * model.geom_size[g], model.geom_type[g]
+            if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+                inside = np.all(np.sum(p * p, axis=1) <= size[0] ** 2)
+            elif kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+                inside = np.all(np.sum((p / size) ** 2, axis=1) <= 1.0)
+            elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                inside = np.all((p[:, 0] ** 2 + p[:, 1] ** 2 <= size[0] ** 2) & (p[:, 2] <= size[1]))
+            elif kind == mujoco.mjtGeom.mjGEOM_BOX:
+                inside = np.all(p <= size)
+            else:
+                continue
+            if inside:
+                out.append(int(i))
+                break
+    return np.array(out, int)
+
+
 def _model_of(physics_or_model):
     m = getattr(physics_or_model, "model", physics_or_model)
     return getattr(m, "ptr", m)
@@ -391,6 +431,7 @@ class CameraRenderer:
 
             shapes = [_FishJitter(self.model, j, self._HIDDEN_GROUP) for j in range(model_counts(self.model)[1])]
             self._fish = [f for f in shapes if f.fish.n_tail] or None
+        self._hide_enclosed()
         self._q0 = None
         self._dq = np.zeros(self.model.nv)
 
@@ -408,6 +449,19 @@ class CameraRenderer:
         for i in range(m.nsite):
             if m.site_bodyid[i] in bodies:
                 m.site_group[i] = self._HIDDEN_GROUP
+
+    def _hide_enclosed(self) -> None:
+        """Hide the drawn sites that an opaque drawn geom of their own body encloses (:func:`_enclosed_sites`;
+        the geoms that the look's fin jitter resizes excepted): the images stay the same (test_cropped.py), and
+        each such site saved its vertices in every render (:attr:`enclosed_sites`)."""
+        m, opt = self.model, self._option
+        resized = {g for f in (self._fish or ()) for g in f.fin_geoms}
+        drawn_sites = [i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)] and m.site_rgba[i, 3] > 0]
+        opaque = [g for g in range(m.ngeom) if opt.geomgroup[min(int(m.geom_group[g]), 5)] and m.geom_rgba[g, 3] >= 1
+                  and (m.geom_matid[g] < 0 or m.mat_rgba[m.geom_matid[g], 3] >= 1) and g not in resized]
+        #: the sites hidden because a geom of their body encloses them
+        self.enclosed_sites = _enclosed_sites(m, drawn_sites, opaque)
+        m.site_group[self.enclosed_sites] = self._HIDDEN_GROUP
 
     def _recolour_fish(self, scale: float, bodies: tuple[str, ...] | None = None) -> None:
         """Scale the colour of every visual geom of the fish's bodies (named ``fish*``, or ``bodies``)."""

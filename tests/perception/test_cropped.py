@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from lurebot_sim.perception.render import BOTTOM_TRACKING, TOP_TRACKING, CameraRenderer, _merge_boxes
+from lurebot_sim.perception.render import BOTTOM_TRACKING, TOP_TRACKING, CameraRenderer, _enclosed_sites, _merge_boxes
 from lurebot_sim.perception.scene import Pose2D, TwinScene, load_scene_model
 from lurebot_sim.perception.validation import ScriptedMotion
 
@@ -49,6 +49,60 @@ def test_moving_boxes_render_the_full_frame_of_a_scripted_episode(model):
     assert n_big <= frames // 10, n_big
     top.close()
     bottom.close()
+
+
+def test_sites_inside_a_geom_of_their_body_are_not_drawn_and_the_images_stay_the_same(model):
+    """The sites that a geom of their own body encloses are hidden (each costs its vertices in every render): over
+    40 scripted poses, close passes included, both cameras' full and cropped frames equal, bit for bit, those of
+    the same renderers with the sites drawn; sites that poke out of their body stay drawn."""
+    scene = TwinScene(model)
+    data = mujoco.MjData(model)
+    motion = ScriptedMotion(seed=0, lure_magnet_offset=scene.lure_magnet_offset)
+    top = CameraRenderer(model, "top", TOP_TRACKING)
+    bottom = CameraRenderer(model, "bottom", BOTTOM_TRACKING, share=top)
+    name = lambda i: mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, int(i))  # noqa: E731
+    assert {name(i) for i in top.enclosed_sites} == {"lure_magnet0", "fish_joint_a0"}
+    assert {name(i) for i in bottom.enclosed_sites} == {"robot_magnet0", "led_front0", "led_back0"}
+    # the same renderers with those sites drawn (before their first render: what a render draws is found then)
+    drawn = {}
+    for cam in (top, bottom):
+        other = drawn[cam.camera] = CameraRenderer(model, cam.camera, cam.settings, share=top)
+        other.model.site_group[other.enclosed_sites] = model.site_group[other.enclosed_sites]
+    for k in range(40):
+        t = 2.0 * k
+        p = motion.poses(t)
+        scene.set(data, fish=p["fish"], lure=p["lure"], robot=p["robot"], fish_bend=motion.fish_bend(t, scene.fish_chain))
+        for cam in (top, bottom):
+            for region in ("full", "moving"):
+                np.testing.assert_array_equal(cam.render(data, region=region),
+                                              drawn[cam.camera].render(data, region=region),
+                                              err_msg=f"{cam.camera} camera, {region}, pose {k}")
+    for r in (*drawn.values(), top, bottom):
+        r.close()
+
+
+def test_a_site_counts_as_enclosed_only_inside_its_own_body_s_shrunk_geom():
+    xml = """<mujoco><worldbody>
+      <body name="a" pos="0 0 0.1"><freejoint/>
+        <geom type="ellipsoid" size="0.01 0.004 0.002" rgba="1 1 1 1"/>
+        <geom type="cylinder" size="0.005 0.002" pos="0.03 0 0" rgba="1 1 1 1"/>
+        <site name="deep" type="sphere" size="0.001" pos="0.002 0 0"/>
+        <site name="skin" type="sphere" size="0.001" pos="0 0 0.001"/>
+        <site name="in_cylinder" type="sphere" size="0.0015" pos="0.03 0 0"/>
+        <site name="cylinder_rim" type="sphere" size="0.0015" pos="0.033 0 0"/>
+        <site name="boxy" type="box" size="0.0005 0.0005 0.0005" pos="0.002 0 0"/>
+      </body>
+      <body name="b" pos="0 0 0.1"><freejoint/><geom type="sphere" size="0.001" pos="0.05 0 0"/>
+        <site name="other_body" type="sphere" size="0.0005"/></body>
+    </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, int(i))
+             for i in _enclosed_sites(m, range(m.nsite), range(m.ngeom))]
+    assert names == ["deep", "in_cylinder"]
+    # shrunk to 0.9 of its size the cylinder no longer holds the rim's cube; at full size it does
+    assert [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, int(i))
+            for i in _enclosed_sites(m, range(m.nsite), range(m.ngeom), scale=1.0)] == ["deep", "in_cylinder",
+                                                                                         "cylinder_rim"]
 
 
 def test_region_names_are_checked(model):
