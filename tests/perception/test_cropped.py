@@ -117,6 +117,28 @@ def test_boxes_merge_when_they_nearly_touch():
     assert _merge_boxes([(0, 0, 10, 10), (30, 5, 40, 12)], slack_px=32) == [(0, 0, 40, 12)]
 
 
+def test_merged_boxes_are_the_same_whatever_the_order_of_the_boxes():
+    """On random boxes: no two merged boxes overlap once grown by the slack, each merged box is the bounding box of
+    the boxes inside it, every box lies in one, and a shuffled input gives the same set of merged boxes."""
+    rng = np.random.default_rng(5)
+    slack = 32
+    for _ in range(300):
+        n = int(rng.integers(1, 9))
+        x0, y0 = rng.integers(0, 480, n), rng.integers(0, 480, n)
+        boxes = [(int(a), int(b), int(a + w), int(b + h))
+                 for a, b, w, h in zip(x0, y0, rng.integers(1, 60, n), rng.integers(1, 60, n))]
+        out = _merge_boxes(boxes, slack_px=slack)
+        for i, a in enumerate(out):
+            for b in out[i + 1:]:
+                assert not (a[0] - slack < b[2] and b[0] - slack < a[2] and a[1] - slack < b[3] and b[1] - slack < a[3])
+            held = [b for b in boxes if a[0] <= b[0] and a[1] <= b[1] and b[2] <= a[2] and b[3] <= a[3]]
+            assert held and (min(b[0] for b in held), min(b[1] for b in held),
+                             max(b[2] for b in held), max(b[3] for b in held)) == a
+        assert all(any(a[0] <= b[0] and a[1] <= b[1] and b[2] <= a[2] and b[3] <= a[3] for a in out) for b in boxes)
+        shuffled = [boxes[i] for i in rng.permutation(n)]
+        assert sorted(_merge_boxes(shuffled, slack_px=slack)) == sorted(out)
+
+
 def test_cropped_and_full_observers_report_the_same_poses_within_the_tracking_noise():
     from lurebot_sim.perception.pipeline import TrackedObserver
     from lurebot_sim.task import load
