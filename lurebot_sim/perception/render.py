@@ -12,6 +12,7 @@ render; see docs/perception.md for the measured figures).
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -191,7 +192,7 @@ class RenderSettings:
     #: The twin's lights saturate its light floor at 1.0; 0.6 puts the floor near 200/255, leaving
     #: headroom for brighter frames (MuJoCo's shading is linear in the light intensities until it clips).
     light_scale: float = 0.6
-    #: geoms not drawn, by body name or by geom-name prefix: culling what the camera cannot see
+    #: geoms not drawn, by body name (with the body's sites) or by geom-name prefix: culling what the camera cannot see
     #: (the robot under the opaque floor, for the top camera) or does not need (the wall panels
     #: lie outside the tracker's 200 px mask). Costs measured in docs/perception.md.
     hidden_bodies: tuple[str, ...] = ()
@@ -248,21 +249,67 @@ def _merge_boxes(boxes: list[tuple[int, int, int, int]], slack_px: int = 32) -> 
     """Boxes merged while two of them, grown by ``slack_px``, overlap (one render instead of two: each
     render has a fixed cost of about a 32-px square's pixels)."""
     boxes = list(boxes)
+    # Any order of merges ends in the same boxes (a box only grows, and a grown box overlaps whatever it
+    # overlapped before): each pass grows every box in turn by the later ones it overlaps, until a pass merges
+    # none. A merged box keeps the earlier one's place.
     merged = True
     while merged and len(boxes) > 1:
         merged = False
-        for i in range(len(boxes)):
-            for j in range(i + 1, len(boxes)):
-                a, b = boxes[i], boxes[j]
+        i = 0
+        while i < len(boxes):
+            a = boxes[i]
+            j = i + 1
+            while j < len(boxes):
+                b = boxes[j]
                 if (a[0] - slack_px < b[2] and b[0] - slack_px < a[2]
                         and a[1] - slack_px < b[3] and b[1] - slack_px < a[3]):
-                    boxes[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                    a = boxes[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
                     del boxes[j]
                     merged = True
-                    break
-            if merged:
-                break
+                else:
+                    j += 1
+            i += 1
     return boxes
+
+
+#: the share of an enclosing geom's size that a site's bounding cube must stay within (:func:`_enclosed_sites`):
+#: MuJoCo draws curved shapes as polygons inside them (28 slices and 16 stacks a sphere: within 2 % of its
+#: radius), and the depth buffer must still tell the two surfaces apart (0.25 mm at the least here)
+ENCLOSURE_SCALE = 0.9
+
+
+def _enclosed_sites(model: mujoco.MjModel, sites, geoms, scale: float = ENCLOSURE_SCALE) -> np.ndarray:
+    """The spherical sites among ``sites`` that a geom among ``geoms`` of their own body encloses: the geom (a
+    sphere, an ellipsoid, a cylinder or a box), shrunk about its centre to ``scale`` of its size, holds the
+    site's bounding cube. The geoms must be opaque and of a fixed size: then no viewpoint outside the geom
+    sees the site, whatever the body's pose, and drawing it only costs its vertices."""
+    corners = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
+    rot = np.empty(9)
+    out = []
+    for i in sites:
+        if model.site_type[i] != mujoco.mjtGeom.mjGEOM_SPHERE:
+            continue
+        for g in geoms:
+            if model.geom_bodyid[g] != model.site_bodyid[i]:
+                continue
+            mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+            # the cube's corners in the geom's frame (the body frame's offset turned by the geom's rotation)
+            p = np.abs((model.site_pos[i] - model.geom_pos[g]) @ rot.reshape(3, 3) + model.site_size[i, 0] * corners)
+            size, kind = scale * model.geom_size[g], model.geom_type[g]
+            if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+                inside = np.all(np.sum(p * p, axis=1) <= size[0] ** 2)
+            elif kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+                inside = np.all(np.sum((p / size) ** 2, axis=1) <= 1.0)
+            elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                inside = np.all((p[:, 0] ** 2 + p[:, 1] ** 2 <= size[0] ** 2) & (p[:, 2] <= size[1]))
+            elif kind == mujoco.mjtGeom.mjGEOM_BOX:
+                inside = np.all(p <= size)
+            else:
+                continue
+            if inside:
+                out.append(int(i))
+                break
+    return np.array(out, int)
 
 
 def _model_of(physics_or_model):
@@ -358,13 +405,18 @@ class CameraRenderer:
         self._rect = mujoco.MjrRect(0, 0, s.width, s.height)
         self._rgb = np.empty((s.height, s.width, 3), np.uint8)
         self._static = None  # the scene without its moving bodies (region renders paste onto it)
+        self._boxes: list[tuple[int, int, int, int]] = []  # the boxes the last region render rasterised
+        #: the boxes outside which the last :meth:`render` equals :meth:`still_frame` (None: no such promise)
+        self.last_regions: list[tuple[int, int, int, int]] | None = None
         self._crop_rgb: dict[tuple[int, int], np.ndarray] = {}
         self._moving = None  # the drawn geoms of bodies that move, found on the first region render
         self._moving_sites = np.zeros(0, int)
         self._drawn = np.zeros(0, int)  # every geom the camera draws
-        self._static_boxes = None  # the static geoms' boxes (the moving ones' are recomputed every frame)
-        self._moving_rows = None  # where the moving geoms sit among the drawn ones
-        self._moving_geom_boxes = np.zeros((0, 4), int)
+        self._drawn_sites = np.zeros(0, int)  # every site the camera draws
+        self._static_boxes = None  # the drawn geoms' and sites' boxes (the moving ones' are recomputed every frame)
+        self._moving_rows = None  # where the moving geoms and sites sit among the drawn ones
+        self._moving_elem_boxes = []  # the moving geoms' boxes, then the moving sites'
+        self._moving_radius = None  # their bounding radii
         self._closed = False
         self.camera_model = camera_model or CameraModel()
         look = s.look
@@ -379,6 +431,7 @@ class CameraRenderer:
 
             shapes = [_FishJitter(self.model, j, self._HIDDEN_GROUP) for j in range(model_counts(self.model)[1])]
             self._fish = [f for f in shapes if f.fish.n_tail] or None
+        self._hide_enclosed()
         self._q0 = None
         self._dq = np.zeros(self.model.nv)
 
@@ -391,6 +444,24 @@ class CameraRenderer:
             name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
             if m.geom_bodyid[g] in bodies or any(name.startswith(p) for p in s.hidden_geom_prefixes):
                 m.geom_group[g] = self._HIDDEN_GROUP
+        # the sites of a hidden body too: the floor that hides the body hides them (a site costs its vertices
+        # in every render, and a moving one a box of its own in region renders)
+        for i in range(m.nsite):
+            if m.site_bodyid[i] in bodies:
+                m.site_group[i] = self._HIDDEN_GROUP
+
+    def _hide_enclosed(self) -> None:
+        """Hide the drawn sites that an opaque drawn geom of their own body encloses (:func:`_enclosed_sites`;
+        the geoms that the look's fin jitter resizes excepted): the images stay the same (test_cropped.py), and
+        each such site saved its vertices in every render (:attr:`enclosed_sites`)."""
+        m, opt = self.model, self._option
+        resized = {g for f in (self._fish or ()) for g in f.fin_geoms}
+        drawn_sites = [i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)] and m.site_rgba[i, 3] > 0]
+        opaque = [g for g in range(m.ngeom) if opt.geomgroup[min(int(m.geom_group[g]), 5)] and m.geom_rgba[g, 3] >= 1
+                  and (m.geom_matid[g] < 0 or m.mat_rgba[m.geom_matid[g], 3] >= 1) and g not in resized]
+        #: the sites hidden because a geom of their body encloses them
+        self.enclosed_sites = _enclosed_sites(m, drawn_sites, opaque)
+        m.site_group[self.enclosed_sites] = self._HIDDEN_GROUP
 
     def _recolour_fish(self, scale: float, bodies: tuple[str, ...] | None = None) -> None:
         """Scale the colour of every visual geom of the fish's bodies (named ``fish*``, or ``bodies``)."""
@@ -584,8 +655,9 @@ class CameraRenderer:
                 name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_LIGHT, i) or f"light {i}"
                 raise ValueError(f"region 'moving': light {name!r} sits on a moving body")
         opt = self._option
-        self._moving_sites = np.array([i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)]
-                                       and m.site_rgba[i, 3] > 0 and moves(int(m.site_bodyid[i]))], int)
+        self._drawn_sites = np.array([i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)]
+                                      and m.site_rgba[i, 3] > 0], int)
+        self._moving_sites = np.array([i for i in self._drawn_sites if moves(int(m.site_bodyid[i]))], int)
         self._drawn = np.array([g for g in range(m.ngeom) if opt.geomgroup[min(int(m.geom_group[g]), 5)]
                                 and m.geom_rgba[g, 3] > 0], int)
         return np.array([g for g in self._drawn if moves(int(m.geom_bodyid[g]))], int)
@@ -594,21 +666,39 @@ class CameraRenderer:
         """(n, 4) int boxes (x0, y0, x1, y1; x1, y1 exclusive, clipped to the image; x1 <= x0 when outside
         it) of spheres seen by this camera, widened by :attr:`BOX_MARGIN_PX`; the whole image for a sphere
         that reaches the camera's side (or of radius 0: a plane, unbounded)."""
+        return np.array(self._sphere_box_list(centres, radius), int).reshape(-1, 4)
+
+    def _sphere_box_list(self, centres: np.ndarray, radius: np.ndarray) -> list[tuple[int, int, int, int]]:
+        """:meth:`_sphere_boxes` as a list of tuples. The few spheres of a frame are projected in Python
+        floats (the same IEEE operations as NumPy's, without its fixed cost per call on small arrays)."""
         s, m = self.settings, self.model
+        width, height = s.width, s.height
         pos, rot = self.data.cam_xpos[self.camera_id], self.data.cam_xmat[self.camera_id].reshape(3, 3)
-        local = (np.asarray(centres, float) - pos) @ rot  # camera frame: x right, y up, looking along −z
-        depth = -local[:, 2]
-        near = depth - radius
-        f = (s.height / 2) / np.tan(np.radians(m.cam_fovy[self.camera_id]) / 2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = s.width / 2 - 0.5 + f * local[:, 0] / depth
-            v = s.height / 2 - 0.5 - f * local[:, 1] / depth
-            r = f * radius / near + self.BOX_MARGIN_PX
-        out = np.stack([np.floor(u - r), np.floor(v - r), np.ceil(u + r) + 1, np.ceil(v + r) + 1], axis=1)
-        whole = ~(near > 0) | ~(radius > 0) | ~np.all(np.isfinite(out), axis=1)
-        out[whole] = (0, 0, s.width, s.height)
-        out = np.clip(out, 0, [s.width, s.height, s.width, s.height])
-        return out.astype(int)
+        local = ((np.asarray(centres, float) - pos) @ rot).tolist()  # camera frame: x right, y up, along −z
+        f = (height / 2) / np.tan(np.radians(m.cam_fovy[self.camera_id]) / 2)
+        f = float(f)
+        cu, cv = width / 2 - 0.5, height / 2 - 0.5
+        margin = self.BOX_MARGIN_PX
+        whole = (0, 0, width, height)
+        out = []
+        isfinite, floor, ceil = math.isfinite, math.floor, math.ceil
+        for (x, y, z), rad in zip(local, np.asarray(radius, float).tolist()):
+            depth = -z
+            near = depth - rad
+            if not (near > 0 and rad > 0):
+                out.append(whole)
+                continue
+            u = cu + f * x / depth
+            v = cv - f * y / depth
+            r = f * rad / near + margin
+            a, b, c, d = u - r, v - r, u + r, v + r
+            if not (isfinite(a) and isfinite(b) and isfinite(c) and isfinite(d)):
+                out.append(whole)
+                continue
+            x0, y0, x1, y1 = floor(a), floor(b), ceil(c) + 1, ceil(d) + 1
+            out.append((0 if x0 < 0 else width if x0 > width else x0, 0 if y0 < 0 else height if y0 > height else y0,
+                        0 if x1 < 0 else width if x1 > width else x1, 0 if y1 < 0 else height if y1 > height else y1))
+        return out
 
     def _geom_radius(self, g: np.ndarray, changing: bool = True) -> np.ndarray:
         """Bounding radii of geoms ``g`` (0: a plane); ``changing``: at least twice the largest size, for
@@ -628,48 +718,75 @@ class CameraRenderer:
         g, st = self._moving, self._moving_sites
         if g.size + st.size == 0:
             return []
-        boxes = self._sphere_boxes(np.concatenate([self.data.geom_xpos[g], self.data.site_xpos[st]]),
-                                   np.concatenate([self._geom_radius(g), 2.0 * self.model.site_size[st].max(axis=1)]))
-        self._moving_geom_boxes = boxes[:g.size]  # the moving geoms' own boxes, for the culling of each render
-        return _merge_boxes([tuple(int(v) for v in b) for b in boxes if b[2] > b[0] and b[3] > b[1]])
+        if self._moving_radius is None or (self.settings.look is not None and self.settings.look.fin_scale_jitter):
+            # the sizes change only with the look's fin jitter
+            self._moving_radius = np.concatenate([self._geom_radius(g), 2.0 * self.model.site_size[st].max(axis=1)])
+        boxes = self._sphere_box_list(np.concatenate([self.data.geom_xpos[g], self.data.site_xpos[st]]),
+                                      self._moving_radius)
+        self._moving_elem_boxes = boxes  # the moving geoms' and sites' own boxes, for the culling of each render
+        return _merge_boxes([b for b in boxes if b[2] > b[0] and b[3] > b[1]])
+
+    def _render_static(self) -> None:
+        """The scene without its moving bodies, rendered once (:meth:`still_frame`)."""
+        if self._static is not None:
+            return
+        if self._moving is None:
+            self._moving = self._find_moving()
+        m, st = self.model, self._moving_sites
+        groups, site_groups = m.geom_group[self._moving].copy(), m.site_group[st].copy()
+        m.geom_group[self._moving] = self._HIDDEN_GROUP
+        m.site_group[st] = self._HIDDEN_GROUP
+        self._option.sitegroup[self._HIDDEN_GROUP] = 0
+        try:
+            self._static = self._render_box(None)
+        finally:
+            m.geom_group[self._moving] = groups
+            m.site_group[st] = site_groups
+
+    def still_frame(self) -> np.ndarray | None:
+        """The frame that every :meth:`render` with ``region="moving"`` equals outside its boxes
+        (:attr:`last_regions`): the scene without its moving bodies, where the image is MuJoCo's own (no
+        :class:`Look`, an ideal camera model); None otherwise (a look's noise, flicker and blur, a camera's
+        noise, distortion and blur change pixels beyond the boxes)."""
+        if not self._promises_regions():
+            return None
+        self._render_static()
+        return self._static
+
+    def _promises_regions(self) -> bool:
+        return self.settings.look is None and self.camera_model.is_ideal
 
     def _render_moving(self) -> np.ndarray:
-        if self._static is None:
-            if self._moving is None:
-                self._moving = self._find_moving()
-            m, st = self.model, self._moving_sites
-            groups, site_groups = m.geom_group[self._moving].copy(), m.site_group[st].copy()
-            m.geom_group[self._moving] = self._HIDDEN_GROUP
-            m.site_group[st] = self._HIDDEN_GROUP
-            self._option.sitegroup[self._HIDDEN_GROUP] = 0
-            try:
-                self._static = self._render_box(None)
-            finally:
-                m.geom_group[self._moving] = groups
-                m.site_group[st] = site_groups
+        self._render_static()
         img = self._static.copy()
-        boxes = self.moving_boxes()
+        self._boxes = boxes = self.moving_boxes()
         if not boxes:
             return img
-        # Each box is rasterised with only the geoms whose bounding spheres reach into it: every geom costs
-        # its vertices in every render, wherever it lands (the 48 wall panels cost about 1.3 ms a render).
+        # Each box is rasterised with only the geoms and sites whose bounding spheres reach into it: every geom
+        # or site costs its vertices in every render, wherever it lands (the 48 wall panels cost about 1.3 ms a
+        # render, the twin's 9 sites 0.6 ms).
         m = self.model
-        drawn = self._drawn
+        drawn, sites = self._drawn, self._drawn_sites
         if self._static_boxes is None:
-            self._static_boxes = self._sphere_boxes(self.data.geom_xpos[drawn], self._geom_radius(drawn, False))
-        if self._moving_rows is None:
-            self._moving_rows = np.searchsorted(drawn, self._moving)  # both sorted; the moving ones are drawn
-        geom_boxes = self._static_boxes.copy()
-        geom_boxes[self._moving_rows] = self._moving_geom_boxes
-        groups = m.geom_group[drawn].copy()
+            self._static_boxes = self._sphere_boxes(
+                np.concatenate([self.data.geom_xpos[drawn], self.data.site_xpos[sites]]),
+                np.concatenate([self._geom_radius(drawn, False), 2.0 * m.site_size[sites].max(axis=1, initial=0.0)]))
+            # both sorted; the moving ones are drawn
+            self._moving_rows = np.concatenate([np.searchsorted(drawn, self._moving),
+                                                drawn.size + np.searchsorted(sites, self._moving_sites)])
+        elem_boxes = self._static_boxes.copy()
+        elem_boxes[self._moving_rows] = self._moving_elem_boxes
+        groups, site_groups = m.geom_group[drawn].copy(), m.site_group[sites].copy()
         try:
             for x0, y0, x1, y1 in boxes:
-                outside = ((geom_boxes[:, 2] <= x0) | (geom_boxes[:, 0] >= x1)
-                           | (geom_boxes[:, 3] <= y0) | (geom_boxes[:, 1] >= y1))
-                m.geom_group[drawn] = np.where(outside, self._HIDDEN_GROUP, groups)
+                outside = ((elem_boxes[:, 2] <= x0) | (elem_boxes[:, 0] >= x1)
+                           | (elem_boxes[:, 3] <= y0) | (elem_boxes[:, 1] >= y1))
+                m.geom_group[drawn] = np.where(outside[:drawn.size], self._HIDDEN_GROUP, groups)
+                m.site_group[sites] = np.where(outside[drawn.size:], self._HIDDEN_GROUP, site_groups)
                 img[y0:y1, x0:x1] = self._render_box((x0, y0, x1, y1))
         finally:
             m.geom_group[drawn] = groups
+            m.site_group[sites] = site_groups
         return img
 
     def finish(self, image: np.ndarray) -> np.ndarray:
@@ -725,6 +842,7 @@ class CameraRenderer:
         cm = self.camera_model
         t = float(_data_of(source).time)
         times = cm.subframe_times(t)
+        self.last_regions = None
         if len(times) > 1 and previous is not None and frame_period:
             subs = []
             for ts in times:
@@ -734,6 +852,8 @@ class CameraRenderer:
             self.sync(source)
             subs = [self.render_pinhole(region)]
         if cm.is_ideal and len(subs) == 1:
+            if region == "moving" and self._promises_regions():
+                self.last_regions = list(self._boxes)
             return self.finish(subs[0])
         return self.finish(cm.apply(subs, t, self.intrinsics()))
 
