@@ -259,6 +259,72 @@ def path_wander(series: Sequence[dict], sigma: float = 0.0) -> dict[str, Any]:
     return out
 
 
+#: Seconds a moving run must last to count as a burst (lure_motion), and a stop to count (1 s: 5 samples).
+BURST = 2.0
+STOP = 1.0
+
+
+def _runs(omega: np.ndarray) -> list[tuple[int, int, int]]:
+    """The runs of an angular-velocity series: (state, first, end) with state 0 (|omega| < STILL), +1 or -1
+    (moving that way round); a NaN sample ends a run."""
+    state = np.where(np.abs(omega) < STILL, 0, np.sign(omega))
+    ok = np.isfinite(omega)
+    out, i, n = [], 0, len(omega)
+    while i < n:
+        if not ok[i]:
+            i += 1
+            continue
+        j = i + 1
+        while j < n and ok[j] and state[j] == state[i]:
+            j += 1
+        out.append((int(state[i]), i, j))
+        i = j
+    return out
+
+
+def lure_motion(series: Sequence[dict]) -> dict[str, float]:
+    """How a lure moves round the ring, from lure series (:func:`lure_series`, real or twin), pooled:
+
+    - ``stopped_fraction``: the share of samples with |omega| < :data:`STILL`; ``stops_per_min``: the stops of
+      :data:`STOP` s or more a minute, ``stop_median_s`` their median length;
+    - ``reversals_per_min``: as :func:`summary`;
+    - ``omega_p10``, ``omega_p50``, ``omega_p90``: percentiles of |omega| over the moving samples, rad/s;
+    - ``bursts_per_min``: moving runs in one direction of :data:`BURST` s or more a minute, ``burst_median_s``
+      their median length, and ``burst_speed_p10``, ``_p50``, ``_p90``: the percentiles over bursts of each
+      burst's median |omega| (a steady pace gives one value; a speed drawn per burst, a spread);
+    - ``turn_abs``: the mean |turn|, rad/s."""
+    if not series:
+        raise ValueError("lure_motion needs at least one lure series")
+    minutes = sum(s["minutes"] for s in series)
+    if minutes <= 0:
+        raise ValueError("lure_motion: the series cover no time (the lure never went round the ring)")
+    h = STEP
+    stops, bursts, speeds = [], [], []
+    for s in series:
+        w = np.asarray(s["omega"], float)
+        for state, i, j in _runs(w):
+            d = (j - i) * h
+            if state == 0 and d >= STOP - 1e-9:
+                stops.append(d)
+            elif state != 0 and d >= BURST - 1e-9:
+                bursts.append(d)
+                speeds.append(float(np.median(np.abs(w[i:j]))))
+    w = np.abs(np.concatenate([s["omega"][np.isfinite(s["omega"])] for s in series]))
+    moving = w[w >= STILL]
+    turn = np.concatenate([s["turn"][np.isfinite(s["turn"])] for s in series])
+
+    def pct(x, q):
+        return float(np.percentile(x, q)) if len(x) else math.nan
+
+    return {"stopped_fraction": float(np.mean(w < STILL)) if w.size else math.nan,
+            "stops_per_min": len(stops) / minutes, "stop_median_s": pct(stops, 50),
+            "reversals_per_min": float(sum(s["reversals"] for s in series) / minutes),
+            "omega_p10": pct(moving, 10), "omega_p50": pct(moving, 50), "omega_p90": pct(moving, 90),
+            "bursts_per_min": len(bursts) / minutes, "burst_median_s": pct(bursts, 50),
+            "burst_speed_p10": pct(speeds, 10), "burst_speed_p50": pct(speeds, 50), "burst_speed_p90": pct(speeds, 90),
+            "turn_abs": float(np.abs(turn).mean()) if turn.size else math.nan}
+
+
 def twin_lure(episodes, sigma: float = 0.0, seed: int = 0) -> list[dict]:
     """The lure series of twin episodes (role ``lure``), each seen through :func:`observed` (noise ``sigma``)."""
     out = []
@@ -544,27 +610,44 @@ def behaviour_matrix(root, *, episodes: int, duration: float, seed: int, n_boot:
 
 def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: float, fit_seed: int,
               holdout_seed: int, fit_trials=(1, 2, 3, 4), holdout_trials=(5, 6, 7, 8), values: dict | None = None,
-              sigma: float | None = None) -> dict[str, Any]:
-    """The Despotic behaviour's open ``[lure]`` settings scanned under the physics ``values``: each candidate
+              sigma: float | None = None, behaviour: str = "despotic", base: dict | None = None,
+              fish: int | None = None) -> dict[str, Any]:
+    """A behaviour's open ``[lure]`` settings scanned under the physics ``values``: each candidate
     (``{"radius": 0.241, "speed_sd": 0.05, ...}``, keys of :class:`~lurebot_sim.controllers.ring_behaviours.
-    RingBehaviourConfig`) scored on the fit trials; the best one then on the held-out trials (another seed)."""
-    real_fit = real_lure(Path(root) / FOLDERS["despotic"], tuple(fit_trials))
-    real_hold = real_lure(Path(root) / FOLDERS["despotic"], tuple(holdout_trials))
+    RingBehaviourConfig`, over the settings ``base``, e.g. a shipped file's ``[lure]``) scored against the real
+    lure of ``behaviour`` on the fit trials; the best one then on the held-out trials (another seed). The lure
+    runs among ``fish`` virtual fish (default: none for the Despotic, which ignores them; 5 for the others, as
+    in the trials). Each row holds the twin's :func:`lure_motion` beside its distances."""
+    if behaviour not in FOLDERS:
+        raise ValueError(f"unknown behaviour {behaviour!r}; choose one of {tuple(FOLDERS)}")
+    fish = (0 if behaviour == "despotic" else 5) if fish is None else int(fish)
+    real_fit = real_lure(Path(root) / FOLDERS[behaviour], tuple(fit_trials))
+    real_hold = real_lure(Path(root) / FOLDERS[behaviour], tuple(holdout_trials))
     floor = split_floor(real_fit + real_hold, size=min(len(real_fit), len(real_hold)))
     sigma = tracking_sigma([s["positions"] for s in real_fit]) if sigma is None else sigma
+    base = {k: v for k, v in (base or {}).items() if k != "kind"}
 
     def lure_experiment(seed, lure):
-        exp = experiment("despotic", episodes=episodes, duration=duration, seed=seed, fish=0, values=values)
-        return exp.with_overrides({f"lure.{k}": v for k, v in lure.items()})
+        exp = experiment(behaviour, episodes=episodes, duration=duration, seed=seed, fish=fish, values=values)
+        return exp.with_overrides({f"lure.{k}": v for k, v in {**base, **lure}.items()})
+
+    def line(s):
+        m = s["motion"]
+        return (f"objective {s['objective']:.2f}  H " + " ".join(f"{k} {s['H'][k]:.3f}" for k in KEYS) +
+                f"  | still {m['stopped_fraction']:.3f} rev/min {m['reversals_per_min']:.1f} |omega| p50 "
+                f"{m['omega_p50']:.3f} p90 {m['omega_p90']:.3f} |turn| {m['turn_abs']:.2f}")
 
     rows = []
     for lure in candidates:
-        s = score(run_twin(lure_experiment(fit_seed, lure), sigma), real_fit, floor)
-        rows.append({"lure": dict(lure), **{f"H_{k}": s["H"][k] for k in KEYS}, "objective": s["objective"]})
-        print(f"{lure}: objective {s['objective']:.2f}  H " + " ".join(f"{k} {s['H'][k]:.3f}" for k in KEYS),
-              flush=True)
+        twin = run_twin(lure_experiment(fit_seed, lure), sigma)
+        s = {**score(twin, real_fit, floor), "motion": lure_motion(twin)}
+        rows.append({"lure": dict(lure), **{f"H_{k}": s["H"][k] for k in KEYS}, "objective": s["objective"],
+                     "motion": s["motion"]})
+        print(f"{lure}: {line(s)}", flush=True)
     best = min(rows, key=lambda row: row["objective"])
-    hold = score(run_twin(lure_experiment(holdout_seed, best["lure"]), sigma), real_hold, floor)
-    print(f"held-out at {best['lure']}: objective {hold['objective']:.2f}  H " +
-          " ".join(f"{k} {hold['H'][k]:.3f} (floor {floor[k]:.3f})" for k in KEYS), flush=True)
-    return {"rows": rows, "best": best, "holdout": hold, "floor": floor, "sigma": sigma}
+    twin = run_twin(lure_experiment(holdout_seed, best["lure"]), sigma)
+    hold = {**score(twin, real_hold, floor), "motion": lure_motion(twin)}
+    print(f"held-out at {best['lure']}: {line(hold)}\n  floor " + " ".join(f"{k} {floor[k]:.3f}" for k in KEYS),
+          flush=True)
+    return {"rows": rows, "best": best, "holdout": hold, "floor": floor, "sigma": sigma,
+            "real_fit": lure_motion(real_fit), "real_holdout": lure_motion(real_hold)}

@@ -100,3 +100,57 @@ def test_path_wander_recovers_an_off_centre_wandering_circle():
     assert w["speed_sd"] == pytest.approx(0.05, rel=0.25)
     assert w["speed_tau"] == pytest.approx(20.0, rel=0.4)
     assert w["radius_tau"] == pytest.approx(1.0, rel=0.4)
+
+
+def _bursts(pattern, seconds_per_stop=3.0):
+    """A lure on 0.245 m going ``pattern`` = [(omega rad/s, seconds), ...] in turn, stopping ``seconds_per_stop``
+    between two moves."""
+    phi, out = 0.0, []
+    for w, secs in pattern:
+        t = np.arange(0, secs, DT)
+        out.append(phi + w * t)
+        phi += w * secs
+        out.append(np.full(int(round(seconds_per_stop / DT)), phi))
+    a = np.concatenate(out)
+    return np.stack([0.245 * np.cos(a), 0.245 * np.sin(a)], axis=1)
+
+
+def test_lure_motion_counts_the_stops_and_bursts_and_their_speeds():
+    from lurebot_sim.calibration.ring_lure import lure_motion
+
+    pattern = [(0.31, 10.0), (-0.51, 10.0), (0.71, 10.0), (-0.21, 10.0)] * 5
+    s = lure_series(_bursts(pattern), DT, RING_2019)
+    m = lure_motion([s])
+    minutes = s["minutes"]
+    assert minutes == pytest.approx(20 * 13 / 60, abs=0.05)
+    # 20 stops of 3 s (the last one cut by the series' end), 19 reversals, 20 bursts of about 10 s
+    assert m["stops_per_min"] * minutes == pytest.approx(20, abs=1)
+    assert m["stop_median_s"] == pytest.approx(3.0, abs=0.5)
+    assert m["reversals_per_min"] * minutes == 19
+    assert m["bursts_per_min"] * minutes == 20
+    assert m["burst_median_s"] == pytest.approx(10.0, abs=0.6)
+    assert m["burst_speed_p50"] == pytest.approx(0.41, abs=0.11)  # between 0.31 and 0.51
+    assert m["burst_speed_p10"] == pytest.approx(0.21, abs=0.1) and m["burst_speed_p90"] == pytest.approx(0.71, abs=0.1)
+    assert m["stopped_fraction"] == pytest.approx(3 / 13, abs=0.03)
+    steady = lure_motion([lure_series(_circle(-0.31, r=0.245), DT, RING_2019)])
+    assert steady["burst_speed_p10"] == pytest.approx(0.31, rel=1e-3) == steady["burst_speed_p90"]
+    assert steady["stops_per_min"] == 0 and steady["stopped_fraction"] == 0
+    with pytest.raises(ValueError, match="at least one"):
+        lure_motion([])
+
+
+@pytest.mark.skipif(not (DATA / "Follower_model").is_dir(), reason="../shared/data/groups (the 2019 trials) is absent")
+def test_the_real_follower_lure_moves_in_bursts_of_their_own_speed_and_wanders_off_its_circle():
+    """The real lures (fit trials 1-4): the Despotic's bursts all go at 0.30 rad/s; the Follower's each at its own
+    speed (their 10-90 % range over 0.3 rad/s), with stops and reversals every minute, and its path wanders about
+    its circle several times farther."""
+    from lurebot_sim.calibration.ring_lure import lure_motion, path_wander, real_lure
+
+    d = real_lure(DATA / "Despotic_model", trials=(1, 2, 3, 4))
+    f = real_lure(DATA / "Follower_model", trials=(1, 2, 3, 4))
+    md, mf = lure_motion(d), lure_motion(f)
+    assert md["burst_speed_p90"] - md["burst_speed_p10"] < 0.03
+    assert mf["burst_speed_p90"] - mf["burst_speed_p10"] > 0.3
+    assert mf["stops_per_min"] > 1.0 and mf["reversals_per_min"] > 5.0 > md["reversals_per_min"]
+    assert mf["turn_abs"] > 2 * md["turn_abs"]
+    assert path_wander(f)["radius_sd"] > 4 * path_wander(d)["radius_sd"]
