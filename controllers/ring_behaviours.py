@@ -17,7 +17,8 @@ observations only). The goal the PID drives the robot to is carried along a circ
 the lure, so that a lure held back (a slip, the robot's lag) is waited for. The circle's centre
 may lie off the corridor's (``centre_x``, ``centre_y``: the real robot's path did), and its
 radius and angular speed may wander about their means (``radius_sd``, ``speed_sd``: two
-Ornstein-Uhlenbeck processes, as the real lure's did). A direction of 0
+Ornstein-Uhlenbeck processes, as the real lure's did); a lure that moves in bursts (the Follower's and
+the Feedback-Initiative's) may draw each burst's angular speed (``burst_speed_sd``). A direction of 0
 stops the goal where it is. The structure (a window of the corridor ahead of and behind the
 lure, a group threshold, a time before the lure gives up leading) is that of the Social Fish
 Model of the authors' robot software (``epfl-mobots/epfl_models``, ``socialFishModel.cpp``,
@@ -72,12 +73,21 @@ class RingBehaviourConfig(Table):
                                  "0: none; fitted on the Despotic lure's tracks)")
     radius_tau: float = value(1.1, 0.0, 600.0, "s", "beyond 10 min the wander outlasts a trial", lo_open=True,
                               doc="correlation time of the radius's wander (fitted on the Despotic lure's tracks)")
+    radius_order: int = value(1, choices=(1, 2),
+                              doc="the radius's wander: 1, an Ornstein-Uhlenbeck process (its path jumps every "
+                                  "period); 2, that process passed through a second stage of the same time (a "
+                                  "smooth path of the same SD, which a robot can follow without losing its lure: "
+                                  "the Follower's and the Feedback-Initiative's centimetre of wander)")
     speed_sd: float = value(0.0143, 0.0, 0.3, "rad/s", "beyond 0.3 rad/s the lure would often run backwards",
                             doc="SD of the angular speed's wander about `angular_speed` (Ornstein-Uhlenbeck; "
                                 "the speed is kept >= 0; 0: none; fitted on the Despotic lure's tracks)")
     speed_tau: float = value(1.0, 0.0, 600.0, "s", "beyond 10 min the wander outlasts a trial", lo_open=True,
                              doc="correlation time of the angular speed's wander (chosen by a scan on the "
                                  "Despotic lure's tracks)")
+    burst_speed_sd: float = value(0.0, 0.0, 0.5, "rad/s", "beyond 0.5 rad/s most bursts would stop or outrun the "
+                                  "robot", doc="SD of the angular speed drawn for each burst (each start in a new "
+                                               "direction or from a stop) about `angular_speed`, kept within 0-1.5 "
+                                               "rad/s; 0: every burst at `angular_speed` (fitted per behaviour)")
     lead: float = value(0.35, 0.02, 1.5, "rad", "beyond 1.5 rad the goal is across the corridor's curve",
                         doc="the goal's largest angle ahead of the lure")
     step: float = value(0.25, 0.0, 5.0, "s", "a decision slower than 5 s misses the fish's reversals", lo_open=True,
@@ -128,7 +138,10 @@ class RingBehaviour:
         self.unfollowed = np.zeros(self.n)
         # The goal circle's wander about its radius and angular speed (m, rad/s), from their means at the start.
         self.radius_dev = np.zeros(self.n)
+        self.radius_stage = np.zeros(self.n)  # the first stage of a radius wander of order 2
         self.speed_dev = np.zeros(self.n)
+        # Each burst's own angular speed (rad/s): `angular_speed` until a burst draws one (burst_speed_sd > 0).
+        self.burst_speed = np.array([c.angular_speed for c in self.configs])
         self._fish_angle: list[np.ndarray | None] = [None] * self.n
         self.counts = {k: np.zeros(self.n, np.int64) for k in ("ring_decisions", "ring_reversals", "ring_stops",
                                                               "ring_no_lure")}
@@ -193,11 +206,19 @@ class RingBehaviour:
 
     def _wander(self, i: int, c: RingBehaviourConfig) -> None:
         """One control period of the radius's and the angular speed's Ornstein-Uhlenbeck wander (exact update:
-        x <- a x + sd sqrt(1 - a^2) N(0, 1), a = exp(-period / tau); stationary SD ``sd``)."""
+        x <- a x + sd sqrt(1 - a^2) N(0, 1), a = exp(-period / tau); stationary SD ``sd``). A radius of
+        ``radius_order`` 2 follows such a process (of SD ``sd`` sqrt(2)) through a first-order lag of the same
+        time, y <- a y + (1 - a) x: a stationary SD of ``sd`` (the lag of time tau halves the variance of a
+        process of correlation time tau), an autocorrelation (1 + t / tau) exp(-t / tau)."""
         for dev, sd, tau in ((self.radius_dev, c.radius_sd, c.radius_tau), (self.speed_dev, c.speed_sd, c.speed_tau)):
             if sd > 0:
                 a = math.exp(-c.period / tau)
-                dev[i] = a * dev[i] + sd * math.sqrt(1.0 - a * a) * float(self.rngs[i].standard_normal())
+                if dev is self.radius_dev and c.radius_order == 2:
+                    x = self.radius_stage
+                    x[i] = a * x[i] + math.sqrt(2.0) * sd * math.sqrt(1.0 - a * a) * float(self.rngs[i].standard_normal())
+                    dev[i] = a * dev[i] + (1.0 - a) * x[i]
+                else:
+                    dev[i] = a * dev[i] + sd * math.sqrt(1.0 - a * a) * float(self.rngs[i].standard_normal())
 
     # -- one camera frame ---------------------------------------------------------------------
 
@@ -229,10 +250,13 @@ class RingBehaviour:
                     self.counts["ring_reversals"][i] += 1
                 if h == 0 and h_old != 0:
                     self.counts["ring_stops"][i] += 1
+                if h != 0 and h != h_old and c.burst_speed_sd > 0:
+                    draw = c.angular_speed + c.burst_speed_sd * float(self.rngs[i].standard_normal())
+                    self.burst_speed[i] = min(max(draw, 0.0), 1.5)
             h = float(self.heading[i])
             self._wander(i, c)
             radius = c.radius + float(self.radius_dev[i])
-            omega = max(0.0, c.angular_speed + float(self.speed_dev[i]))
+            omega = max(0.0, float(self.burst_speed[i]) + float(self.speed_dev[i]))
             # The goal is carried on the circle about (centre_x, centre_y): the lure's angle about that centre.
             phi_c = math.atan2(y - c.centre_y, x - c.centre_x)
             if not math.isfinite(self.goal_angle[i]):

@@ -611,13 +611,14 @@ def behaviour_matrix(root, *, episodes: int, duration: float, seed: int, n_boot:
 def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: float, fit_seed: int,
               holdout_seed: int, fit_trials=(1, 2, 3, 4), holdout_trials=(5, 6, 7, 8), values: dict | None = None,
               sigma: float | None = None, behaviour: str = "despotic", base: dict | None = None,
-              fish: int | None = None) -> dict[str, Any]:
+              fish: int | None = None, holdout: bool = True) -> dict[str, Any]:
     """A behaviour's open ``[lure]`` settings scanned under the physics ``values``: each candidate
     (``{"radius": 0.241, "speed_sd": 0.05, ...}``, keys of :class:`~lurebot_sim.controllers.ring_behaviours.
     RingBehaviourConfig`, over the settings ``base``, e.g. a shipped file's ``[lure]``) scored against the real
     lure of ``behaviour`` on the fit trials; the best one then on the held-out trials (another seed). The lure
     runs among ``fish`` virtual fish (default: none for the Despotic, which ignores them; 5 for the others, as
-    in the trials). Each row holds the twin's :func:`lure_motion` beside its distances."""
+    in the trials). Each row holds the twin's :func:`lure_motion` beside its distances. ``holdout=False``: the fit
+    trials' rows only (a stage of a scan)."""
     if behaviour not in FOLDERS:
         raise ValueError(f"unknown behaviour {behaviour!r}; choose one of {tuple(FOLDERS)}")
     fish = (0 if behaviour == "despotic" else 5) if fish is None else int(fish)
@@ -645,6 +646,8 @@ def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: floa
                      "motion": s["motion"]})
         print(f"{lure}: {line(s)}", flush=True)
     best = min(rows, key=lambda row: row["objective"])
+    if not holdout:
+        return {"rows": rows, "best": best, "floor": floor, "sigma": sigma, "real_fit": lure_motion(real_fit)}
     twin = run_twin(lure_experiment(holdout_seed, best["lure"]), sigma)
     hold = {**score(twin, real_hold, floor), "motion": lure_motion(twin)}
     print(f"held-out at {best['lure']}: {line(hold)}\n  floor " + " ".join(f"{k} {floor[k]:.3f}" for k in KEYS),

@@ -125,3 +125,59 @@ def test_without_wander_the_goal_circle_keeps_its_radius_and_speed():
     for k in range(100):
         goal, speed, _ = b.update(k * T, _on_ring(0.2), np.full((1, 5, 2), np.nan))
         assert math.hypot(*goal[0]) == pytest.approx(c.radius) and speed[0] == pytest.approx(c.angular_speed * c.radius)
+
+
+def test_each_burst_draws_its_own_angular_speed_and_keeps_it():
+    """A Despotic lure reversing at random (a new burst at every reversal) with ``burst_speed_sd``: within a burst
+    the speed is one value; over the bursts the values have mean ``angular_speed`` and SD ``burst_speed_sd``.
+    Without it every burst runs at ``angular_speed``."""
+    b, c = _behaviour(kind="despotic", angular_speed=0.4, burst_speed_sd=0.08, reversal_rate=0.5, step=0.25)
+    lure, no_fish = _on_ring(0.0), np.full((1, 5, 2), np.nan)
+    per_burst, h_prev = [], None
+    for k in range(60000):
+        goal, speed, _ = b.update(k * T, lure, no_fish)
+        w = speed[0] / c.radius
+        h = b.heading[0]
+        if h != h_prev:
+            per_burst.append([w])
+        else:
+            per_burst[-1].append(w)
+        h_prev, lure = h, goal
+    assert len(per_burst) > 300
+    assert all(max(x) - min(x) < 1e-12 for x in per_burst)
+    speeds = np.array([x[0] for x in per_burst[1:]])
+    assert speeds.mean() == pytest.approx(0.4, abs=0.015) and speeds.std() == pytest.approx(0.08, rel=0.15)
+    b, c = _behaviour(kind="despotic", angular_speed=0.4, reversal_rate=0.5, step=0.25)
+    for k in range(3000):
+        _, speed, _ = b.update(k * T, _on_ring(0.0), no_fish)
+        assert speed[0] == pytest.approx(0.4 * c.radius)
+    with pytest.raises(TableError, match="burst_speed_sd"):
+        RingBehaviourConfig(burst_speed_sd=0.9)
+
+
+def test_a_radius_wander_of_order_two_is_smooth_with_its_set_sd_and_time():
+    """``radius_order = 2``: the goal's radius has the set SD, the autocorrelation (1 + t/tau) exp(-t/tau) of an
+    Ornstein-Uhlenbeck process through a lag of the same time, and steps per period far smaller than order 1's
+    (whose steps are sd sqrt(2 period / tau) sqrt(2 / pi) on average)."""
+    steps = {}
+    for order in (1, 2):
+        b, c = _behaviour(kind="despotic", radius_sd=0.01, radius_tau=1.0, radius_order=order)
+        n = 60000
+        r = np.empty(n)
+        lure = _on_ring(0.0)
+        for k in range(n):
+            goal, _, _ = b.update(k * T, lure, np.full((1, 5, 2), np.nan))
+            r[k] = math.hypot(*goal[0])
+            lure = goal
+        steps[order] = float(np.abs(np.diff(r)).mean())
+        if order == 2:
+            assert r.std() == pytest.approx(0.01, rel=0.15)
+            z = r - r.mean()
+            for lag_s in (0.5, 1.0, 2.0):
+                lag = int(round(lag_s / T))
+                rho = float(np.mean(z[lag:] * z[:-lag]) / z.var())
+                assert rho == pytest.approx((1 + lag_s) * math.exp(-lag_s), abs=0.1)
+    assert steps[1] == pytest.approx(0.01 * math.sqrt(2 * T) * math.sqrt(2 / math.pi), rel=0.1)
+    assert steps[2] < steps[1] / 5
+    with pytest.raises(TableError, match="radius_order"):
+        RingBehaviourConfig(radius_order=3)
