@@ -64,6 +64,13 @@ class RingBehaviourConfig(Table):
                            doc="the Despotic lure's direction and every lure's first: -1 clockwise, +1 counter-clockwise")
     reversal_rate: float = value(0.0, 0.0, 1.0, "1/s", "one reversal a second is the fish's own order",
                                  doc="the Despotic lure's spontaneous reversals per second")
+    stop_rate: float = value(1.4e-4, 0.0, 0.1, "1/s", "a pause every 10 s would be most of the lure's time",
+                             doc="the Despotic lure's pauses per second of motion (a draw at each decision while it "
+                                 "moves; 0: none; fitted: one pause in the 118 min of the fit trials 1-4)")
+    stop_duration: float = value(20.0, 0.0, 120.0, "s", "two minutes is longer than any pause the trials show",
+                                 lo_open=True,
+                                 doc="how long each pause of the Despotic lure lasts, then it goes on in its direction "
+                                     "(fitted: the real pauses last 20.0-20.4 s)")
     centre_x: float = value(0.0064, -0.02, 0.02, "m", _OFFSET,
                             doc="the goal circle's centre, x, in the corridor's frame: where the robot's path "
                                 "lies off the corridor's centre (fitted on the Despotic lure's tracks)")
@@ -136,6 +143,8 @@ class RingBehaviour:
         self.next_goal = np.zeros(self.n)
         self.sent = np.zeros(self.n, bool)
         self.unfollowed = np.zeros(self.n)
+        self.paused_until = np.full(self.n, -math.inf)  # the Despotic lure's pause (stop_rate) ends then
+        self.resume = self.heading.copy()  # and it goes on this way
         # The goal circle's wander about its radius and angular speed (m, rad/s), from their means at the start.
         self.radius_dev = np.zeros(self.n)
         self.radius_stage = np.zeros(self.n)  # the first stage of a radius wander of order 2
@@ -172,6 +181,7 @@ class RingBehaviour:
         prev = self._fish_angle[i]
         self._fish_angle[i] = fish_phi
         if c.kind == "despotic":
+            h = h if h != 0 else float(self.resume[i])  # after a pause
             if c.reversal_rate > 0 and self.rngs[i].random() < c.reversal_rate * c.step:
                 return -h
             return h
@@ -242,7 +252,14 @@ class RingBehaviour:
             phi = math.atan2(y, x)  # about the corridor's centre, as the fish's angles (the direction rules)
             if time + 1e-9 >= self.next_decision[i]:
                 h_old = float(self.heading[i])
-                h = self._decide(i, phi, fish[i])
+                if time + 1e-9 < self.paused_until[i]:
+                    h = 0.0
+                else:
+                    h = self._decide(i, phi, fish[i])
+                    # A pause is drawn only while the lure moves: one ending goes on for at least a step.
+                    if (c.kind == "despotic" and c.stop_rate > 0 and h_old != 0
+                            and self.rngs[i].random() < c.stop_rate * c.step):
+                        self.paused_until[i], self.resume[i], h = time + c.stop_duration, h, 0.0
                 self.heading[i] = h
                 self.next_decision[i] = time + c.step
                 self.counts["ring_decisions"][i] += 1

@@ -12,8 +12,9 @@ T = 1.0 / 30.0
 
 
 def _behaviour(**kw):
-    """A behaviour on a centred circle without wander unless ``kw`` says otherwise: the rules' analytic cases."""
-    kw = {"centre_x": 0.0, "centre_y": 0.0, "radius_sd": 0.0, "speed_sd": 0.0, **kw}
+    """A behaviour on a centred circle without wander or pauses unless ``kw`` says otherwise: the rules' analytic
+    cases."""
+    kw = {"centre_x": 0.0, "centre_y": 0.0, "radius_sd": 0.0, "speed_sd": 0.0, "stop_rate": 0.0, **kw}
     c = RingBehaviourConfig(period=T, **kw)
     return RingBehaviour([c], [np.random.default_rng(0)]), c
 
@@ -181,3 +182,28 @@ def test_a_radius_wander_of_order_two_is_smooth_with_its_set_sd_and_time():
     assert steps[2] < steps[1] / 5
     with pytest.raises(TableError, match="radius_order"):
         RingBehaviourConfig(radius_order=3)
+
+
+def test_the_despotic_lure_pauses_at_its_rate_for_its_duration_and_goes_on_its_way():
+    b, c = _behaviour(kind="despotic", direction=-1, stop_rate=0.01, stop_duration=20.0, step=0.25)
+    lure, no_fish = _on_ring(0.0), np.full((1, 5, 2), np.nan)
+    n = int(round(20000 / T))
+    h = np.empty(n)
+    for k in range(n):
+        goal, speed, _ = b.update(k * T, lure, no_fish)
+        h[k] = b.heading[0]
+        if h[k] == 0:
+            assert speed[0] == 0.0
+        lure = goal
+    assert set(np.unique(h)) == {-1.0, 0.0}  # it never reverses
+    starts = np.flatnonzero((h[1:] == 0) & (h[:-1] != 0)) + 1
+    ends = np.flatnonzero((h[1:] != 0) & (h[:-1] == 0)) + 1
+    lengths = (ends[: len(starts)] - starts[: len(ends)]) * T
+    assert np.allclose(lengths, 20.0, atol=0.25 + 2 * T)
+    moving_s = float(np.sum(h != 0) * T)
+    assert len(starts) / moving_s == pytest.approx(0.01, rel=0.3)  # about 100 pauses a 10 000 s of motion
+    assert b.counts["ring_stops"][0] == len(starts)
+    with pytest.raises(TableError, match="stop_rate"):
+        RingBehaviourConfig(stop_rate=0.5)
+    with pytest.raises(TableError, match="stop_duration"):
+        RingBehaviourConfig(stop_duration=0.0)
