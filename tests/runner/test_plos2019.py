@@ -11,6 +11,7 @@ from lurebot_sim.runner import load_experiment
 from lurebot_sim.runner.config import ConfigError, validate
 
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "groups"
 
 
 def test_the_three_files_validate_with_the_ring_and_five_fish():
@@ -60,7 +61,7 @@ def test_lure_tables_are_refused_where_they_do_not_belong():
 def test_without_a_preset_the_condition_keeps_the_shipped_tank():
     exp = validate(_raw())
     assert exp.arena is None and exp.lure.kind == "despotic"
-    assert math.isclose(load_experiment(EXPERIMENTS / "plos2019_follower.toml").lure.radius, exp.lure.radius)
+    assert math.isclose(load_experiment(EXPERIMENTS / "plos2019_despotic.toml").lure.radius, exp.lure.radius)
 
 
 def test_a_sweep_of_the_ring_condition_is_refused():
@@ -80,3 +81,22 @@ def test_the_run_summary_of_a_ring_lure_counts_no_dli_draws(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "lure tracking error" in text and "PID saturations" in text
     assert "DLI" not in text
+
+
+@pytest.mark.skipif(not (DATA / "Follower_model").is_dir(), reason="../shared/data/groups (the 2019 trials) is absent")
+@pytest.mark.parametrize("name, folder", [("follower", "Follower_model"),
+                                          ("feedback_initiative", "Feedback-Initiative_model")])
+def test_the_shipped_lure_runs_on_the_circle_its_real_lure_ran_on_in_the_fit_trials(name, folder):
+    """The Follower's and the Feedback-Initiative's shipped goal circle and its wander are the path
+    (`path_wander`, the tracking noise measured on the same trials) of their real lure in fit trials 1-4,
+    not the Despotic's: the files' provenance, checked on the data."""
+    from lurebot_sim.calibration.ring_lure import path_wander, real_lure, tracking_sigma
+
+    real = real_lure(DATA / folder, trials=(1, 2, 3, 4))
+    w = path_wander(real, tracking_sigma([s["positions"] for s in real]))
+    lure, despotic = (load_experiment(EXPERIMENTS / f"plos2019_{n}.toml").lure for n in (name, "despotic"))
+    for key in ("centre_x", "centre_y", "radius"):
+        assert getattr(lure, key) == pytest.approx(w[key], abs=5e-4), key
+    assert lure.radius_sd == pytest.approx(w["radius_sd"], rel=0.05)
+    assert lure.radius_tau == pytest.approx(w["radius_tau"], abs=0.2)
+    assert lure.radius_order == 2 and lure.radius_sd > 3 * despotic.radius_sd
