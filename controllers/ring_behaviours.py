@@ -17,7 +17,8 @@ observations only). The goal the PID drives the robot to is carried along a circ
 the lure, so that a lure held back (a slip, the robot's lag) is waited for. The circle's centre
 may lie off the corridor's (``centre_x``, ``centre_y``: the real robot's path did), and its
 radius and angular speed may wander about their means (``radius_sd``, ``speed_sd``: two
-Ornstein-Uhlenbeck processes, as the real lure's did). A direction of 0
+Ornstein-Uhlenbeck processes, as the real lure's did); a lure that moves in bursts (the Follower's and
+the Feedback-Initiative's) may draw each burst's angular speed (``burst_speed_sd``). A direction of 0
 stops the goal where it is. The structure (a window of the corridor ahead of and behind the
 lure, a group threshold, a time before the lure gives up leading) is that of the Social Fish
 Model of the authors' robot software (``epfl-mobots/epfl_models``, ``socialFishModel.cpp``,
@@ -63,6 +64,13 @@ class RingBehaviourConfig(Table):
                            doc="the Despotic lure's direction and every lure's first: -1 clockwise, +1 counter-clockwise")
     reversal_rate: float = value(0.0, 0.0, 1.0, "1/s", "one reversal a second is the fish's own order",
                                  doc="the Despotic lure's spontaneous reversals per second")
+    stop_rate: float = value(1.4e-4, 0.0, 0.1, "1/s", "a pause every 10 s would be most of the lure's time",
+                             doc="the Despotic lure's pauses per second of motion (a draw at each decision while it "
+                                 "moves; 0: none; fitted: one pause in the 118 min of the fit trials 1-4)")
+    stop_duration: float = value(20.0, 0.0, 120.0, "s", "two minutes is longer than any pause the trials show",
+                                 lo_open=True,
+                                 doc="how long each pause of the Despotic lure lasts, then it goes on in its direction "
+                                     "(fitted: the real pauses last 20.0-20.4 s)")
     centre_x: float = value(0.0064, -0.02, 0.02, "m", _OFFSET,
                             doc="the goal circle's centre, x, in the corridor's frame: where the robot's path "
                                 "lies off the corridor's centre (fitted on the Despotic lure's tracks)")
@@ -72,12 +80,21 @@ class RingBehaviourConfig(Table):
                                  "0: none; fitted on the Despotic lure's tracks)")
     radius_tau: float = value(1.1, 0.0, 600.0, "s", "beyond 10 min the wander outlasts a trial", lo_open=True,
                               doc="correlation time of the radius's wander (fitted on the Despotic lure's tracks)")
+    radius_order: int = value(1, choices=(1, 2),
+                              doc="the radius's wander: 1, an Ornstein-Uhlenbeck process (its path jumps every "
+                                  "period); 2, that process passed through a second stage of the same time (a "
+                                  "smooth path of the same SD, which a robot can follow without losing its lure: "
+                                  "the Follower's and the Feedback-Initiative's centimetre of wander)")
     speed_sd: float = value(0.0143, 0.0, 0.3, "rad/s", "beyond 0.3 rad/s the lure would often run backwards",
                             doc="SD of the angular speed's wander about `angular_speed` (Ornstein-Uhlenbeck; "
                                 "the speed is kept >= 0; 0: none; fitted on the Despotic lure's tracks)")
     speed_tau: float = value(1.0, 0.0, 600.0, "s", "beyond 10 min the wander outlasts a trial", lo_open=True,
                              doc="correlation time of the angular speed's wander (chosen by a scan on the "
                                  "Despotic lure's tracks)")
+    burst_speed_sd: float = value(0.0, 0.0, 0.5, "rad/s", "beyond 0.5 rad/s most bursts would stop or outrun the "
+                                  "robot", doc="SD of the angular speed drawn for each burst (each start in a new "
+                                               "direction or from a stop) about `angular_speed`, kept within 0-1.5 "
+                                               "rad/s; 0: every burst at `angular_speed` (fitted per behaviour)")
     lead: float = value(0.35, 0.02, 1.5, "rad", "beyond 1.5 rad the goal is across the corridor's curve",
                         doc="the goal's largest angle ahead of the lure")
     step: float = value(0.25, 0.0, 5.0, "s", "a decision slower than 5 s misses the fish's reversals", lo_open=True,
@@ -126,9 +143,14 @@ class RingBehaviour:
         self.next_goal = np.zeros(self.n)
         self.sent = np.zeros(self.n, bool)
         self.unfollowed = np.zeros(self.n)
+        self.paused_until = np.full(self.n, -math.inf)  # the Despotic lure's pause (stop_rate) ends then
+        self.resume = self.heading.copy()  # and it goes on this way
         # The goal circle's wander about its radius and angular speed (m, rad/s), from their means at the start.
         self.radius_dev = np.zeros(self.n)
+        self.radius_stage = np.zeros(self.n)  # the first stage of a radius wander of order 2
         self.speed_dev = np.zeros(self.n)
+        # Each burst's own angular speed (rad/s): `angular_speed` until a burst draws one (burst_speed_sd > 0).
+        self.burst_speed = np.array([c.angular_speed for c in self.configs])
         self._fish_angle: list[np.ndarray | None] = [None] * self.n
         self.counts = {k: np.zeros(self.n, np.int64) for k in ("ring_decisions", "ring_reversals", "ring_stops",
                                                               "ring_no_lure")}
@@ -159,6 +181,7 @@ class RingBehaviour:
         prev = self._fish_angle[i]
         self._fish_angle[i] = fish_phi
         if c.kind == "despotic":
+            h = h if h != 0 else float(self.resume[i])  # after a pause
             if c.reversal_rate > 0 and self.rngs[i].random() < c.reversal_rate * c.step:
                 return -h
             return h
@@ -193,11 +216,19 @@ class RingBehaviour:
 
     def _wander(self, i: int, c: RingBehaviourConfig) -> None:
         """One control period of the radius's and the angular speed's Ornstein-Uhlenbeck wander (exact update:
-        x <- a x + sd sqrt(1 - a^2) N(0, 1), a = exp(-period / tau); stationary SD ``sd``)."""
+        x <- a x + sd sqrt(1 - a^2) N(0, 1), a = exp(-period / tau); stationary SD ``sd``). A radius of
+        ``radius_order`` 2 follows such a process (of SD ``sd`` sqrt(2)) through a first-order lag of the same
+        time, y <- a y + (1 - a) x: a stationary SD of ``sd`` (the lag of time tau halves the variance of a
+        process of correlation time tau), an autocorrelation (1 + t / tau) exp(-t / tau)."""
         for dev, sd, tau in ((self.radius_dev, c.radius_sd, c.radius_tau), (self.speed_dev, c.speed_sd, c.speed_tau)):
             if sd > 0:
                 a = math.exp(-c.period / tau)
-                dev[i] = a * dev[i] + sd * math.sqrt(1.0 - a * a) * float(self.rngs[i].standard_normal())
+                if dev is self.radius_dev and c.radius_order == 2:
+                    x = self.radius_stage
+                    x[i] = a * x[i] + math.sqrt(2.0) * sd * math.sqrt(1.0 - a * a) * float(self.rngs[i].standard_normal())
+                    dev[i] = a * dev[i] + (1.0 - a) * x[i]
+                else:
+                    dev[i] = a * dev[i] + sd * math.sqrt(1.0 - a * a) * float(self.rngs[i].standard_normal())
 
     # -- one camera frame ---------------------------------------------------------------------
 
@@ -221,7 +252,14 @@ class RingBehaviour:
             phi = math.atan2(y, x)  # about the corridor's centre, as the fish's angles (the direction rules)
             if time + 1e-9 >= self.next_decision[i]:
                 h_old = float(self.heading[i])
-                h = self._decide(i, phi, fish[i])
+                if time + 1e-9 < self.paused_until[i]:
+                    h = 0.0
+                else:
+                    h = self._decide(i, phi, fish[i])
+                    # A pause is drawn only while the lure moves: one ending goes on for at least a step.
+                    if (c.kind == "despotic" and c.stop_rate > 0 and h_old != 0
+                            and self.rngs[i].random() < c.stop_rate * c.step):
+                        self.paused_until[i], self.resume[i], h = time + c.stop_duration, h, 0.0
                 self.heading[i] = h
                 self.next_decision[i] = time + c.step
                 self.counts["ring_decisions"][i] += 1
@@ -229,10 +267,13 @@ class RingBehaviour:
                     self.counts["ring_reversals"][i] += 1
                 if h == 0 and h_old != 0:
                     self.counts["ring_stops"][i] += 1
+                if h != 0 and h != h_old and c.burst_speed_sd > 0:
+                    draw = c.angular_speed + c.burst_speed_sd * float(self.rngs[i].standard_normal())
+                    self.burst_speed[i] = min(max(draw, 0.0), 1.5)
             h = float(self.heading[i])
             self._wander(i, c)
             radius = c.radius + float(self.radius_dev[i])
-            omega = max(0.0, c.angular_speed + float(self.speed_dev[i]))
+            omega = max(0.0, float(self.burst_speed[i]) + float(self.speed_dev[i]))
             # The goal is carried on the circle about (centre_x, centre_y): the lure's angle about that centre.
             phi_c = math.atan2(y - c.centre_y, x - c.centre_x)
             if not math.isfinite(self.goal_angle[i]):
