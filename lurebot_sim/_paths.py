@@ -1,4 +1,4 @@
-"""Where the package finds its shipped files: the MJCF model and the DLI weights."""
+"""Where the package finds its shipped files: the MJCF model, the DLI weights and the experiment files."""
 
 from __future__ import annotations
 
@@ -24,6 +24,23 @@ def assets_dir() -> Path:
         "lurebot-sim cannot find its MJCF model; looked in: "
         + ", ".join(str(c / "mjcf") for c in candidates)
         + ". Set LUREBOT_SIM_ASSETS to the folder that holds mjcf/."
+    )
+
+
+def experiments_dir() -> Path:
+    """The folder of the shipped experiment files (``plos2019_follower.toml``, ...).
+
+    Order: ``$LUREBOT_SIM_EXPERIMENTS``; the repository's ``experiments/`` (source tree or editable install).
+    """
+    env = os.environ.get("LUREBOT_SIM_EXPERIMENTS")
+    candidates = [Path(env)] if env else []
+    candidates += [_PKG.parent / "experiments"]
+    for c in candidates:
+        if c.is_dir():
+            return c
+    raise FileNotFoundError(
+        "lurebot-sim cannot find its experiment files; looked in: " + ", ".join(str(c) for c in candidates)
+        + ". Set LUREBOT_SIM_EXPERIMENTS to the folder that holds them (the repository's experiments/)."
     )
 
 

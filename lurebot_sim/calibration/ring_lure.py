@@ -379,17 +379,33 @@ def unknowns():
 
 
 def experiment(behaviour: str, *, episodes: int, duration: float, seed: int, fish: int, values: dict | None = None,
-               preset: str = "plos2019"):
-    """The plos2019 experiment of ``behaviour`` at these sizes, the fitted ``values`` over the preset's physics."""
+               preset: str | None = None, folder=None):
+    """The shipped experiment file of ``behaviour`` (``experiments/plos2019_<behaviour>.toml``, or in ``folder``)
+    at these sizes, the fitted physics ``values`` over its twin preset's (``preset``: another preset than the
+    file's). Its ``[lure]`` settings, fish and PID are the file's: the one place each behaviour's settings live."""
+    import tomllib
+
+    from lurebot_sim._paths import experiments_dir
     from lurebot_sim.runner.config import validate
 
-    d = {"experiment": {"kind": "episodes", "name": f"plos2019_{behaviour}", "seed": int(seed)},
-         "twin": {"preset": preset},
-         "condition": {"name": "plos2019", "episodes": int(episodes), "duration": float(duration), "fish": int(fish)},
-         "lure": {"kind": behaviour}, "fish": {"preset": "zebrafish_groups"}, "pid": {"variant": "apriori"}}
+    if behaviour not in FOLDERS:
+        raise ValueError(f"unknown behaviour {behaviour!r}; choose one of {tuple(FOLDERS)}")
+    path = Path(folder if folder is not None else experiments_dir()) / f"plos2019_{behaviour}.toml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: the shipped experiment file of the {behaviour} lure is missing")
+    with open(path, "rb") as f:
+        d = tomllib.load(f)
+    kind = d.get("lure", {}).get("kind")
+    if kind != behaviour:
+        raise ValueError(f"{path}: [lure] kind = {kind!r}, not the file's behaviour {behaviour!r}")
+    d["experiment"] = {**d.get("experiment", {}), "seed": int(seed)}
+    d["condition"] = {**d.get("condition", {}), "episodes": int(episodes), "duration": float(duration),
+                      "fish": int(fish)}
+    if preset is not None:
+        d["twin"] = {**d.get("twin", {}), "preset": preset}
     if values:
-        d["physics"] = {k: float(v) for k, v in values.items()}
-    return validate(d, source="<calibrate-twin --rig plos2019>")
+        d["physics"] = {**d.get("physics", {}), **{k: float(v) for k, v in values.items()}}
+    return validate(d, source=f"{path} (calibrate-twin --rig plos2019)", default_name=path.stem)
 
 
 def run_twin(exp, sigma: float = 0.0) -> list[dict]:
@@ -584,23 +600,34 @@ def group_response(root, behaviour: str, *, episodes: int, duration: float, seed
                    label_a=f"real {behaviour}", label_b=f"twin {behaviour}")
 
 
+#: The sides of :func:`behaviour_matrix`'s rows.
+MATRIX_SIDES = ("real", "twin", "twin vs real")
+
+
 def behaviour_matrix(root, *, episodes: int, duration: float, seed: int, n_boot: int = 100, n_perm: int = 200,
-                     values: dict | None = None) -> list[dict]:
+                     values: dict | None = None, sides: Sequence[str] = MATRIX_SIDES) -> list[dict]:
     """Which behaviours the fish tell apart: for each pair of behaviours, the mean H of the fish's group
     observables between them, with its permutation floor and p-value, among the real trials (side ``real``)
     and among the twin's episodes (``twin``; its fish observed as the real ones were); and for each behaviour
     the twin's fish against the real ones (``twin vs real``, ``a`` = ``b``). One row each, with the
-    per-observable H in ``h``."""
+    per-observable H in ``h``. ``sides``: the rows' sides computed (default all; each row is the same whichever
+    others are computed)."""
     from lurebot_sim.analysis.compare import compare
+
+    bad = [s for s in sides if s not in MATRIX_SIDES]
+    if bad or not sides:
+        raise ValueError(f"behaviour_matrix: sides {list(sides)!r}; choose among {MATRIX_SIDES}")
 
     real = {b: real_groups(root, b) for b in FOLDERS}
     twin = {b: twin_groups(b, real[b], episodes=episodes, duration=duration, seed=seed, values=values)
-            for b in FOLDERS}
+            for b in FOLDERS} if set(sides) - {"real"} else {}
     pairs = [("real", real, real, a, b) for a, b in itertools.combinations(FOLDERS, 2)]
     pairs += [("twin", twin, twin, a, b) for a, b in itertools.combinations(FOLDERS, 2)]
     pairs += [("twin vs real", real, twin, b, b) for b in FOLDERS]
     rows = []
     for side, one, other, a, b in pairs:
+        if side not in sides:
+            continue
         c = compare(one[a], other[b], observables="group", n_boot=n_boot, n_perm=n_perm, seed=seed,
                     label_a=a, label_b=b)
         rows.append({"side": side, "a": a, "b": b, "H": c.mean, "se": c.mean_se, "floor_p95": c.floor_p95(),
@@ -614,8 +641,8 @@ def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: floa
               fish: int | None = None, holdout: bool = True) -> dict[str, Any]:
     """A behaviour's open ``[lure]`` settings scanned under the physics ``values``: each candidate
     (``{"radius": 0.241, "speed_sd": 0.05, ...}``, keys of :class:`~lurebot_sim.controllers.ring_behaviours.
-    RingBehaviourConfig`, over the settings ``base``, e.g. a shipped file's ``[lure]``) scored against the real
-    lure of ``behaviour`` on the fit trials; the best one then on the held-out trials (another seed). The lure
+    RingBehaviourConfig`, over the settings ``base``, over the behaviour's shipped file's ``[lure]``, :func:`experiment`)
+    scored against the real lure of ``behaviour`` on the fit trials; the best one then on the held-out trials (another seed). The lure
     runs among ``fish`` virtual fish (default: none for the Despotic, which ignores them; 5 for the others, as
     in the trials). Each row holds the twin's :func:`lure_motion` beside its distances. ``holdout=False``: the fit
     trials' rows only (a stage of a scan)."""

@@ -154,3 +154,60 @@ def test_the_real_follower_lure_moves_in_bursts_of_their_own_speed_and_wanders_o
     assert mf["stops_per_min"] > 1.0 and mf["reversals_per_min"] > 5.0 > md["reversals_per_min"]
     assert mf["turn_abs"] > 2 * md["turn_abs"]
     assert path_wander(f)["radius_sd"] > 4 * path_wander(d)["radius_sd"]
+
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+
+
+@pytest.mark.parametrize("behaviour", ["despotic", "follower", "feedback_initiative"])
+def test_the_fit_and_the_matrix_run_each_behaviour_with_its_shipped_file_settings(behaviour):
+    """``experiment`` (what calibrate-twin --rig plos2019, scan_lure, twin_groups and behaviour_matrix run)
+    takes the behaviour's [lure] settings from its shipped file, the sizes and physics from its arguments."""
+    from lurebot_sim.calibration.ring_lure import experiment
+    from lurebot_sim.controllers.ring_behaviours import RingBehaviourConfig
+    from lurebot_sim.runner import load_experiment
+
+    shipped = load_experiment(EXPERIMENTS / f"plos2019_{behaviour}.toml")
+    exp = experiment(behaviour, episodes=2, duration=30.0, seed=7, fish=3, values={"magnet_moment_robot": 0.5})
+    assert exp.lure.to_table() == shipped.lure.to_table()
+    assert exp.fish.to_table() == shipped.fish.to_table() and exp.pid.to_table() == shipped.pid.to_table()
+    assert (exp.seed, exp.condition.episodes, exp.condition.duration, exp.condition.fish) == (7, 2, 30.0, 3)
+    assert exp.tables["physics"]["magnet_moment_robot"] == 0.5
+    if behaviour != "despotic":  # their own settings, not the Despotic's (the defaults)
+        despotic = RingBehaviourConfig(kind=behaviour).to_table()
+        differ = {k for k, v in shipped.lure.to_table().items() if v != despotic[k]}
+        assert {"angular_speed", "lead", "radius", "radius_sd"} <= differ
+
+
+def test_a_changed_file_is_what_the_twin_groups_run(tmp_path, monkeypatch):
+    import shutil
+
+    from lurebot_sim.calibration.ring_lure import experiment, twin_groups
+    from lurebot_sim.tables import TableError
+
+    for f in EXPERIMENTS.glob("plos2019_*.toml"):
+        shutil.copy(f, tmp_path / f.name)
+    path = tmp_path / "plos2019_follower.toml"
+    path.write_text(path.read_text().replace("angular_speed = 0.6 ", "angular_speed = 0.55 "))
+    monkeypatch.setenv("LUREBOT_SIM_EXPERIMENTS", str(tmp_path))
+    assert experiment("follower", episodes=1, duration=10.0, seed=1, fish=5).lure.angular_speed == 0.55
+    path.write_text(path.read_text().replace("angular_speed = 0.55 ", "angular_speed = 9.0 "))
+    with pytest.raises((TableError, ValueError), match="angular_speed"):
+        twin_groups("follower", [], episodes=1, duration=10.0, seed=1)
+    path.write_text(path.read_text().replace('kind = "follower"', 'kind = "despotic"'))
+    with pytest.raises(ValueError, match="'despotic', not the file's behaviour 'follower'"):
+        experiment("follower", episodes=1, duration=10.0, seed=1, fish=5)
+    with pytest.raises(ValueError, match="'leader'"):
+        experiment("leader", episodes=1, duration=10.0, seed=1, fish=5)
+    path.unlink()
+    with pytest.raises(FileNotFoundError, match="plos2019_follower.toml"):
+        experiment("follower", episodes=1, duration=10.0, seed=1, fish=5)
+
+
+def test_the_matrix_refuses_a_side_it_does_not_have():
+    from lurebot_sim.calibration.ring_lure import behaviour_matrix
+
+    with pytest.raises(ValueError, match="'twins'"):
+        behaviour_matrix(DATA, episodes=1, duration=10.0, seed=1, sides=("twin", "twins"))
+    with pytest.raises(ValueError, match=r"sides \[\]"):
+        behaviour_matrix(DATA, episodes=1, duration=10.0, seed=1, sides=())
