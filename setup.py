@@ -1,4 +1,5 @@
-"""Build hook: ship the top-level ``assets/`` folder inside the wheel as ``lurebot_sim/_assets``.
+"""Build hook: ship the top-level ``assets/`` folder inside the wheel as ``lurebot_sim/_assets``, and the
+experiment files (``experiments/*.toml``, which ``calibrate-twin --rig plos2019`` reads) as ``lurebot_sim/_experiments``.
 
 The MJCF model lives at the repository root (``assets/mjcf``) so that it reads as a
 model folder of its own; an installed (non-editable) package finds it through
@@ -20,6 +21,12 @@ class BuildPyWithAssets(build_py):
         if dst.exists():
             shutil.rmtree(dst)
         shutil.copytree(src, dst, ignore=shutil.ignore_patterns("*.pyc", "__pycache__"))
+        exp = Path(self.build_lib) / "lurebot_sim" / "_experiments"
+        if exp.exists():
+            shutil.rmtree(exp)
+        exp.mkdir(parents=True)
+        for f in (Path(__file__).parent / "experiments").glob("*.toml"):
+            shutil.copy2(f, exp / f.name)
 
 
 setup(cmdclass={"build_py": BuildPyWithAssets})

@@ -30,13 +30,19 @@ def assets_dir() -> Path:
 def experiments_dir() -> Path:
     """The folder of the shipped experiment files (``plos2019_follower.toml``, ...).
 
-    Order: ``$LUREBOT_SIM_EXPERIMENTS``; the repository's ``experiments/`` (source tree or editable install).
+    Order: ``$LUREBOT_SIM_EXPERIMENTS`` (a folder, else an error naming it); the repository's
+    ``experiments/`` (source tree or editable install); ``lurebot_sim/_experiments`` (copied there when a
+    wheel is built). Each of the last two counts only if it holds the 2019 rig's files (a site's other
+    ``experiments`` folder does not).
     """
     env = os.environ.get("LUREBOT_SIM_EXPERIMENTS")
-    candidates = [Path(env)] if env else []
-    candidates += [_PKG.parent / "experiments"]
+    if env:
+        if not Path(env).is_dir():
+            raise FileNotFoundError(f"LUREBOT_SIM_EXPERIMENTS={env!r} is not a folder")
+        return Path(env)
+    candidates = [_PKG.parent / "experiments", _PKG / "_experiments"]
     for c in candidates:
-        if c.is_dir():
+        if (c / "plos2019_despotic.toml").is_file():
             return c
     raise FileNotFoundError(
         "lurebot-sim cannot find its experiment files; looked in: " + ", ".join(str(c) for c in candidates)

@@ -132,6 +132,8 @@ def test_the_wheel_holds_every_file_the_package_opens(wheel):
         rel = init.relative_to(ROOT).as_posix()
         assert rel in names, f"{rel} is missing from the wheel: add its package to pyproject.toml"
     assert "lurebot_sim/controllers/pid.py" in names
+    for f in (ROOT / "experiments").glob("*.toml"):  # the experiment files the 2019 rig's fit reads
+        assert f"lurebot_sim/_experiments/{f.name}" in names, f.name
     assert not any(n.startswith("controllers/") for n in names)  # no generic top-level package name claimed
 
 
@@ -170,3 +172,14 @@ def test_a_wheel_install_runs_a_shipped_experiment_with_a_preset_outside_the_rep
     assert meta.returncode == 0, meta.stderr[-2000:]
     preset = tomllib.loads((ROOT / "lurebot_sim" / "physics" / "presets" / "paper2024.toml").read_text())["physics"]
     assert json.loads(meta.stdout) == preset  # the episode ran on the preset's twin
+    # The 2019 rig's behaviours run from the shipped experiment files, which the wheel carries.
+    env.pop("LUREBOT_SIM_EXPERIMENTS", None)
+    lure = subprocess.run([str(py), "-c", "from lurebot_sim._paths import experiments_dir; "
+                           "from lurebot_sim.calibration.ring_lure import experiment; print(experiments_dir()); "
+                           "print(experiment('follower', episodes=1, duration=5, seed=1, fish=5).lure.angular_speed)"],
+                          cwd=work, env=env, capture_output=True, text=True, timeout=120)
+    assert lure.returncode == 0, lure.stderr[-2000:]
+    folder, speed = lure.stdout.split()
+    assert str(venv) in folder and folder.endswith("_experiments"), folder
+    shipped = tomllib.loads((ROOT / "experiments" / "plos2019_follower.toml").read_text())["lure"]
+    assert float(speed) == shipped["angular_speed"]

@@ -211,3 +211,13 @@ def test_the_matrix_refuses_a_side_it_does_not_have():
         behaviour_matrix(DATA, episodes=1, duration=10.0, seed=1, sides=("twin", "twins"))
     with pytest.raises(ValueError, match=r"sides \[\]"):
         behaviour_matrix(DATA, episodes=1, duration=10.0, seed=1, sides=())
+
+
+def test_a_bad_experiments_folder_is_named(tmp_path, monkeypatch):
+    from lurebot_sim._paths import experiments_dir
+
+    monkeypatch.setenv("LUREBOT_SIM_EXPERIMENTS", str(tmp_path / "nowhere"))
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        experiments_dir()
+    monkeypatch.delenv("LUREBOT_SIM_EXPERIMENTS")
+    assert experiments_dir() == EXPERIMENTS
