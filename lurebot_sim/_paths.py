@@ -1,4 +1,4 @@
-"""Where the package finds its shipped files: the MJCF model and the DLI weights."""
+"""Where the package finds its shipped files: the MJCF model, the DLI weights and the experiment files."""
 
 from __future__ import annotations
 
@@ -24,6 +24,29 @@ def assets_dir() -> Path:
         "lurebot-sim cannot find its MJCF model; looked in: "
         + ", ".join(str(c / "mjcf") for c in candidates)
         + ". Set LUREBOT_SIM_ASSETS to the folder that holds mjcf/."
+    )
+
+
+def experiments_dir() -> Path:
+    """The folder of the shipped experiment files (``plos2019_follower.toml``, ...).
+
+    Order: ``$LUREBOT_SIM_EXPERIMENTS`` (a folder, else an error naming it); the repository's
+    ``experiments/`` (source tree or editable install); ``lurebot_sim/_experiments`` (copied there when a
+    wheel is built). Each of the last two counts only if it holds the 2019 rig's files (a site's other
+    ``experiments`` folder does not).
+    """
+    env = os.environ.get("LUREBOT_SIM_EXPERIMENTS")
+    if env:
+        if not Path(env).is_dir():
+            raise FileNotFoundError(f"LUREBOT_SIM_EXPERIMENTS={env!r} is not a folder")
+        return Path(env)
+    candidates = [_PKG.parent / "experiments", _PKG / "_experiments"]
+    for c in candidates:
+        if (c / "plos2019_despotic.toml").is_file():
+            return c
+    raise FileNotFoundError(
+        "lurebot-sim cannot find its experiment files; looked in: " + ", ".join(str(c) for c in candidates)
+        + ". Set LUREBOT_SIM_EXPERIMENTS to the folder that holds them (the repository's experiments/)."
     )
 
 
