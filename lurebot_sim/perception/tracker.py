@@ -109,8 +109,9 @@ class TrackerConfig(Table):
     #: with the hint alone a fish passing nearer the robot then takes the lure's identity
     #: (docs/perception.md, "The lure's identity")
     lure_offset_gain: float = value(0.0, 0.0, 1.0)
-    #: a lure farther than this from the hint has slipped off its magnet (the magnet's capture radius, 3 cm
-    #: in the default twin: docs/control.md): its offset is not learnt but started afresh (px)
+    #: with ``lure_offset_gain``, a lure farther than this from the hint has slipped off its magnet (the
+    #: magnet's capture radius, 3 cm in the default twin: docs/control.md): the hint does not place it (it
+    #: is followed by its own motion) and its offset starts afresh (px)
     lure_offset_max_px: float = value(24.0, 0.0, unit="px", lo_open=True)
     #: a track keeps predicting through this many frames without a detection, then is lost
     max_coast_frames: int = value(30, 0)
@@ -679,9 +680,14 @@ class Tracker:
             hint = np.asarray(lure_hint, float)
             # The lure rides over the robot's magnet; after a slip it does not, and it is
             # followed by its own motion until the robot comes back under it.
+            # With the offset learnt, the lure rides its magnet while the robot is within the capture radius of
+            # the lure's own prediction; farther off it has slipped.
+            reach = c.max_match_distance_px
             if c.lure_offset_gain > 0:
+                reach = min(reach, c.lure_offset_max_px)
+                raw = hint
                 hint = hint + self._lure_offset
-            if np.linalg.norm(hint - preds[0]) <= c.max_match_distance_px:
+            if np.linalg.norm((raw if c.lure_offset_gain > 0 else hint) - preds[0]) <= reach:
                 preds[0] = hint
                 anchored.add(0)
             else:

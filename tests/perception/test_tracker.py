@@ -235,6 +235,28 @@ def test_a_fish_passing_under_the_robot_takes_the_trailing_lure_unless_its_offse
     assert np.all(~(errors[0.0][-30:] < apart)), errors[0.0][-30:]  # on the fish (or lost: NaN)
 
 
+@pytest.mark.parametrize("capture_px, stays", [(24.0, True), (30.0, False)])
+def test_a_robot_beyond_the_capture_radius_no_longer_places_the_lure(capture_px, stays):
+    # A still lure; from frame 20 the robot (the hint) stands 27 px (3.3 cm) away, under a fish that has just
+    # come into view. Within the capture radius the lure would ride the robot and the fish would take its
+    # identity; beyond it the lure has slipped and keeps its own place.
+    n, gap_px = 40, 27.0
+    lure = np.zeros((n, 2))
+    fish = np.full((n, 2), np.nan)
+    fish[20:] = [0.0, gap_px * PX]  # beside it, not end to end
+    pos = np.stack([lure, fish], 1)
+    frames = [draw_top_frame(pos[k], np.zeros(2)) for k in range(n)]
+    truth_px = world_to_pixel(np.nan_to_num(pos, nan=0.0))
+    hints = truth_px[:, 0].copy()
+    hints[20:] = truth_px[20:, 1]
+    _, out = run(frames, TrackerConfig(lure_offset_gain=0.3, lure_offset_max_px=capture_px), hints=hints)
+    err = np.array([np.linalg.norm(out[k].positions[0] - truth_px[k][0]) for k in range(20, n)])
+    if stays:
+        assert np.all(err < 1.0), err
+    else:
+        assert np.all(~(err < 0.5 * gap_px)), err  # on the fish
+
+
 def test_the_lures_offset_gain_is_checked():
     with pytest.raises(ValueError, match="lure_offset_gain"):
         TrackerConfig(lure_offset_gain=1.5)
