@@ -440,9 +440,8 @@ class Tracker:
             else:
                 self.region_counts["region_frames"] += 1
                 return self._region_foreground(gray, boxes)
-        if c.threshold <= 255 or not self.frozen:
-            _, dark = cv2.threshold(gray, min(c.threshold, 256) - 1, 255, cv2.THRESH_BINARY_INV)
         if not self.frozen:
+            _, dark = cv2.threshold(gray, min(c.threshold, 256) - 1, 255, cv2.THRESH_BINARY_INV)
             self._mog2.apply(gray, learningRate=-1)
             self._learned += 1
             if self._learned >= c.learn_frames:
@@ -453,8 +452,7 @@ class Tracker:
             # While MOG2 learns, its mask is unreliable (partial, fragmented fish in its first
             # frames): the dark pixels alone are used. A dim image (floor under the threshold)
             # therefore tracks nothing until the background is frozen (see docs/perception.md).
-            fg = dark
-            fg = cv2.bitwise_and(fg, self.mask)
+            fg = cv2.bitwise_and(dark, self.mask)
         else:
             # Frozen MOG2 ≡ a static background difference (and 100× cheaper than apply()).
             fg = self._pixel_foreground(gray)
@@ -682,13 +680,10 @@ class Tracker:
             # followed by its own motion until the robot comes back under it.
             # With the offset learnt, the lure rides its magnet while the robot is within the capture radius of
             # the lure's own prediction; farther off it has slipped.
-            reach = c.max_match_distance_px
-            if c.lure_offset_gain > 0:
-                reach = min(reach, c.lure_offset_max_px)
-                raw = hint
-                hint = hint + self._lure_offset
-            if np.linalg.norm((raw if c.lure_offset_gain > 0 else hint) - preds[0]) <= reach:
-                preds[0] = hint
+            learnt = c.lure_offset_gain > 0
+            reach = min(c.max_match_distance_px, c.lure_offset_max_px) if learnt else c.max_match_distance_px
+            if np.linalg.norm(hint - preds[0]) <= reach:
+                preds[0] = hint + self._lure_offset if learnt else hint
                 anchored.add(0)
             else:
                 self.counts["lure_hint_ignored"] += 1
