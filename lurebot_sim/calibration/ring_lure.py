@@ -266,20 +266,12 @@ STOP = 1.0
 
 def _runs(omega: np.ndarray) -> list[tuple[int, int, int]]:
     """The runs of an angular-velocity series: (state, first, end) with state 0 (|omega| < STILL), +1 or -1
-    (moving that way round); a NaN sample ends a run."""
-    state = np.where(np.abs(omega) < STILL, 0, np.sign(omega))
+    (moving that way round); a NaN sample ends a run. Grouped by state, each group in time order."""
+    from lurebot_sim.trajectories.preprocess import _runs as true_runs
+
     ok = np.isfinite(omega)
-    out, i, n = [], 0, len(omega)
-    while i < n:
-        if not ok[i]:
-            i += 1
-            continue
-        j = i + 1
-        while j < n and ok[j] and state[j] == state[i]:
-            j += 1
-        out.append((int(state[i]), i, j))
-        i = j
-    return out
+    state = np.where(np.abs(omega) < STILL, 0, np.sign(np.where(ok, omega, 0.0)))
+    return [(s, i, j) for s in (0, 1, -1) for i, j in true_runs(ok & (state == s))]
 
 
 def lure_motion(series: Sequence[dict]) -> dict[str, float]:
