@@ -456,7 +456,7 @@ class CameraRenderer:
         each such site saved its vertices in every render (:attr:`enclosed_sites`)."""
         m, opt = self.model, self._option
         resized = {g for f in (self._fish or ()) for g in f.fin_geoms}
-        drawn_sites = [i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)] and m.site_rgba[i, 3] > 0]
+        drawn_sites = self._drawn_site_ids()
         opaque = [g for g in range(m.ngeom) if opt.geomgroup[min(int(m.geom_group[g]), 5)] and m.geom_rgba[g, 3] >= 1
                   and (m.geom_matid[g] < 0 or m.mat_rgba[m.geom_matid[g], 3] >= 1) and g not in resized]
         #: the sites hidden because a geom of their body encloses them
@@ -655,8 +655,7 @@ class CameraRenderer:
                 name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_LIGHT, i) or f"light {i}"
                 raise ValueError(f"region 'moving': light {name!r} sits on a moving body")
         opt = self._option
-        self._drawn_sites = np.array([i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)]
-                                      and m.site_rgba[i, 3] > 0], int)
+        self._drawn_sites = self._drawn_site_ids()
         self._moving_sites = np.array([i for i in self._drawn_sites if moves(int(m.site_bodyid[i]))], int)
         self._drawn = np.array([g for g in range(m.ngeom) if opt.geomgroup[min(int(m.geom_group[g]), 5)]
                                 and m.geom_rgba[g, 3] > 0], int)
@@ -700,6 +699,16 @@ class CameraRenderer:
                         0 if x1 < 0 else width if x1 > width else x1, 0 if y1 < 0 else height if y1 > height else y1))
         return out
 
+    def _drawn_site_ids(self) -> np.ndarray:
+        """The sites this camera draws: their group shown and not transparent."""
+        m, opt = self.model, self._option
+        return np.array([i for i in range(m.nsite) if opt.sitegroup[min(int(m.site_group[i]), 5)]
+                         and m.site_rgba[i, 3] > 0], int)
+
+    def _site_radius(self, sites: np.ndarray) -> np.ndarray:
+        """Bounding radii of sites (twice their largest size, as for changing geoms)."""
+        return 2.0 * self.model.site_size[sites].max(axis=1, initial=0.0)
+
     def _geom_radius(self, g: np.ndarray, changing: bool = True) -> np.ndarray:
         """Bounding radii of geoms ``g`` (0: a plane); ``changing``: at least twice the largest size, for
         moving geoms whose size may change (the look's fin jitter) after MuJoCo computed ``geom_rbound``."""
@@ -720,7 +729,7 @@ class CameraRenderer:
             return []
         if self._moving_radius is None or (self.settings.look is not None and self.settings.look.fin_scale_jitter):
             # the sizes change only with the look's fin jitter
-            self._moving_radius = np.concatenate([self._geom_radius(g), 2.0 * self.model.site_size[st].max(axis=1)])
+            self._moving_radius = np.concatenate([self._geom_radius(g), self._site_radius(st)])
         boxes = self._sphere_box_list(np.concatenate([self.data.geom_xpos[g], self.data.site_xpos[st]]),
                                       self._moving_radius)
         self._moving_elem_boxes = boxes  # the moving geoms' and sites' own boxes, for the culling of each render
@@ -770,7 +779,7 @@ class CameraRenderer:
         if self._static_boxes is None:
             self._static_boxes = self._sphere_boxes(
                 np.concatenate([self.data.geom_xpos[drawn], self.data.site_xpos[sites]]),
-                np.concatenate([self._geom_radius(drawn, False), 2.0 * m.site_size[sites].max(axis=1, initial=0.0)]))
+                np.concatenate([self._geom_radius(drawn, False), self._site_radius(sites)]))
             # both sorted; the moving ones are drawn
             self._moving_rows = np.concatenate([np.searchsorted(drawn, self._moving),
                                                 drawn.size + np.searchsorted(sites, self._moving_sites)])
