@@ -184,6 +184,16 @@ def check_keys(table: Any, known, noun: str = "key") -> Mapping[str, Any]:
     return table
 
 
+def problem(read, table: Any) -> str | None:
+    """The message of the :class:`TableError` that ``read(table)`` raises, None if it raises none: a field's
+    ``test`` (:func:`value`) made of another table's reader (``problem(TrackerConfig.from_table, v)``)."""
+    try:
+        read(table)
+    except TableError as exc:
+        return str(exc)
+    return None
+
+
 def read_table(table: Any, bounds: Mapping[str, Bound], noun: str = "key") -> dict[str, Any]:
     """Every value of ``table`` checked against ``bounds`` (keys of no dataclass: the physical parameters)."""
     return {k: bounds[k].check(k, v) for k, v in check_keys(table, bounds, noun).items()}

@@ -31,7 +31,7 @@ from lurebot_sim.perception.render import BOTTOM_TRACKING, TOP_TRACKING, CameraR
 from lurebot_sim.perception.scene import Pose2D, TwinScene, load_scene_model
 from lurebot_sim.perception.scoring import error_scores, latency_scores, mot_scores
 from lurebot_sim.perception.tracker import TrackerConfig
-from lurebot_sim.tables import Table, TableError, bounds, check_keys, value
+from lurebot_sim.tables import Table, TableError, bounds, check_keys, problem, value
 
 AGENTS = ("lure", "fish", "robot")
 ROLES = {"lure": "lure", "fish": "fish", "robot": "robot"}
@@ -63,9 +63,9 @@ class ValidationConfig(Table):
     #: unless the name ends in "_static", blur, correlated noise and the fish's shape jitter): a name
     #: of :func:`lurebot_sim.perception.realism.look_names` rendered at the twin's 512 px, or "" (none)
     look: str = value("", test=_look)
-    camera: dict = value({}, table=False, test=lambda d: _problem(_camera_table, d))
-    tracker: dict = value({}, table=False, test=lambda d: _problem(_tracker_table, d))
-    motion: dict = value({}, table=False, test=lambda d: _problem(_motion_table, d))
+    camera: dict = value({}, table=False, test=lambda d: problem(_camera_table, d))
+    tracker: dict = value({}, table=False, test=lambda d: problem(_tracker_table, d))
+    motion: dict = value({}, table=False, test=lambda d: problem(_motion_table, d))
 
 
 @dataclass
@@ -282,14 +282,6 @@ def _motion_table(d: dict) -> dict:
     return dict(check_keys(d, {f.name for f in fields(ScriptedMotion)}))
 
 
-def _problem(read, d) -> str | None:
-    try:
-        read(d)
-    except TableError as exc:
-        return str(exc)
-    return None
-
-
 @dataclass(frozen=True)
 class Video(Table):
     """``[video]``: the overlay video of the first ``seconds`` (0: none)."""
@@ -302,9 +294,9 @@ def _conditions(rows) -> str | None:
     for name, row in rows.items():
         row = dict(row) if isinstance(row, dict) else row
         tracker = row.pop("tracker", {}) if isinstance(row, dict) else {}
-        problem = _problem(_camera_table, row) or _problem(_tracker_table, tracker)
-        if problem:
-            return f"row {name!r}: {problem}"
+        bad = problem(_camera_table, row) or problem(_tracker_table, tracker)
+        if bad:
+            return f"row {name!r}: {bad}"
     return None
 
 

@@ -38,7 +38,7 @@ from lurebot_sim.controllers.tracking import TrackerConfig, controller_of
 from lurebot_sim.fish import BurstCoastParams
 from lurebot_sim.physics.link import LinkConfig
 from lurebot_sim.runner.conditions import CONDITIONS
-from lurebot_sim.tables import Table, TableError, bounds, check_keys, parse_setting, suggest, value
+from lurebot_sim.tables import Table, TableError, bounds, check_keys, parse_setting, problem, suggest, value
 
 KINDS = ("episodes", "sweep", "gap", "tracking_validation")
 SWEEP_METHODS = ("grid", "random", "optuna", "nsga2")
@@ -93,21 +93,13 @@ def _estimators():
 def _tracker_settings(v):
     from lurebot_sim.perception.tracker import TrackerConfig  # the keys are the tracker's
 
-    try:
-        TrackerConfig.from_table(v)
-    except TableError as exc:
-        return str(exc)
-    return None
+    return problem(TrackerConfig.from_table, v)
 
 
 def _estimator_settings(v):
     from lurebot_sim.perception.estimator import EstimatorConfig  # the keys are the estimator's
 
-    try:
-        EstimatorConfig.from_table(v)
-    except TableError as exc:
-        return str(exc)
-    return None
+    return problem(EstimatorConfig.from_table, v)
 
 
 @dataclass(frozen=True)
