@@ -199,7 +199,17 @@ def run_nsga2(exp, table, executor, evaluate: Callable, context, progress: bool,
                 point = point_type(f"n{next_index:05d}", dict(trial.params))
                 next_index += 1
                 remaining -= 1
+                twin = _evaluated(table.rows, point.params)
+                if twin is not None:
+                    # NSGA-II's crossover and mutation can hand back a point already run; every point runs the
+                    # same episode seeds, so its episodes would be those of the earlier one: not run again.
+                    record(trial, {**twin, "point_id": point.point_id, "generation": generation, "wall_s": 0.0,
+                                   "reason": f"the same parameters as {twin['point_id']}: its scores, not run "
+                                             "again", "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")})
+                    continue
                 pending[executor.submit(evaluate, exp, point, context)] = (trial, point, generation, 0)
+            if not pending:
+                continue
             fut = next(iter(executor.as_completed(list(pending))))
             trial, point, generation, lost = pending.pop(fut)
             try:
@@ -221,6 +231,20 @@ def run_nsga2(exp, table, executor, evaluate: Callable, context, progress: bool,
     finally:
         bar.close()
     return n_points - n_done
+
+
+def _evaluated(rows: Sequence[dict[str, Any]], params: dict[str, Any]) -> dict[str, Any] | None:
+    """The first finished row (status ok) whose swept parameters are exactly ``params``, else None."""
+    def same(a, b):
+        try:
+            return float(a) == float(b)
+        except (TypeError, ValueError):
+            return str(a) == str(b)
+
+    for row in rows:
+        if row.get("status") == "ok" and all(same(row.get(param_column(n)), v) for n, v in params.items()):
+            return row
+    return None
 
 
 def _finite(x) -> bool:

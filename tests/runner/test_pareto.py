@@ -72,6 +72,31 @@ def test_nsga2_sweep_resumes_and_writes_its_front(tmp_path):
     assert gens[:6] == [0, 0, 0, 0, 1, 1] and gens[6:] == [1, 1, 2, 2, 2, 2]
 
 
+def test_nsga2_does_not_run_a_point_twice(tmp_path):
+    """Two values of each of two parameters: NSGA-II's generations repeat points, each of which runs once."""
+    pytest.importorskip("optuna")
+    raw = _raw(n_points=12)
+    raw["sweep"]["parameters"] = {"pid.kp_v": [1.0, 2.0], "pid.kp_w": [0.25, 0.5]}
+    exp = validate(raw)
+    ran = []
+
+    def counting(exp_dict, point, context):
+        ran.append(dict(point.params))
+        return _zdt(exp_dict, point, context)
+
+    rows = run_sweep(exp, tmp_path, executor=SerialExecutor(), evaluate=counting, log=lambda *a: None).table.rows
+    assert len(rows) == 12
+    assert len(ran) == len({tuple(sorted(p.items())) for p in ran}) <= 4  # each distinct point run once
+    again = [r for r in rows if (r["reason"] or "").startswith("the same parameters as")]
+    assert len(again) == 12 - len(ran)
+    by_id = {r["point_id"]: r for r in rows}
+    for r in again:
+        first = by_id[r["reason"].split()[4].rstrip(":")]
+        assert not first["reason"] and r["wall_s"] == 0.0
+        for k in ("param:pid.kp_v", "param:pid.kp_w", "physics_gap_h", "slip_rate_per_min", "lure_error_cm"):
+            assert r[k] == first[k]
+
+
 def test_pareto_table_is_checked():
     with pytest.raises(ConfigError, match=r"\[pareto\] objectives.*unknown score"):
         validate(_raw(objectives=["physics_gap_h", "speed"]))
