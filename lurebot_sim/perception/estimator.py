@@ -37,6 +37,17 @@ What it does with each way a frame can go wrong:
   result is the in-order estimate. A frame older than the whole history is dropped
   (counted ``late_too_old``).
 
+**The lure's dynamics** (``sigma_coupled`` > 0). The lure is towed by the magnet under the
+robot: its lateral stiffness (2.8 N/m on a 2 g lure, about 6 Hz, docs/physics.md) is far
+faster than the camera, so at 30 frames/s a coupled lure sits at the magnet plus a lag that
+friction and water set, and moves with the robot. The filter uses that as a second
+measurement of the lure each frame it is coupled (its estimate within ``capture_radius`` of
+the robot's): the robot's estimate plus the lure's offset from it, in the robot's frame
+(learnt from the frames where the lure is measured on its own blob), and the robot's velocity
+as the lure's. The robot's own camera measures it to a fraction of a millimetre, so a lure
+under a fish (a merge) or unseen follows its magnet rather than its last velocity. Beyond the
+capture radius the lure has slipped and is a free target again.
+
 Headings are wrapped with :func:`lurebot_sim.angles.wrap_angle`; a heading
 measurement more than ``heading_gate`` off the prediction (the tracker's head/tail
 flip) is not used (position is). Velocities are the filter's, not backward
@@ -69,6 +80,11 @@ class EstimatorConfig(Table):
     (m²/s³) and heading (rad²/s³). ``sigma_*``: measurement noise of a pose measured on its
     own blob, of one on a merged blob, of the robot's LED pose (m), of a heading (rad). A target unmeasured
     for longer than ``coast`` (s) is held where it is (its velocity zeroed), not extrapolated further.
+
+    ``sigma_coupled`` > 0 gives the filter the lure's dynamics (see :class:`Estimator`): while the lure's
+    estimate lies within ``capture_radius`` of the robot's, the robot's pose plus the lure's offset from it
+    (learnt at ``offset_gain`` per frame from the frames where the lure is measured alone) measures the lure's
+    position with SD ``sigma_coupled``, and the robot's velocity the lure's with SD ``sigma_coupled_v``.
     """
 
     q_robot: float = value(0.125, 0.0, 1e3, "m²/s³", _Q, lo_open=True)
@@ -87,6 +103,13 @@ class EstimatorConfig(Table):
     coast: float = value(0.2, 0.0, 60.0, "s", "a minute unseen is a lost target", lo_open=True)
     predict_ahead: float = value(0.0, 0.0, 1.0, "s", "beyond a second a constant-velocity prediction of a fish "
                                  "is a guess")
+    sigma_coupled: float = value(0.0, 0.0, 0.5, "m", "a spread of the lure about its magnet; 0: the lure is a "
+                                 "free target")
+    sigma_coupled_v: float = value(0.05, 0.0, 10.0, "m/s", "a spread of the lure's velocity about the robot's",
+                                   lo_open=True)
+    capture_radius: float = value(0.03, 0.0, 0.5, "m", "the magnet's reach; the twin's is 30 mm (docs/physics.md)",
+                                  lo_open=True)
+    offset_gain: float = value(0.1, 0.0, 1.0, "", "a learning rate per frame lies in [0, 1]")
 
 
 class _Target:
@@ -183,7 +206,10 @@ class _Target:
         r = sigma * sigma
         return ((z[0] - self.s[0][0]) ** 2 / (self.c[0][0] + r) + (z[1] - self.s[1][0]) ** 2 / (self.c[1][0] + r))
 
-    def update(self, z: np.ndarray, sigma: float, sigma_heading: float, heading_gate: float) -> None:
+    def update(self, z: np.ndarray, sigma: float, sigma_heading: float, heading_gate: float,
+               seen: bool = True) -> None:
+        """A pose measurement ``z``; ``seen``: by the camera (False: a pseudo-measurement, which neither resets
+        the rejections nor counts as a sight)."""
         use_heading = math.isfinite(z[2]) and abs(wrap_angle(float(z[2]) - self.s[2][0])) <= heading_gate
         for a in range(3 if use_heading else 2):
             (p, rate), (pp, pr, rr) = self.s[a], self.c[a]
@@ -195,8 +221,20 @@ class _Target:
             self.s[a] = [p + kp * nu, rate + kr * nu]
             self.c[a] = [pp - kp * kp * S, pr - kp * kr * S, rr - kr * kr * S]
         self.s[2][0] = wrap_angle(self.s[2][0])
-        self.rejected = 0
-        self.seen = self.t
+        if seen:
+            self.rejected = 0
+            self.seen = self.t
+
+    def update_rate(self, v, sigma: float) -> None:
+        """A measurement ``v`` (vx, vy) of the velocity with SD ``sigma`` on each axis."""
+        r = sigma * sigma
+        for a in range(2):
+            (p, rate), (pp, pr, rr) = self.s[a], self.c[a]
+            nu = float(v[a]) - rate
+            S = rr + r
+            kp, kr = pr / S, rr / S
+            self.s[a] = [p + kp * nu, rate + kr * nu]
+            self.c[a] = [pp - kp * kp * S, pr - kp * kr * S, rr - kr * kr * S]
 
     def hold_if_lost(self, coast: float) -> None:
         """Unmeasured for longer than ``coast``: stop extrapolating (the rates zeroed)."""
@@ -240,9 +278,11 @@ class Estimator:
         self.targets = [_Target(c.q_lure if i == 0 else c.q_fish, c.q_heading) for i in range(self.n)]
         self.t = -math.inf
         self._frames: list[_Frame] = []
-        self._states: list[tuple[_Target, list[_Target]]] = []  # the state before each kept frame
+        #: The lure's offset from the robot in the robot's frame (m), learnt while it is coupled.
+        self.lure_offset = np.zeros(2)
+        self._states: list[tuple] = []  # the state before each kept frame
         self.counts = {k: 0 for k in ("frames", "reassigned", "rejected", "reacquired", "late_frames",
-                                      "late_too_old", "merged_updates", "predicted_only")}
+                                      "late_too_old", "merged_updates", "predicted_only", "coupled_updates")}
 
     # ---- frames in and out of order -------------------------------------------------------------------
     def update(self, t: float, poses, measured, merged, robot_pose, robot_measured: bool) -> None:
@@ -263,8 +303,8 @@ class Estimator:
             self.counts["late_too_old"] += 1
             return
         later = self._frames[k:]
-        robot, targets = self._states[k]
-        self.robot, self.targets = robot.copy(), [x.copy() for x in targets]
+        robot, targets, offset = self._states[k]
+        self.robot, self.targets, self.lure_offset = robot.copy(), [x.copy() for x in targets], offset.copy()
         self.t = self._frames[k - 1].t
         del self._frames[k:], self._states[k:]
         for f in [frame, *later]:
@@ -273,7 +313,7 @@ class Estimator:
 
     def _keep(self, frame: _Frame) -> None:
         self._frames.append(frame)
-        self._states.append((self.robot.copy(), [x.copy() for x in self.targets]))
+        self._states.append((self.robot.copy(), [x.copy() for x in self.targets], self.lure_offset.copy()))
         excess = len(self._frames) - self.config.history
         if excess > 0:
             del self._frames[:excess], self._states[:excess]
@@ -324,6 +364,45 @@ class Estimator:
             if f.merged[j]:
                 self.counts["merged_updates"] += 1
             self._measure(x, f.t, z[j], sig[j])
+            if i == 0 and j == 0 and not f.merged[0]:
+                self._learn_offset(z[0])
+        if c.sigma_coupled > 0.0:
+            self._couple()
+
+    def _offset_world(self) -> np.ndarray:
+        th = self.robot.s[2][0]
+        ct, st = math.cos(th), math.sin(th)
+        ox, oy = self.lure_offset
+        return np.array([ct * ox - st * oy, st * ox + ct * oy])
+
+    def _coupled(self, lure: _Target) -> bool:
+        return (self.robot.live and lure.live and math.hypot(lure.s[0][0] - self.robot.s[0][0],
+                                                             lure.s[1][0] - self.robot.s[1][0])
+                <= self.config.capture_radius)
+
+    def _learn_offset(self, z: np.ndarray) -> None:
+        """The lure measured on its own blob, within the magnet's reach: its offset from the robot, learnt."""
+        c, r = self.config, self.robot
+        if c.sigma_coupled <= 0.0 or not r.live:
+            return
+        dx, dy = float(z[0]) - r.s[0][0], float(z[1]) - r.s[1][0]
+        if math.hypot(dx, dy) > c.capture_radius:
+            return
+        th = r.s[2][0]
+        ct, st = math.cos(th), math.sin(th)
+        local = np.array([ct * dx + st * dy, -st * dx + ct * dy])
+        self.lure_offset += c.offset_gain * (local - self.lure_offset)
+
+    def _couple(self) -> None:
+        """The lure's dynamics: a coupled lure measured by its magnet (the robot plus the learnt offset)."""
+        lure, r, c = self.targets[0], self.robot, self.config
+        if not self._coupled(lure):
+            return
+        z = np.array([r.s[0][0], r.s[1][0], math.nan])
+        z[:2] += self._offset_world()
+        lure.update(z, c.sigma_coupled, c.sigma_heading, c.heading_gate, seen=False)
+        lure.update_rate((r.s[0][1], r.s[1][1]), c.sigma_coupled_v)
+        self.counts["coupled_updates"] += 1
 
     def _measure(self, x: _Target, t: float, z: np.ndarray, sigma: float) -> None:
         c = self.config

@@ -252,3 +252,42 @@ def test_the_tracked_observer_hands_the_controller_the_estimate(calibration):
         assert np.hypot(*(o[key].reshape(-1)[:2] - truth[key].reshape(-1)[:2])) < 0.01, key
     assert obs.counts["estimator_frames"] == 19  # the first frame was handed over twice, filtered once
     obs.close()
+
+
+def _towed(k: int, offset=(-0.015, 0.004)) -> tuple[np.ndarray, np.ndarray]:
+    """A robot on a 10 cm circle at 0.1 m/s and a lure towed at a fixed ``offset`` in the robot's frame."""
+    w = 1.0  # rad/s
+    a = w * k * T
+    robot = np.array([0.1 * np.cos(a), 0.1 * np.sin(a), a + np.pi / 2])
+    c, s = np.cos(robot[2]), np.sin(robot[2])
+    lure = robot[:2] + [c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]]
+    return robot, np.array([*lure, robot[2]])
+
+
+def test_a_coupled_lure_follows_its_magnet_through_a_dropout_and_a_slipped_one_does_not():
+    rng = np.random.default_rng(5)
+    errs = {}
+    for sigma_coupled in (0.0, 0.002):
+        est = Estimator(EstimatorConfig(sigma_coupled=sigma_coupled, q_lure=0.5), n_targets=1, walls=None)
+        for k in range(150):
+            robot, lure = _towed(k)
+            z = lure + [*rng.normal(0, 0.001, 2), 0.0]
+            est.update(k * T, [z], [True], [False], robot + [*rng.normal(0, 0.0005, 2), 0.0], True)
+        if sigma_coupled:  # the offset is learnt in the robot's frame
+            np.testing.assert_allclose(est.lure_offset, [-0.015, 0.004], atol=0.001)
+        worst = 0.0
+        for k in range(150, 165):  # half a second unseen while the robot turns: the lure under a fish
+            robot, lure = _towed(k)
+            est.update(k * T, [[np.nan] * 3], [False], [False], robot, True)
+            worst = max(worst, float(np.hypot(*(est.estimate()[1][0, :2] - lure[:2]))))
+        errs[sigma_coupled] = worst
+    assert errs[0.002] < 0.002  # carried by its magnet
+    assert errs[0.0] > 0.005  # the free target runs straight off the curve
+    assert est.counts["coupled_updates"] >= 160
+    # A lure 5 cm from the robot (beyond the 3 cm capture radius) has slipped: the robot no longer moves it.
+    n = est.counts["coupled_updates"]
+    for k in range(165, 200):
+        robot, _ = _towed(k)
+        est.update(k * T, [[0.2, 0.0, 0.0]], [True], [False], robot, True)
+    assert est.counts["coupled_updates"] < n + 10  # only until the estimate has left the magnet's reach
+    np.testing.assert_allclose(est.estimate()[1][0, :2], [0.2, 0.0], atol=0.002)
