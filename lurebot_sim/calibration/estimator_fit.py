@@ -8,7 +8,9 @@ true state at that frame's time. :func:`fit` then chooses the
 estimate's position error against the truth (root mean square over frames,
 identities and episodes, the robot, lure and fish each weighted by its own
 frames), by coordinate descent over a logarithmic grid of each noise in turn, the
-recorded frames replayed through the filter at each point.
+recorded frames replayed through the filter at each point, starting from the
+experiment's own ``[perception] estimator_settings`` (with the lure's coupling,
+``sigma_coupled`` > 0, its two noises are fitted too).
 
     lurebot-sim fit-estimator experiments/dli_bp_best.toml --episodes 2 --duration 60
 """
@@ -26,6 +28,8 @@ from lurebot_sim.perception.estimator import EstimatorConfig, replay
 
 #: The noises fitted, each searched over its value × these factors (coordinate descent, a few rounds).
 FITTED = ("q_robot", "q_lure", "q_fish", "sigma_pos", "sigma_merged", "sigma_robot")
+#: Fitted too where the start has the lure's dynamics on (``sigma_coupled`` > 0).
+FITTED_COUPLED = ("sigma_coupled", "sigma_coupled_v")
 FACTORS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0, 10.0)
 
 
@@ -120,13 +124,24 @@ def _objective(e: dict[str, float]) -> float:
     return math.sqrt((e["robot"] ** 2 + e["lure"] ** 2 + e["fish"] ** 2) / 3.0)
 
 
+def fitted_names(config: EstimatorConfig) -> tuple[str, ...]:
+    """The noises :func:`fit` searches from ``config``: the lure's coupling too when it is on."""
+    return FITTED + (FITTED_COUPLED if config.sigma_coupled > 0 else ())
+
+
+def start_config(exp) -> EstimatorConfig:
+    """The fit's start: the experiment's own ``[perception] estimator_settings`` (the defaults where it has none)."""
+    return EstimatorConfig.from_table(dict(exp.perception.estimator_settings or {}))
+
+
 def fit(episodes: list[dict], start: EstimatorConfig | None = None, rounds: int = 2,
-        names=FITTED, factors=FACTORS) -> tuple[EstimatorConfig, dict]:
+        names=None, factors=FACTORS) -> tuple[EstimatorConfig, dict]:
     """The noises of ``names`` that minimise the position RMSE (mean square of robot, lure and fish) over the
     frames where the tracker measured each (a frame where it lost the fish scores its coasting, not the
     noises: the tracker's mask ends 4 mm inside the wall, docs/perception.md, "State estimation"), by
     coordinate descent from ``start`` over ``value × factors``; returns the config and a report."""
     cfg = start or EstimatorConfig()
+    names = fitted_names(cfg) if names is None else names
     best = _objective(errors(episodes, cfg, measured=True))
     trail = [{"config": {k: getattr(cfg, k) for k in names}, "rmse_m": best}]
     for _ in range(rounds):
@@ -173,16 +188,20 @@ def run(args) -> int:
     if out.exists() and not args.fresh:
         raise OutputError(f"--out {out}: holds an earlier fit; --fresh replaces it, or give another --out")
     t0 = time.perf_counter()
+    from lurebot_sim.runner.config import load_experiment
+
+    start = start_config(load_experiment(args.experiment))
     eps = record(args.experiment, args.episodes, args.duration, args.seed)
     t1 = time.perf_counter()
-    cfg, rep = fit(eps)
+    cfg, rep = fit(eps, start)
     report = {"experiment": args.experiment, "episodes": args.episodes, "duration_s": args.duration,
               "seeds": [e["seed"] for e in eps], "frames": sum(len(e["frames"]) for e in eps),
-              "fitted": {k: getattr(cfg, k) for k in FITTED},
-              "errors_tracker": errors(eps, None), "errors_default": errors(eps, EstimatorConfig()),
+              "start": {k: getattr(start, k) for k in fitted_names(start)},
+              "fitted": {k: getattr(cfg, k) for k in fitted_names(cfg)},
+              "errors_tracker": errors(eps, None), "errors_start": errors(eps, start),
               "errors_fitted": errors(eps, cfg),
               "errors_measured_frames": {"tracker": errors(eps, None, True),
-                                         "default": errors(eps, EstimatorConfig(), True),
+                                         "start": errors(eps, start, True),
                                          "fitted": errors(eps, cfg, True)},
               "record_s": t1 - t0, "fit_s": time.perf_counter() - t1,
               "trail": rep["trail"]}

@@ -291,3 +291,15 @@ def test_a_coupled_lure_follows_its_magnet_through_a_dropout_and_a_slipped_one_d
         est.update(k * T, [[0.2, 0.0, 0.0]], [True], [False], robot, True)
     assert est.counts["coupled_updates"] < n + 10  # only until the estimate has left the magnet's reach
     np.testing.assert_allclose(est.estimate()[1][0, :2], [0.2, 0.0], atol=0.002)
+
+
+def test_fit_estimator_starts_from_the_experiments_settings_and_fits_the_coupling_when_on(experiments_dir):
+    from dataclasses import replace
+
+    from lurebot_sim.calibration.estimator_fit import FITTED, FITTED_COUPLED, fitted_names, start_config
+    from lurebot_sim.runner.config import load_experiment
+
+    start = start_config(load_experiment(experiments_dir / "dli_bp_best.toml"))
+    assert start.predict_ahead == pytest.approx(0.033)
+    assert fitted_names(start) == FITTED
+    assert fitted_names(replace(start, sigma_coupled=0.01)) == FITTED + FITTED_COUPLED
