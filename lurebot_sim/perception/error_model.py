@@ -27,9 +27,11 @@ its ``p_hold``; an outlier run, once entered (at the rate that gives ``p_outlier
 goes on with ``p_stay`` and replays consecutive outlying errors of the fit from a random start.
 The model knows the settings it was fitted and validated on
 (``validated``: the ``[perception]`` table, the arena, the agents, the control rate) and refuses
-others (:meth:`ErrorModel.check`), naming the setting. The shipped model is
-``lurebot_sim/perception/error_model.json`` (fit command and validation in docs/perception.md,
-"The perception error model").
+others (:meth:`ErrorModel.check`), naming the setting. The shipped models are
+``lurebot_sim/perception/error_model.json`` (BOBI's tracked stack) and ``error_model_best.json`` (the
+best stack's perception: the tracker keeping the lure's identity, the Kalman filter), each with its fit
+command and validation (docs/perception.md, "The perception error model"); a run takes the one fitted on
+its settings (:meth:`ErrorModel.for_settings`).
 """
 
 from __future__ import annotations
@@ -57,8 +59,16 @@ MAX_OUTLIERS = 400
 STILL_M = 1e-7
 #: The roles in the order of a report.
 ROLES = ("lure", "robot", "fish")
-#: The file of the shipped model.
+#: The file of the shipped model of BOBI's tracked stack (the tracker's defaults, no estimator).
 DEFAULT_PATH = Path(__file__).with_name("error_model.json")
+#: The shipped models: the default first, then every ``error_model_<name>.json`` beside it (one per set of
+#: settings it was fitted and validated on; :meth:`ErrorModel.for_settings` picks the one that holds).
+SHIPPED_GLOB = "error_model_*.json"
+
+
+def shipped_paths() -> list[Path]:
+    """The shipped models' files, the default first."""
+    return [DEFAULT_PATH, *sorted(DEFAULT_PATH.parent.glob(SHIPPED_GLOB))]
 
 
 class UnvalidatedSetting(ValueError):
@@ -173,6 +183,26 @@ class ErrorModel:
         if not path.exists():
             raise FileNotFoundError(f"no perception error model at {path} (fit one: docs/perception.md)")
         return cls.from_dict(json.loads(path.read_text()))
+
+    @classmethod
+    def for_settings(cls, settings: dict[str, Any], paths: Sequence | None = None) -> "ErrorModel":
+        """The first of the shipped models (or of ``paths``) fitted and validated on ``settings``; none holding,
+        :class:`UnvalidatedSetting` naming what each model was fitted with instead."""
+        why = []
+        for path in (shipped_paths() if paths is None else [Path(p) for p in paths]):
+            if not path.exists():
+                continue
+            model = cls.load(path)
+            try:
+                model.check(settings)
+            except UnvalidatedSetting as exc:
+                why.append(f"{path.name}: {exc}")
+                continue
+            model.provenance = {**model.provenance, "model_file": path.name}
+            return model
+        if not why:
+            raise FileNotFoundError("no perception error model is shipped (fit one: docs/perception.md)")
+        raise UnvalidatedSetting("no perception error model holds for this run's settings; " + "; ".join(why))
 
     def observer(self, pairs: int, n_fish: int, seed) -> "ModelledObserver":
         return ModelledObserver(self, pairs, n_fish, seed)

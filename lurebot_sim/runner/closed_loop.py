@@ -308,11 +308,11 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
     if modelled:
         from lurebot_sim.perception.error_model import ErrorModel, settings_of  # the perception room's model
 
-        error_model = ErrorModel.load()
-        for j in range(n):
-            arena = getattr(exps[j], "arena", None)
-            error_model.check(settings_of(exps[j].perception.to_table(), "" if arena is None else str(arena),
-                                          exps[j].physics, pairs, n_fish, 1.0 / period))
+        settings = [settings_of(e.perception.to_table(), "" if getattr(e, "arena", None) is None else str(e.arena),
+                                e.physics, pairs, n_fish, 1.0 / period) for e in exps]
+        error_model = ErrorModel.for_settings(settings[0])  # the shipped model fitted on these settings
+        for s in settings[1:]:
+            error_model.check(s)
         observers = [error_model.observer(pairs, n_fish, seed=[int(seeds[j]) % (2**31), 0x5EE]) for j in range(n)]
     links = [e.link for e in exps]
     firmware = Firmware([c for env, _ in envs for c in env.task.firmware.configs])
@@ -352,7 +352,10 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
                      "var_coef": exps[j].behaviour.var_coef, "physics_overrides": dict(exps[j].physics),
                      "tracked": tracked, "capture_radius_m": float(physics[j].capture_radius())})
         if modelled:
-            meta["perception_model"] = {"modelled": True, **error_model.provenance}
+            v = error_model.validation
+            meta["perception_model"] = {"modelled": True, **error_model.provenance,
+                                        "validation": {k: v.get(k) for k in ("H_mean", "H_mean_se", "floor_p95_mean",
+                                                                              "within_floor", "episodes", "seconds")}}
         if pairs > 1 or n_fish > 1:
             meta["agents"] = {"pairs": pairs, "fish": n_fish}
         if getattr(exps[j], "arena", None) is not None:  # the episode is measured in its own walls (Trajectories.walls)

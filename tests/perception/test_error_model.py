@@ -124,3 +124,21 @@ def test_the_shipped_model_holds_for_the_default_tracked_twin():
     model.check(SETTINGS)
     assert model.provenance.get("fit_command"), "the shipped model records how it was fitted"
     assert model.validation.get("per_observable"), "the shipped model records its validation"
+
+
+def test_a_run_takes_the_shipped_model_fitted_on_its_settings(experiments_dir):
+    from lurebot_sim.perception.error_model import shipped_paths
+    from lurebot_sim.runner.config import load_experiment
+
+    names = [p.name for p in shipped_paths()]
+    assert names[0] == "error_model.json" and "error_model_best.json" in names
+    assert ErrorModel.for_settings(SETTINGS).provenance["model_file"] == "error_model.json"
+    best = load_experiment(experiments_dir / "dli_bp_best.toml")
+    settings = settings_of(best.perception.to_table(), "", best.physics, 1, 1, 30.0)
+    model = ErrorModel.for_settings(settings)
+    assert model.provenance["model_file"] == "error_model_best.json"
+    assert model.validated["perception.estimator"] == "kalman"
+    assert model.provenance.get("fit_command") and model.validation.get("per_observable")
+    # Settings no shipped model was fitted on are refused, naming what each model holds instead.
+    with pytest.raises(UnvalidatedSetting, match=r"error_model\.json: .*error_model_best\.json: .*mask_radius_px"):
+        ErrorModel.for_settings({**settings, "perception.tracker": {"lure_offset_gain": 0.3, "mask_radius_px": 190}})
