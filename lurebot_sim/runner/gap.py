@@ -705,7 +705,8 @@ def write_gap_report(episodes: dict[str, list], out_dir: Path, n_boot: int = 200
     from lurebot_sim.analysis.report import Section
 
     sections = [
-        Section(title="The gap ladder", text=gap_section(rows, skipped, splits, quick), where="start",
+        Section(title="The gap ladder", text=gap_section(rows, skipped, splits, quick) + "".join(
+                    f"\n\n{_label(n)}: {why}." for n, why in perception_models(recorded).items()), where="start",
                 figures=[("Gap ladder: mean H with bootstrap SE, its size-matched floor (mean and p95) and the "
                           "reference's split-half floor (left), per observable with floor p95 (right)",
                           out_dir / "gap_ladder.png")]),
@@ -743,9 +744,30 @@ def write_gap_report(episodes: dict[str, list], out_dir: Path, n_boot: int = 200
                     title=title, intro=intro,
                     reference=_label(reference) if reference in episodes else None)  # else the first condition
     out = {"gaps": rows, "physics": diag, "skipped": skipped, "split_half": splits, "reference": reference,
-           "reference_data": reference_info, "conditions": {k: len(v) for k, v in episodes.items()}}
+           "reference_data": reference_info, "conditions": {k: len(v) for k, v in episodes.items()},
+           "perception_models": perception_models(recorded)}
     if quick:
         out["smoke_test"] = SMOKE_TEST
+    return out
+
+
+def perception_models(episodes: dict[str, list]) -> dict[str, str]:
+    """Per modelled condition, which perception error model its episodes ran and how that model's validation
+    against rendered episodes ended (the episode files' ``perception_model``)."""
+    out = {}
+    for name, eps in episodes.items():
+        rec = next((ep.metadata.get("perception_model") for ep in eps if ep.metadata.get("perception_model")), None)
+        if not rec:
+            continue
+        v = rec.get("validation") or {}
+        what = f"perception error model {rec.get('model_file', 'error_model.json')}"
+        if v.get("H_mean") is None:
+            out[name] = f"{what}, not validated"
+            continue
+        n = v.get("episodes") or ["?", "?"]
+        out[name] = (f"{what}, validated against rendered episodes ({n[0]} tracked, {n[1]} modelled): "
+                     f"H {v['H_mean']:.3f} ± {v.get('H_mean_se') or math.nan:.3f} against its floor p95 "
+                     f"{v['floor_p95_mean']:.3f}: " + ("within it" if v.get("within_floor") else "NOT within it"))
     return out
 
 
@@ -770,6 +792,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         e, s = d["per_episode"]["lure_error_cm"], d["per_episode"]["slip_rate_per_min"]
         lines.append(f"  {_label(name)}: lure tracking error {_fmt(e['mean'], e['se'])} cm, "
                      f"slip rate {_fmt(s['mean'], s['se'])} /min")
+    for name, why in summary.get("perception_models", {}).items():
+        lines.append(f"  {_label(name)}: {why}")
     for name, why in summary["skipped"].items():
         lines.append(f"  {_label(name)}: {why}")
     return "\n".join(lines)

@@ -244,3 +244,22 @@ def test_rungs_to_the_real_pairs_use_the_observed_conditions_the_twins_own_rungs
     assert same(rows["total"], observed[REAL], observed["dli_bp"])
     assert same(rows["physics"], recorded["dli_ideal"], recorded["dli_bp"])
     assert not same(rows["physics"], observed["dli_ideal"], observed["dli_bp"])
+
+
+def test_the_ladder_says_which_error_model_a_modelled_rung_ran_and_whether_it_held():
+    from types import SimpleNamespace
+
+    from lurebot_sim.runner.gap import format_summary, perception_models
+
+    v = {"H_mean": 0.027, "H_mean_se": 0.010, "floor_p95_mean": 0.026, "within_floor": False, "episodes": [77, 77]}
+    eps = {"dli_bp": [SimpleNamespace(metadata={})],
+           "dli_bp_modelled": [SimpleNamespace(metadata={"perception_model": {
+               "modelled": True, "model_file": "error_model_best.json", "validation": v}})]}
+    got = perception_models(eps)
+    assert list(got) == ["dli_bp_modelled"]
+    assert "error_model_best.json" in got["dli_bp_modelled"] and "NOT within it" in got["dli_bp_modelled"]
+    assert "0.027 ± 0.010" in got["dli_bp_modelled"] and "p95 0.026" in got["dli_bp_modelled"]
+    v["within_floor"] = True
+    assert perception_models(eps)["dli_bp_modelled"].endswith("within it")
+    text = format_summary({"gaps": [], "physics": {}, "skipped": {}, "perception_models": perception_models(eps)})
+    assert "DLI-BP-modelled" in text and "error_model_best.json" in text
