@@ -299,48 +299,48 @@ def run_dli_bp_modelled(exp, block: Block) -> list:
 #: The registry of conditions.
 CONDITIONS = Registry()
 
-# CPU seconds per simulated second: ``task_seconds_per_condition`` of a small ladder's ``gap.json`` divided
-# by its simulated seconds, measured on the 2-core development machine while it was shared (load average
-# 6-16; docs/analysis.md, "Floors and sizes"); on a quiet machine the same ladder ran about 3.5 times faster.
-# The group rungs': the group ladder of 4 × 300 s against the real fish_only groups (docs/runner.md, "The group
-# ladder"), the machine shared the same way (its fish groups of 6 took 0.018 there; fish_groups keeps its value).
+# CPU seconds per simulated second of one episode: process CPU of 4 episodes of 60 s per condition (the tracked
+# one 2 x 60 s; the group ones in groups of 6 agents, the 2019 ring lure among 5 fish), stepped by the runner's
+# block driver in one process with one torch thread, on the quiet 2-core development machine (load below 0.6),
+# after a warm-up episode (docs/runner.md, "What a run costs"). A busy machine takes longer; blocks larger than 4
+# episodes (the DLI's batches) cost less per episode.
 # Memory and file sizes per simulated second: peak RSS of a 10-hour virtual fish pair over its samples (about
 # 370 bytes a sample at 0.12 s), and the episode files' columns (30 Hz twin records, about 40 floats a sample).
 _KINEMATIC = dict(held_bytes=370 / 0.12, file_bytes=1.0e3)
 
 CONDITIONS.add(Condition(
-    "fish_pairs", "1 fish pairs", run_fish_pairs, cpu_cost=1.0e-4, rung=1, dli=False, tags=("kinematic",), **_KINEMATIC,
+    "fish_pairs", "1 fish pairs", run_fish_pairs, cpu_cost=2.2e-4, rung=1, dli=False, tags=("kinematic",), **_KINEMATIC,
     description="pairs of burst-and-coast virtual fish, the stand-in for real fish pairs"))
 CONDITIONS.add(Condition(
-    "fish_groups", "1 fish groups", run_fish_groups, cpu_cost=4.0e-4, rung=1, dli=False, tags=("kinematic", "group"),
+    "fish_groups", "1 fish groups", run_fish_groups, cpu_cost=5.6e-4, rung=1, dli=False, tags=("kinematic", "group"),
     **_KINEMATIC, description="groups of burst-and-coast virtual fish ([condition] fish), e.g. the zebrafish of the "
     "ring corridor; rung 1 of the group ladder"))
 CONDITIONS.add(Condition(
-    "dli_sp", "2 DLI-SP", run_dli_sp, block_size=lambda exp: exp.dli.batch, cpu_cost=0.010, rung=2,
+    "dli_sp", "2 DLI-SP", run_dli_sp, block_size=lambda exp: exp.dli.batch, cpu_cost=0.0014, rung=2,
     tags=("kinematic",), **_KINEMATIC, description="DLI simulated pairs: two DLI agents (or groups: [dli] agents)"))
 CONDITIONS.add(Condition(
-    "dli_ideal", "3 DLI-ideal", run_dli_ideal, block_size=lambda exp: exp.dli.batch, cpu_cost=0.024, rung=3,
+    "dli_ideal", "3 DLI-ideal", run_dli_ideal, block_size=lambda exp: exp.dli.batch, cpu_cost=0.0016, rung=3,
     tags=("kinematic",), **_KINEMATIC, description="a DLI agent placed exactly where it says, and a virtual fish"))
 CONDITIONS.add(Condition(
-    "dli_bp", "4 DLI-BP", run_dli_bp, block_size=_dli_bp_block_size, cpu_cost=0.065, rung=4,
+    "dli_bp", "4 DLI-BP", run_dli_bp, block_size=_dli_bp_block_size, cpu_cost=0.0062, rung=4,
     twin=True, description="the DLI drives PID, firmware, wheels and magnet in the twin; the fish sees the lure"))
 CONDITIONS.add(Condition(
-    "plos2019", "2019 ring lure", run_plos2019, block_size=lambda exp: exp.condition.lockstep, cpu_cost=0.12,
+    "plos2019", "2019 ring lure", run_plos2019, block_size=lambda exp: exp.condition.lockstep, cpu_cost=0.0062,
     twin=True, dli=False, tags=("ring",),
     description="the 2019 ring corridor: a lure behaviour of [lure] among [condition] fish virtual fish"))
 CONDITIONS.add(Condition(
     "dli_ideal_groups", "3 DLI-ideal in a group", run_dli_ideal_groups, block_size=lambda exp: exp.dli.batch,
-    cpu_cost=0.13, rung=3, tags=("kinematic", "group"), **_KINEMATIC,
+    cpu_cost=0.0025, rung=3, tags=("kinematic", "group"), **_KINEMATIC,
     description="a DLI agent placed exactly where it says among [condition] fish virtual fish (the group ladder)"))
 CONDITIONS.add(Condition(
-    "dli_bp_groups", "4 DLI-BP in a group", run_dli_bp_groups, block_size=_dli_bp_block_size, cpu_cost=0.21,
+    "dli_bp_groups", "4 DLI-BP in a group", run_dli_bp_groups, block_size=_dli_bp_block_size, cpu_cost=0.0080,
     rung=4, twin=True, tags=("group",),
     description="the DLI drives one lure among [condition] fish virtual fish in the twin's arena (the group ladder)"))
 CONDITIONS.add(Condition(
-    "dli_bp_tracked", "5 DLI-BP-tracked", run_dli_bp_tracked, cpu_cost=0.95, rung=5, twin=True, tags=("rendered",),
+    "dli_bp_tracked", "5 DLI-BP-tracked", run_dli_bp_tracked, cpu_cost=0.11, rung=5, twin=True, tags=("rendered",),
     description="as DLI-BP, seen through the rendered cameras and the tracker"))
 CONDITIONS.add(Condition(
-    "dli_bp_modelled", "5m DLI-BP-modelled", run_dli_bp_modelled, block_size=_dli_bp_block_size, cpu_cost=0.07,
+    "dli_bp_modelled", "5m DLI-BP-modelled", run_dli_bp_modelled, block_size=_dli_bp_block_size, cpu_cost=0.011,
     rung=6, twin=True, tags=("modelled",),
     description="as DLI-BP-tracked, the cameras and the tracker replaced by the perception error model fitted on "
                 "its episodes (validated settings only)"))

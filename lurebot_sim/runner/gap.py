@@ -229,7 +229,7 @@ def describe_sizes(g: dict[str, Any], workers: int | None = None) -> str:
         lines.append("no predicted floors: the group conditions' floor coefficients are not measured; each rung's "
                      "own permutation floor (in the report) says what it resolves")
     lines.append(f"predicted cost: {c['cpu_total']:.0f} CPU-s, about {c['wall_seconds'] / 60:.1f} min wall on "
-                 f"{c['workers']} cores (costs measured on a shared 2-core machine; a quiet one is about 3.5× faster)")
+                 f"{c['workers']} cores (costs measured on a quiet 2-core machine; a shared one takes longer)")
     return "\n".join(lines)
 
 
