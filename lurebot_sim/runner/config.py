@@ -218,7 +218,8 @@ class GapTable(Table):
     episodes: int = value(24, 1, doc="episodes per condition (24 × 600 s: model and physics rungs resolve H 0.05)")
     duration: float = value(600.0, 0.0, unit="s", lo_open=True, doc="seconds per episode")
     tracked_episodes: int = value(10, 1, doc="episodes of the tracked condition (rendering is expensive; "
-                                  "10 × 300 s: perception and total rungs resolve H 0.10)")
+                                  "10 × 300 s: perception and total rungs predicted to resolve H 0.10; their "
+                                  "measured floors are 1.5-2 times the prediction, docs/analysis.md)")
     tracked_duration: float = value(300.0, 0.0, unit="s", lo_open=True, doc="seconds per tracked episode")
     bootstrap: int = value(200, 1, doc="bootstrap resamples for the errors")
     agents: int = value(0, 0, 64, "individuals", "a group of more than 64 is beyond every shipped recording",
