@@ -704,9 +704,10 @@ def write_gap_report(episodes: dict[str, list], out_dir: Path, n_boot: int = 200
     an.write_csv(out_dir / "gap_ladder.csv", csv_rows(rows, quick))
     from lurebot_sim.analysis.report import Section
 
+    models = perception_models(recorded)
     sections = [
         Section(title="The gap ladder", text=gap_section(rows, skipped, splits, quick) + "".join(
-                    f"\n\n{_label(n)}: {why}." for n, why in perception_models(recorded).items()), where="start",
+                    f"\n\n{_label(n)}: {why}." for n, why in models.items()), where="start",
                 figures=[("Gap ladder: mean H with bootstrap SE, its size-matched floor (mean and p95) and the "
                           "reference's split-half floor (left), per observable with floor p95 (right)",
                           out_dir / "gap_ladder.png")]),
@@ -745,7 +746,7 @@ def write_gap_report(episodes: dict[str, list], out_dir: Path, n_boot: int = 200
                     reference=_label(reference) if reference in episodes else None)  # else the first condition
     out = {"gaps": rows, "physics": diag, "skipped": skipped, "split_half": splits, "reference": reference,
            "reference_data": reference_info, "conditions": {k: len(v) for k, v in episodes.items()},
-           "perception_models": perception_models(recorded)}
+           "perception_models": models}
     if quick:
         out["smoke_test"] = SMOKE_TEST
     return out
