@@ -84,15 +84,16 @@ def write_front(rows: Sequence[dict[str, Any]], exp, out_dir: Path, log=print) -
             w.writerow(r)
     fig = None
     try:
-        fig = plot_front(rows, front, objectives, out_dir / "pareto.png", title=exp.name)
+        fig = plot_front(rows, front, objectives, out_dir / "pareto.png", title=exp.name, exp=exp)
     except Exception as exc:  # a figure must never lose the table
         log(f"Pareto figure not written: {exc!r}")
     return path, fig
 
 
-def plot_front(rows, front, objectives: Sequence[str], path: Path, title: str = "") -> Path:
-    """Each pair of objectives: every ok point (grey), the non-dominated ones (colour = the next objective)."""
-    from lurebot_sim.runner.plots import _SCORE_LABELS, _plt
+def plot_front(rows, front, objectives: Sequence[str], path: Path, title: str = "", exp=None) -> Path:
+    """Each pair of objectives: every ok point (grey), the non-dominated ones (colour = the next objective);
+    ``exp``, the sweep, names its scores (:func:`~lurebot_sim.runner.plots.score_label`)."""
+    from lurebot_sim.runner.plots import _plt, score_label
 
     plt = _plt()
     pairs = [(objectives[i], objectives[j]) for i in range(len(objectives)) for j in range(i + 1, len(objectives))]
@@ -107,9 +108,9 @@ def plot_front(rows, front, objectives: Sequence[str], path: Path, title: str = 
         sc = ax.scatter([r[a] for r in front], [r[b] for r in front], s=34, c=c, cmap="viridis", edgecolor="k",
                         label="Pareto front")
         if third:
-            fig.colorbar(sc, ax=ax, label=_SCORE_LABELS.get(third, third))
-        ax.set_xlabel(_SCORE_LABELS.get(a, a))
-        ax.set_ylabel(_SCORE_LABELS.get(b, b))
+            fig.colorbar(sc, ax=ax, label=score_label(third, exp))
+        ax.set_xlabel(score_label(a, exp))
+        ax.set_ylabel(score_label(b, exp))
         ax.legend(fontsize=7)
     fig.suptitle(f"{title}: {len(front)} non-dominated of {len(ok)} points")
     fig.tight_layout()

@@ -25,6 +25,18 @@ _SCORE_LABELS = {
 }
 
 
+def score_label(name: str, exp=None) -> str:
+    """A score's axis label; the physics gap of episodes seen through the cameras (or their error model) is the
+    physics + perception gap."""
+    if name == "physics_gap_h" and exp is not None:
+        from lurebot_sim.runner.conditions import CONDITIONS
+
+        tags = CONDITIONS[exp.condition.name].tags if exp.condition.name in CONDITIONS else ()
+        if "rendered" in tags or "modelled" in tags:
+            return "physics + perception gap H vs DLI-ideal"
+    return _SCORE_LABELS.get(name, name)
+
+
 def plot_sweep(rows, exp, path: Path) -> Path | None:
     """Heatmap of the objective for a 2-parameter grid; else the objective against each parameter."""
     plt = _plt()
@@ -65,8 +77,8 @@ def plot_sweep(rows, exp, path: Path) -> Path | None:
         ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
         ax.set_xlabel(names[0])
         ax.set_ylabel(names[1])
-        fig.colorbar(im, ax=ax, label=_SCORE_LABELS.get(objective, objective))
-        ax.set_title(f"{exp.name}: {_SCORE_LABELS.get(objective, objective)}")
+        fig.colorbar(im, ax=ax, label=score_label(objective, exp))
+        ax.set_title(f"{exp.name}: {score_label(objective, exp)}")
     else:
         fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.6), squeeze=False)
         for ax, n in zip(axes[0], names):
@@ -83,7 +95,7 @@ def plot_sweep(rows, exp, path: Path) -> Path | None:
                 if isinstance(spec, dict) and spec["log"]:
                     ax.set_xscale("log")
             ax.set_xlabel(n)
-            ax.set_ylabel(_SCORE_LABELS.get(objective, objective))
+            ax.set_ylabel(score_label(objective, exp))
         if axes[0][0].get_legend_handles_labels()[0]:
             axes[0][0].legend(fontsize=8)
         fig.suptitle(exp.name)

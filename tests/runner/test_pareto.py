@@ -119,3 +119,13 @@ def test_design_strings():
         {"perception.tracker": {"lure_offset_gain": 0.3, "max_coast_frames": 9}, "x.names": ["a,b", "c"]})
     with pytest.raises(ValueError, match="NAME=FILE"):
         parse_design("experiments/dli_bp.toml")
+
+
+def test_a_sweep_through_the_camera_names_its_gap_the_physics_and_perception_gap():
+    from lurebot_sim.runner.plots import score_label
+
+    raw = _raw()
+    assert score_label("physics_gap_h", validate(raw)) == "physics gap H vs DLI-ideal"
+    raw["condition"]["name"] = "dli_bp_tracked"
+    assert score_label("physics_gap_h", validate(raw)) == "physics + perception gap H vs DLI-ideal"
+    assert score_label("slip_rate_per_min", validate(raw)) == "slips per minute"
