@@ -81,6 +81,11 @@ class EstimatorConfig(Table):
     own blob, of one on a merged blob, of the robot's LED pose (m), of a heading (rad). A target unmeasured
     for longer than ``coast`` (s) is held where it is (its velocity zeroed), not extrapolated further.
 
+    ``q_lure_free`` > 0: a lure whose estimate lies beyond ``capture_radius`` of the robot's has slipped off its
+    magnet; it is passive (it rests, or slows), so it is predicted with that smaller process noise, and its label
+    and a fish's are swapped back whenever the crossed pairing fits both targets better (the tracker no longer
+    anchors it on the robot there, and follows it by its motion alone).
+
     ``sigma_coupled`` > 0 gives the filter the lure's dynamics (see :class:`Estimator`): while the lure's
     estimate lies within ``capture_radius`` of the robot's, the robot's pose plus the lure's offset from it
     (learnt at ``offset_gain`` per frame from the frames where the lure is measured alone) measures the lure's
@@ -110,6 +115,7 @@ class EstimatorConfig(Table):
     capture_radius: float = value(0.03, 0.0, 0.5, "m", "the magnet's reach; the twin's is 30 mm (docs/physics.md)",
                                   lo_open=True)
     offset_gain: float = value(0.1, 0.0, 1.0, "", "a learning rate per frame lies in [0, 1]")
+    q_lure_free: float = value(0.0, 0.0, 1e3, "m²/s³", _Q + "; 0: the lure's own q_lure off its magnet too")
 
 
 class _Target:
@@ -282,7 +288,8 @@ class Estimator:
         self.lure_offset = np.zeros(2)
         self._states: list[tuple] = []  # the state before each kept frame
         self.counts = {k: 0 for k in ("frames", "reassigned", "rejected", "reacquired", "late_frames",
-                                      "late_too_old", "merged_updates", "predicted_only", "coupled_updates")}
+                                      "late_too_old", "merged_updates", "predicted_only", "coupled_updates",
+                                      "free_lure_frames")}
 
     # ---- frames in and out of order -------------------------------------------------------------------
     def update(self, t: float, poses, measured, merged, robot_pose, robot_measured: bool) -> None:
@@ -327,9 +334,14 @@ class Estimator:
         if f.robot_measured and np.all(np.isfinite(f.robot[:2])):
             self._measure(self.robot, f.t, f.robot, c.sigma_robot)
         # The top identities: gate, reassign a crossed pair, update.
+        free = c.q_lure_free > 0.0 and self.robot.live and self.targets[0].live and not self._coupled(self.targets[0])
+        if c.q_lure_free > 0.0:  # a lure off its magnet is passive: it rests or slows
+            q = c.q_lure_free if free else c.q_lure
+            self.targets[0].q = (q, q, c.q_heading)
         for x in self.targets:
             x.predict(f.t, self.walls)
             x.hold_if_lost(c.coast)
+        self.counts["free_lure_frames"] += int(free)
         z = f.poses
         usable = f.measured & np.all(np.isfinite(z[:, :2]), axis=1)
         sig = np.where(f.merged, c.sigma_merged, c.sigma_pos)
@@ -341,7 +353,20 @@ class Estimator:
                     d2[i, j] = x.d2(z[j], sig[j])
         assign = list(range(n))
         outside = [bool(usable[i] and self.targets[i].live and d2[i, i] > c.gate) for i in range(n)]
-        for i in range(1, n):  # fish among fish only: the lure's identity is the tracker's, anchored on the robot
+        if free:
+            # Off its magnet the tracker follows the lure by its motion alone, and the lure is passive: the labels of
+            # the lure and a fish it crossed are swapped back when the crossed pairing fits both targets better
+            # (the two-target global nearest neighbour), even if the fish's target was already pulled towards the
+            # lure's blob.
+            for j in range(1, n):
+                if (usable[0] and usable[j] and assign[0] == 0 and assign[j] == j and d2[0, j] <= c.gate
+                        and d2[j, 0] <= c.gate and d2[0, j] + d2[j, 0] < d2[0, 0] + d2[j, j]):
+                    assign[0], assign[j] = j, 0
+                    outside[0] = outside[j] = False
+                    self.counts["reassigned"] += 1
+                    break
+        # Fish among fish: the lure's identity on its magnet is the tracker's, anchored on the robot.
+        for i in range(1, n):
             for j in range(i + 1, n):
                 if (outside[i] and outside[j] and assign[i] == i and assign[j] == j
                         and d2[i, j] <= c.gate and d2[j, i] <= c.gate):

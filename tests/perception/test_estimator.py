@@ -303,3 +303,26 @@ def test_fit_estimator_starts_from_the_experiments_settings_and_fits_the_couplin
     assert start.predict_ahead == pytest.approx(0.033)
     assert fitted_names(start) == FITTED
     assert fitted_names(replace(start, sigma_coupled=0.01)) == FITTED + FITTED_COUPLED
+
+
+def test_a_slipped_lure_crossed_by_a_fish_keeps_its_identity_when_it_is_known_to_be_passive():
+    """A lure resting off its magnet (the robot 20 cm away); a fish swims through it at 0.25 m/s and the
+    tracker's two identities cross there. The lure off its magnet cannot move by itself: with ``q_lure_free``
+    the filter keeps it where it rests and the fish on the fish; without, the lure's estimate leaves with the
+    fish (the tracker's labels)."""
+    lure, robot = np.array([0.1, 0.0, 0.0]), np.array([-0.1, 0.0, 0.0])
+    got = {}
+    for q_free in (0.0, 0.01):
+        est = Estimator(EstimatorConfig(q_lure_free=q_free), n_targets=2, walls=None)
+        for k in range(90):
+            fish = np.array([-0.1 + 0.25 * k * T, 0.003, 0.0])
+            crossed = fish[0] > lure[0] + 0.005  # past the lure: the tracker swapped the two labels
+            z = np.array([fish, lure]) if crossed else np.array([lure, fish])
+            est.update(k * T, z, [True, True], [False, False], robot, True)
+        _, poses, _ = est.estimate()
+        got[q_free] = poses[:, :2].copy()
+        fish_now = fish[:2]
+    np.testing.assert_allclose(got[0.01][0], lure[:2], atol=0.002)  # the lure stays where it rests
+    np.testing.assert_allclose(got[0.01][1], fish_now, atol=0.005)  # the fish is the fish
+    assert np.hypot(*(got[0.0][0] - lure[:2])) > 0.05  # without: the lure's estimate went with the fish
+    assert est.counts["free_lure_frames"] == 89 and est.counts["reassigned"] > 0
