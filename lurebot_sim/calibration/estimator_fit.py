@@ -187,11 +187,12 @@ def run(args) -> int:
     out = Path(args.out)
     if out.exists() and not args.fresh:
         raise OutputError(f"--out {out}: holds an earlier fit; --fresh replaces it, or give another --out")
-    t0 = time.perf_counter()
     from lurebot_sim.runner.config import load_experiment
 
-    start = start_config(load_experiment(args.experiment))
-    eps = record(args.experiment, args.episodes, args.duration, args.seed)
+    t0 = time.perf_counter()
+    exp = load_experiment(args.experiment)  # read once: the fit's start and the recorded episodes
+    start = start_config(exp)
+    eps = record(exp, args.episodes, args.duration, args.seed)
     t1 = time.perf_counter()
     cfg, rep = fit(eps, start)
     report = {"experiment": args.experiment, "episodes": args.episodes, "duration_s": args.duration,
