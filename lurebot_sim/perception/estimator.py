@@ -48,6 +48,16 @@ as the lure's. The robot's own camera measures it to a fraction of a millimetre,
 under a fish (a merge) or unseen follows its magnet rather than its last velocity. Beyond the
 capture radius the lure has slipped and is a free target again.
 
+**The robot's commands** (``command_accel`` > 0). The controller's wheel-speed commands, handed to the
+filter as they are sent (:meth:`Estimator.command`), reach the firmware ``command_delay`` later; its ramp
+then moves each wheel's speed towards the command at no more than ``command_accel`` (the twin's firmware:
+1.75 m/s² at 100 Hz, docs/physics.md). The filter predicts the robot the same way, in 10 ms ticks: its
+wheel speeds (from the estimated velocity and turn rate, ``wheel_base`` apart) ramp towards the command in
+effect, and the pose follows them (a known input of the motion model, Bar-Shalom et al. 2001, §5.2). The
+covariance is propagated as for a constant-velocity target. So between frames, and over ``predict_ahead``
+past the last one, the robot turns and speeds up as commanded instead of going straight on at its last
+velocity.
+
 Headings are wrapped with :func:`lurebot_sim.angles.wrap_angle`; a heading
 measurement more than ``heading_gate`` off the prediction (the tracker's head/tail
 flip) is not used (position is). Velocities are the filter's, not backward
@@ -86,6 +96,9 @@ class EstimatorConfig(Table):
     and a fish's are swapped back whenever the crossed pairing fits both targets better (the tracker no longer
     anchors it on the robot there, and follows it by its motion alone).
 
+    ``command_accel`` > 0: the robot is predicted from its wheel-speed commands (:meth:`Estimator.command`),
+    each wheel ramping towards the command in effect (sent ``command_delay`` earlier) at that acceleration.
+
     ``sigma_coupled`` > 0 gives the filter the lure's dynamics (see :class:`Estimator`): while the lure's
     estimate lies within ``capture_radius`` of the robot's, the robot's pose plus the lure's offset from it
     (learnt at ``offset_gain`` per frame from the frames where the lure is measured alone) measures the lure's
@@ -116,6 +129,9 @@ class EstimatorConfig(Table):
                                   lo_open=True)
     offset_gain: float = value(0.1, 0.0, 1.0, "", "a learning rate per frame lies in [0, 1]")
     q_lure_free: float = value(0.0, 0.0, 1e3, "m²/s³", _Q + "; 0: the lure's own q_lure off its magnet too")
+    command_accel: float = value(0.0, 0.0, 100.0, "m/s²", "a wheel's ramp towards its command; 0: the robot's "
+                                 "commands are not used (ten g is beyond any wheel's grip)")
+    command_delay: float = value(0.0, 0.0, 1.0, "s", "a command's way from the host to the firmware")
 
 
 class _Target:
@@ -152,10 +168,14 @@ class _Target:
         return P
 
     def copy(self) -> "_Target":
-        c = _Target.__new__(_Target)
+        c = type(self).__new__(type(self))
         c.q, c.t, c.rejected, c.seen = self.q, self.t, self.rejected, self.seen
         c.s, c.c = [list(a) for a in self.s], [list(a) for a in self.c]
+        self._copy_into(c)
         return c
+
+    def _copy_into(self, other: "_Target") -> None:
+        """What a kind of target adds to its copy."""
 
     def start(self, t: float, z: np.ndarray, sigma: float, sigma_heading: float) -> None:
         v0 = 0.3  # m/s: a target's speed is unknown at its first sight (the fish's bursts reach ~0.3 m/s)
@@ -249,6 +269,67 @@ class _Target:
                 a[1] = 0.0
 
 
+class _Robot(_Target):
+    """The robot: a constant-velocity target that, once told its wheel-speed commands, is predicted by them.
+
+    ``commands``: (time in effect, left, right) in the order sent, shared by the target's copies (a late frame's
+    rollback replays the same commands); ``accel``: each wheel's ramp (m/s²); ``half_base``: half the wheel base.
+    """
+
+    __slots__ = ("commands", "accel", "half_base")
+    TICK = 0.01  # s: the firmware's ramp runs at 100 Hz
+    KEEP = 64  # commands kept (two seconds at 30 Hz, beyond any frame's rollback)
+
+    def __init__(self, q: float, q_heading: float, accel: float = 0.0, wheel_base: float | None = None):
+        super().__init__(q, q_heading)
+        self.commands: list[tuple[float, float, float]] = []
+        self.accel = accel
+        self.half_base = None if wheel_base is None else 0.5 * wheel_base
+
+    def _copy_into(self, other: "_Target") -> None:
+        other.commands, other.accel, other.half_base = self.commands, self.accel, self.half_base
+
+    def command(self, t: float, left: float, right: float) -> None:
+        if self.commands and t < self.commands[-1][0]:
+            raise ValueError(f"commands must come in time order; got t = {t} after {self.commands[-1][0]}")
+        self.commands.append((float(t), float(left), float(right)))
+        if len(self.commands) > self.KEEP:
+            del self.commands[0]
+
+    def _in_effect(self, t: float):
+        k = bisect.bisect_right(self.commands, (t, math.inf, math.inf))
+        return self.commands[k - 1] if k else None
+
+    def _ahead(self, dt: float):
+        s, c = super()._ahead(dt)  # the covariance, and the pose where no command is known yet
+        if self.accel <= 0.0 or not self.commands or self._in_effect(self.t + dt) is None:
+            return s, c
+        x, y, th = self.s[0][0], self.s[1][0], self.s[2][0]
+        hb = self.half_base
+        v = self.s[0][1] * math.cos(th) + self.s[1][1] * math.sin(th)
+        left, right = v - self.s[2][1] * hb, v + self.s[2][1] * hb
+        t, end = self.t, self.t + dt
+        while t < end - 1e-12:
+            h = min(self.TICK, end - t)
+            cmd = self._in_effect(t)
+            if cmd is None:  # before the first command in effect: the wheels go on as they go
+                l2, r2 = left, right
+            else:
+                step = self.accel * h
+                l2 = left + min(max(cmd[1] - left, -step), step)
+                r2 = right + min(max(cmd[2] - right, -step), step)
+            w = (r2 - l2 + right - left) / (4.0 * hb)  # the tick's mean turn rate
+            mid = th + 0.5 * h * w
+            v = 0.25 * (left + right + l2 + r2)
+            x, y, th = x + h * v * math.cos(mid), y + h * v * math.sin(mid), th + h * w
+            left, right, t = l2, r2, t + h
+        v, w = 0.5 * (left + right), (right - left) / (2.0 * hb)
+        s[0] = [x, v * math.cos(th)]
+        s[1] = [y, v * math.sin(th)]
+        s[2] = [wrap_angle(th), w]
+        return s, c
+
+
 @dataclass
 class _Frame:
     t: float
@@ -267,20 +348,26 @@ class Estimator:
     same on bare arrays. Lure and fish are kept inside ``walls`` (the arena, a
     :class:`~lurebot_sim.walls.Walls`; None: anywhere): a prediction that leaves it (a fish coasting
     along the wall, unseen) is put back on the wall. :attr:`counts` tallies what it did (``reassigned``, ``rejected``,
-    ``reacquired``, ``late_frames``, ``late_too_old``, ``merged_updates``, ``predicted_only``).
+    ``reacquired``, ``late_frames``, ``late_too_old``, ``merged_updates``, ``predicted_only``, ``coupled_updates``,
+    ``free_lure_frames``, ``commands``: the robot's commands it predicted from).
     """
 
-    def __init__(self, config: EstimatorConfig | None = None, n_targets: int = 2, walls: Walls | None = DISC):
+    def __init__(self, config: EstimatorConfig | None = None, n_targets: int = 2, walls: Walls | None = DISC,
+                 wheel_base: float | None = None):
         if n_targets < 1:
             raise ValueError(f"n_targets must be >= 1 (the lure at least); got {n_targets}")
         self.config = config or EstimatorConfig()
+        if self.config.command_accel > 0.0 and not (wheel_base is not None and wheel_base > 0.0):
+            raise ValueError(f"command_accel = {self.config.command_accel} predicts the robot from its wheel "
+                             f"commands: the estimator needs the robot's wheel_base (m); got {wheel_base!r}")
+        self.wheel_base = wheel_base
         self.n = n_targets
         self.walls = walls
         self.reset()
 
     def reset(self) -> None:
         c = self.config
-        self.robot = _Target(c.q_robot, c.q_heading)
+        self.robot = _Robot(c.q_robot, c.q_heading, c.command_accel, self.wheel_base)
         self.targets = [_Target(c.q_lure if i == 0 else c.q_fish, c.q_heading) for i in range(self.n)]
         self.t = -math.inf
         self._frames: list[_Frame] = []
@@ -289,7 +376,16 @@ class Estimator:
         self._states: list[tuple] = []  # the state before each kept frame
         self.counts = {k: 0 for k in ("frames", "reassigned", "rejected", "reacquired", "late_frames",
                                       "late_too_old", "merged_updates", "predicted_only", "coupled_updates",
-                                      "free_lure_frames")}
+                                      "free_lure_frames", "commands")}
+
+    # ---- the robot's commands -------------------------------------------------------------------------
+    def command(self, t: float, left: float, right: float) -> None:
+        """The wheel-speed commands (m/s) sent at ``t`` (the twin's clock); used with ``command_accel`` > 0."""
+        if self.config.command_accel > 0.0:
+            if not (math.isfinite(t) and math.isfinite(left) and math.isfinite(right)):
+                raise ValueError(f"a command needs a finite time and wheel speeds; got t = {t}, {left}, {right}")
+            self.robot.command(t + self.config.command_delay, left, right)
+            self.counts["commands"] += 1
 
     # ---- frames in and out of order -------------------------------------------------------------------
     def update(self, t: float, poses, measured, merged, robot_pose, robot_measured: bool) -> None:
@@ -464,7 +560,7 @@ ESTIMATORS = ("", "kalman")
 
 
 def make_estimator(kind: str, settings: dict | None = None, n_targets: int = 2,
-                   walls: Walls | None = DISC) -> Estimator | None:
+                   walls: Walls | None = DISC, wheel_base: float | None = None) -> Estimator | None:
     """The estimator ``[perception] estimator`` names, with ``estimator_settings`` (keys of
     :class:`EstimatorConfig`); None for ``""``."""
     if kind not in ESTIMATORS:
@@ -473,7 +569,8 @@ def make_estimator(kind: str, settings: dict | None = None, n_targets: int = 2,
         if settings:
             raise ValueError(f"estimator_settings {settings!r} given without an estimator (estimator = '')")
         return None
-    return Estimator(EstimatorConfig.from_table(settings or {}), n_targets=n_targets, walls=walls)
+    return Estimator(EstimatorConfig.from_table(settings or {}), n_targets=n_targets, walls=walls,
+                     wheel_base=wheel_base)
 
 
 def replay(frames, config: EstimatorConfig, n_targets: int = 2, walls: Walls | None = DISC) -> dict[str, np.ndarray]:

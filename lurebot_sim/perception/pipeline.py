@@ -229,7 +229,8 @@ class TrackedObserver:
         self.latency_frames = latency_frames
         # A ready estimator (anything with step(TrackedPoses) -> TrackedPoses), or the name of one.
         self.estimator = (make_estimator(estimator, estimator_settings, self.perception.tracker.config.n_targets,
-                                         walls=physics.walls()) if isinstance(estimator, str) else estimator)
+                                         walls=physics.walls(), wheel_base=physics.wheel_base())
+                          if isinstance(estimator, str) else estimator)
         self._fed = None
         self._estimated = None
         self._queue: collections.deque = collections.deque(maxlen=latency_frames + 1)
@@ -288,6 +289,11 @@ class TrackedObserver:
                 obs[key] = np.array(truth[key], copy=True)
         self.frame_times.append(time.perf_counter() - t0)
         return obs
+
+    def command(self, left: float, right: float) -> None:
+        """The wheel-speed commands sent now, for an estimator that predicts the robot from them."""
+        if self.estimator is not None and hasattr(self.estimator, "command"):
+            self.estimator.command(float(self.env.physics.data.time), float(left), float(right))
 
     def top_regions(self):
         """The boxes outside which the last top frame equals the tracker's still frame, or None (whole frame)."""

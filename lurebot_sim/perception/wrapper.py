@@ -25,6 +25,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import dm_env
+import numpy as np
 
 from lurebot_sim.perception.pipeline import TrackedObserver
 
@@ -88,6 +89,9 @@ class TrackedEnvironment(dm_env.Environment):
 
     def step(self, action) -> dm_env.TimeStep:
         self._settle()
+        wheels = np.asarray(action, float).reshape(-1, 2)
+        if len(wheels) == 1:  # the estimator of one pair's tracker is told the commands as they are sent
+            self.observer.command(wheels[0, 0], wheels[0, 1])
         return self._wrap(self._env.step(action))
 
     def observation_spec(self):

@@ -424,6 +424,9 @@ def run_episodes(exp, indices: Sequence[int], seeds: Sequence[int], paths: Seque
                 r = j * pairs
                 fail(j, ValueError(f"action must be finite; got {[float(left[r]), float(right[r])]}"))
             twins.command(left, right, active.copy())
+            if tracked:  # an estimator that predicts the robot from its commands is told them as they are sent
+                for j in np.flatnonzero(active).tolist():
+                    observers[j].command(left[j * pairs], right[j * pairs])
             twins.advance_fish(active, fail)
             twins.step(n_sub, active)
             warn = _warnings(counters)

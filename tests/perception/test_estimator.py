@@ -326,3 +326,65 @@ def test_a_slipped_lure_crossed_by_a_fish_keeps_its_identity_when_it_is_known_to
     np.testing.assert_allclose(got[0.01][1], fish_now, atol=0.005)  # the fish is the fish
     assert np.hypot(*(got[0.0][0] - lure[:2])) > 0.05  # without: the lure's estimate went with the fish
     assert est.counts["free_lure_frames"] == 89 and est.counts["reassigned"] > 0
+
+
+def _at_rest_then_commanded(config: EstimatorConfig, left: float, right: float, wheel_base=0.1):
+    """A robot seen at rest at the origin, heading along x, for a second; then commanded at t = 1 s."""
+    est = Estimator(config, n_targets=1, wheel_base=wheel_base)
+    for k in range(31):
+        est.update(k * T, [[0.2, 0.0, 0.0]], [True], [False], [0.0, 0.0, 0.0], True)
+    est.command(30 * T, left, right)
+    return est
+
+
+def test_the_robot_is_predicted_from_its_commands_as_the_firmware_ramps_its_wheels():
+    # from rest, both wheels ramped at 1.75 m/s^2 for 0.1 s: 0.5 a t^2 = 8.75 mm ahead, at 0.175 m/s
+    est = _at_rest_then_commanded(EstimatorConfig(command_accel=1.75), 0.2, 0.2)
+    robot, _, _ = est.estimate(30 * T + 0.1)
+    assert robot[0] == pytest.approx(0.00875, abs=2e-4) and abs(robot[1]) < 1e-4
+    state, _ = est.robot.predicted(30 * T + 0.1)
+    assert np.hypot(*state[3:5]) == pytest.approx(0.175, abs=1e-3)
+    # a turn on the spot: each wheel reaches 0.1 m/s at 0.1 / 1.75 s, then 2 rad/s (wheels 0.1 m apart)
+    est = _at_rest_then_commanded(EstimatorConfig(command_accel=1.75), -0.1, 0.1)
+    robot, _, _ = est.estimate(30 * T + 0.1)
+    assert robot[2] == pytest.approx(2.0 * (0.1 - 0.5 * 0.1 / 1.75), rel=0.01)
+    assert np.hypot(*robot[:2]) < 1e-4
+    # a command delayed by the link takes effect that much later
+    est = _at_rest_then_commanded(EstimatorConfig(command_accel=1.75, command_delay=0.05), 0.2, 0.2)
+    assert est.estimate(30 * T + 0.1)[0][0] == pytest.approx(0.5 * 1.75 * 0.05**2, abs=2e-4)
+    # without command_accel the commands are not used: the robot at rest stays at rest
+    est = _at_rest_then_commanded(EstimatorConfig(), 0.2, 0.2)
+    assert abs(est.estimate(30 * T + 0.1)[0][0]) < 1e-4
+    with pytest.raises(ValueError, match="wheel_base"):
+        Estimator(EstimatorConfig(command_accel=1.75), n_targets=1)
+
+
+def test_the_twins_robot_is_handed_over_closer_to_the_truth_with_its_commands():
+    """The twin's robot driven by changing wheel commands, seen by its camera (0.7 mm noise, one frame late):
+    the estimate handed over one frame ahead is nearer the true pose when the filter knows the commands."""
+    rng = np.random.default_rng(4)
+    env = lurebot_sim.load(seed=5, time_limit=float("inf"))
+    ts = env.reset()
+    physics = env.physics
+    n = 240
+    wheels = np.repeat(rng.uniform(-0.15, 0.25, (n // 12 + 1, 2)), 12, axis=0)[:n]  # a new command every 0.4 s
+    truth = []
+    for k in range(n):
+        truth.append(np.asarray(ts.observation["robot_pose"], float).reshape(-1)[:3].copy())
+        ts = env.step(wheels[k])
+    truth = np.array(truth)
+    errors = {}
+    for name, accel in (("without", 0.0), ("with", 1.75)):
+        est = Estimator(EstimatorConfig(command_accel=accel, predict_ahead=T), n_targets=1,
+                        wheel_base=physics.wheel_base())
+        noise = np.random.default_rng(9)
+        err = []
+        for k in range(n - 1):
+            seen = truth[k] + np.array([*noise.normal(0.0, 0.0007, 2), noise.normal(0.0, 0.01)])
+            est.update(k * T, [[0.0, 0.0, 0.0]], [False], [False], seen, True)  # frame k, handed over at k + 1
+            robot, _, _ = est.estimate()
+            if k > 30:
+                err.append(np.hypot(*(robot[:2] - truth[k + 1, :2])))
+            est.command((k + 1) * T, *wheels[k + 1])
+        errors[name] = float(np.sqrt(np.mean(np.square(err))))
+    assert errors["with"] < 0.8 * errors["without"], errors

@@ -132,6 +132,17 @@ def test_dli_bp_tracked(tmp_path):
     assert ep.metadata["counts"]["tracker_frames"] == 60
 
 
+def test_a_tracked_loop_hands_its_commands_to_an_estimator_that_predicts_from_them(tmp_path):
+    settings = {"predict_ahead": 0.033, "command_accel": 1.75}
+    exp = _exp("dli_bp_tracked", episodes=1, duration=1.0, perception={"estimator": "kalman",
+               "estimator_settings": settings}, **_dli_tables())
+    ep = run_episode(exp, 0, 5)
+    c = ep.metadata["counts"]
+    assert c["tracker_estimator_commands"] == c["steps"] == 30  # every command, as it was sent
+    err = np.hypot(*(ep.extra["tracked_robot"][1:, :2] - ep.positions[1:, 1]).T)
+    assert np.median(err) < 0.003  # the robot's estimate, handed over a frame ahead, within a few mm of the truth
+
+
 def test_dli_bp_modelled_sees_the_error_model_and_refuses_unvalidated_settings(tmp_path):
     from lurebot_sim.perception.error_model import UnvalidatedSetting
 
