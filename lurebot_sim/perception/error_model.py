@@ -3,8 +3,12 @@
 An :class:`ErrorModel` is fitted (:func:`fit_error_model`) on DLI-BP-tracked episodes of the twin,
 whose records hold both the true poses (``positions``, ``yaw``) and what the controllers saw
 (``extra["tracked_lure"]``, ``["tracked_robot"]``, ``["tracked_fish"]``: x, y, heading). For each
-role (lure, robot, fish) and each bin of the true fish–lure distance (the state where the two
-blobs touch, merge and swap: :data:`DISTANCE_BINS_M`), it measures on the frames of the fit:
+role (lure, robot, fish) and each state of the pair it measures on the frames of the fit: the bins of the
+true fish–lure distance (where the two blobs touch, merge and swap: :data:`DISTANCE_BINS_M`) and, for a
+model fitted with ``off_magnet_m``, one more state, the lure off its magnet (its true distance from its
+robot beyond ``off_magnet_m``, the magnet's capture radius: there the tracker and the filter lose and
+re-find the lure, and their errors are many times the coupled lure's; drawn while the lure rides its
+magnet, such errors send the controller to fetch a lure that is not lost):
 
 - ``latency_frames``: the whole number of camera frames by which the report lags the truth (the lag
   that minimises the lure's median position error);
@@ -18,7 +22,12 @@ blobs touch, merge and swap: :data:`DISTANCE_BINS_M`), it measures on the frames
 - ``bias_xy``, ``sd_xy``: the mean and SD of the core's position errors in the body frame of the true
   pose (along, across the heading: a blob's centroid is not the body's reference point), per bin;
   ``sd_heading``: the SD of the core's heading errors;
-- ``rho_xy``, ``rho_heading``: the core errors' lag-one autocorrelation (all bins together).
+- ``rho_xy``, ``rho_heading``: the core errors' lag-one autocorrelation (all states together);
+- ``accel_gain`` (a model fitted with ``frame_dt``): the core error's part in proportion to the truth's
+  acceleration (along, across its heading, and its angular acceleration; backward second differences over
+  ``frame_dt``), least squares over the core frames. A filter that hands over its estimate ahead of the
+  frame misses the acceleration since (−½ a Δt² for one frame at constant velocity): that error is not
+  noise, it moves with the motion, and drawn as noise it disturbs the loop where the filter's would not.
 
 :class:`ModelledObserver` turns the true poses of each control step into modelled reports: the
 truth ``latency_frames`` frames back, plus an AR(1) core error with the bin's SD and the fit's
@@ -53,8 +62,10 @@ OUTLIER_SDS = 5.0
 OUTLIER_MIN_M = 0.004
 #: A heading error beyond this (rad) is an outlier (a head-tail flip, a merged blob's orientation).
 OUTLIER_HEADING_RAD = 0.6
-#: Outlying errors kept per role and bin (drawn from with replacement).
-MAX_OUTLIERS = 400
+#: Outlying errors kept per role and state: whole runs of them, chosen at random when the fit holds more.
+MAX_OUTLIERS = 1500
+#: A state seen on fewer fit frames than this takes its role's errors pooled over all states.
+MIN_STATE_FRAMES = 200
 #: A truth that moved less than this (m, or rad for the heading) since the frame before did not move.
 STILL_M = 1e-7
 #: The roles in the order of a report.
@@ -75,9 +86,15 @@ class UnvalidatedSetting(ValueError):
     """A run asked the error model for a setting it was not fitted and validated on."""
 
 
+def n_states(off_magnet: bool) -> int:
+    """The states a model's errors are measured in: the distance bins, and the lure off its magnet if split."""
+    return len(DISTANCE_BINS_M) - 1 + int(bool(off_magnet))
+
+
 @dataclass
 class RoleErrors:
-    """One role's errors per distance bin (arrays of length ``len(DISTANCE_BINS_M) - 1``)."""
+    """One role's errors per state (arrays of length :func:`n_states`): the distance bins, then, in a model
+    fitted with ``off_magnet_m``, the lure off its magnet."""
 
     frames: np.ndarray
     p_hold: np.ndarray
@@ -89,12 +106,22 @@ class RoleErrors:
     outliers: list  # per bin: (k, 3) errors (along, across, dheading)
     bias_xy: np.ndarray | None = None  # (bins, 2): along, across the true heading
     p_stay: np.ndarray | None = None  # P(outlier | outlier the frame before); None: = p_outlier (independent)
+    #: per state: where each whole run of the fit's outlying errors starts in ``outliers`` (None: a model fitted
+    #: before runs were kept whole, its runs drawn with ``p_stay``)
+    run_starts: list | None = None
+    #: per state: P(a run starts | no run the frame before); with ``run_starts``
+    p_run: np.ndarray | None = None
+    #: (3,): the core error (along, across, heading) per unit of the truth's acceleration (along, across: m/s²;
+    #: angular: rad/s²); None: none (with the model's ``frame_dt``)
+    accel_gain: np.ndarray | None = None
 
     def __post_init__(self):
         if self.bias_xy is None:
             self.bias_xy = np.zeros_like(np.asarray(self.sd_xy, float))
         if self.p_stay is None:
             self.p_stay = np.asarray(self.p_outlier, float).copy()
+        if (self.run_starts is None) != (self.p_run is None):
+            raise ValueError("error model: run_starts and p_run come together")
 
     @property
     def p_enter(self) -> np.ndarray:
@@ -107,22 +134,34 @@ class RoleErrors:
                 "sd_xy": self.sd_xy.tolist(), "bias_xy": np.asarray(self.bias_xy).tolist(),
                 "p_stay": np.asarray(self.p_stay).tolist(),
                 "sd_heading": self.sd_heading.tolist(), "rho_xy": self.rho_xy,
-                "rho_heading": self.rho_heading, "outliers": [np.round(o, 6).tolist() for o in self.outliers]}
+                "rho_heading": self.rho_heading, "outliers": [np.round(o, 6).tolist() for o in self.outliers],
+                **({} if self.run_starts is None else {"run_starts": [list(map(int, r)) for r in self.run_starts],
+                                                       "p_run": np.asarray(self.p_run).tolist()}),
+                **({} if self.accel_gain is None else {"accel_gain": np.asarray(self.accel_gain).tolist()})}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "RoleErrors":
-        nb = len(DISTANCE_BINS_M) - 1
+    def from_dict(cls, d: dict, nb: int = len(DISTANCE_BINS_M) - 1) -> "RoleErrors":
         out = cls(np.asarray(d["frames"], int), np.asarray(d["p_hold"], float), np.asarray(d["p_outlier"], float),
                   np.asarray(d["sd_xy"], float).reshape(nb, 2), np.asarray(d["sd_heading"], float),
                   float(d["rho_xy"]), float(d["rho_heading"]),
                   [np.asarray(o, float).reshape(-1, 3) for o in d["outliers"]],
                   np.asarray(d.get("bias_xy", np.zeros((nb, 2))), float).reshape(nb, 2),
-                  np.asarray(d["p_stay"], float) if "p_stay" in d else None)
+                  np.asarray(d["p_stay"], float) if "p_stay" in d else None,
+                  [np.asarray(r, int) for r in d["run_starts"]] if "run_starts" in d else None,
+                  np.asarray(d["p_run"], float) if "p_run" in d else None,
+                  np.asarray(d["accel_gain"], float).reshape(3) if "accel_gain" in d else None)
         for name in ("frames", "p_hold", "p_outlier", "sd_heading"):
             if getattr(out, name).shape != (nb,):
-                raise ValueError(f"error model: {name} needs {nb} bins; got {getattr(out, name).shape}")
+                raise ValueError(f"error model: {name} needs {nb} states; got {getattr(out, name).shape}")
         if len(out.outliers) != nb:
-            raise ValueError(f"error model: outliers needs {nb} bins; got {len(out.outliers)}")
+            raise ValueError(f"error model: outliers needs {nb} states; got {len(out.outliers)}")
+        if out.run_starts is not None:
+            if len(out.run_starts) != nb or out.p_run.shape != (nb,):
+                raise ValueError(f"error model: run_starts and p_run need {nb} states")
+            for k, (r, pool) in enumerate(zip(out.run_starts, out.outliers)):
+                if len(r) and (r[0] != 0 or np.any(np.diff(r) <= 0) or r[-1] >= len(pool)):
+                    raise ValueError(f"error model: run_starts of state {k} must rise from 0 within its "
+                                     f"{len(pool)} outlying errors; got {r.tolist()[:8]}")
         return out
 
 
@@ -135,13 +174,30 @@ class ErrorModel:
     validated: dict[str, Any]
     provenance: dict[str, Any] = field(default_factory=dict)
     validation: dict[str, Any] = field(default_factory=dict)
+    #: m: a lure this far or farther from its robot (true poses) is off its magnet, a state of its own; None: the
+    #: model knows the distance bins only
+    off_magnet_m: float | None = None
+    #: s: the frames' period the truth's accelerations are measured over (a model with ``accel_gain``); None: no
+    #: error in proportion to the acceleration
+    frame_dt: float | None = None
 
     def __post_init__(self):
         if self.latency_frames < 0:
             raise ValueError(f"latency_frames must be >= 0; got {self.latency_frames}")
+        if self.off_magnet_m is not None and not (np.isfinite(self.off_magnet_m) and self.off_magnet_m > 0):
+            raise ValueError(f"off_magnet_m must be a positive distance (m) or None; got {self.off_magnet_m}")
         missing = [r for r in ROLES if r not in self.roles]
         if missing:
             raise ValueError(f"error model: no errors for role(s) {missing}")
+        if self.frame_dt is not None and not (np.isfinite(self.frame_dt) and self.frame_dt > 0):
+            raise ValueError(f"frame_dt must be a positive period (s) or None; got {self.frame_dt}")
+        ns = n_states(self.off_magnet_m is not None)
+        for r, e in self.roles.items():
+            if e.accel_gain is not None and self.frame_dt is None:
+                raise ValueError(f"error model: role {r!r} has an accel_gain but the model no frame_dt")
+            if len(e.p_outlier) != ns:
+                raise ValueError(f"error model: role {r!r} has {len(e.p_outlier)} states; this model needs {ns} "
+                                 f"({'with' if ns > len(DISTANCE_BINS_M) - 1 else 'without'} the lure off its magnet)")
 
     # ------------------------------------------------------------------ the settings it holds for
     def check(self, settings: dict[str, Any]) -> None:
@@ -161,7 +217,7 @@ class ErrorModel:
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict:
         return {"latency_frames": self.latency_frames, "distance_bins_m": [float(b) for b in DISTANCE_BINS_M],
-                "roles": {r: e.to_dict() for r, e in self.roles.items()}, "validated": self.validated,
+                "off_magnet_m": self.off_magnet_m, "frame_dt": self.frame_dt, "roles": {r: e.to_dict() for r, e in self.roles.items()}, "validated": self.validated,
                 "provenance": self.provenance, "validation": self.validation}
 
     @classmethod
@@ -169,8 +225,12 @@ class ErrorModel:
         bins = [float(b) for b in d.get("distance_bins_m", DISTANCE_BINS_M)]
         if bins != [float(b) for b in DISTANCE_BINS_M]:
             raise ValueError(f"error model: distance bins {bins} differ from this version's {list(DISTANCE_BINS_M)}")
-        return cls(int(d["latency_frames"]), {r: RoleErrors.from_dict(e) for r, e in d["roles"].items()},
-                   dict(d["validated"]), dict(d.get("provenance", {})), dict(d.get("validation", {})))
+        off = d.get("off_magnet_m")
+        ns = n_states(off is not None)
+        return cls(int(d["latency_frames"]), {r: RoleErrors.from_dict(e, ns) for r, e in d["roles"].items()},
+                   dict(d["validated"]), dict(d.get("provenance", {})), dict(d.get("validation", {})),
+                   None if off is None else float(off),
+                   None if d.get("frame_dt") is None else float(d["frame_dt"]))
 
     def save(self, path) -> Path:
         path = Path(path)
@@ -216,7 +276,8 @@ def _bin(distance: np.ndarray) -> np.ndarray:
 class ModelledObserver:
     """The modelled reports of one episode, step by step: ``observer(lure, robot, fish) -> (lure, robot, fish)``
     (arrays (pairs, 3), (pairs, 3), (n_fish, 3): x, y, heading), the pair's own fish–lure distance choosing the
-    bin (the nearest fish of each lure; each fish's nearest lure)."""
+    bin (the nearest fish of each lure; each fish's nearest lure), a lure off its magnet (a model with
+    ``off_magnet_m``) the last state for its lure and robot and for the fish nearest it."""
 
     def __init__(self, model: ErrorModel, pairs: int, n_fish: int, seed):
         self.model = model
@@ -227,8 +288,11 @@ class ModelledObserver:
         self._lag = lag
         self._core = {r: np.zeros((n, 3)) for r, n in self.sizes.items()}
         self._run = {r: np.full(n, -1) for r, n in self.sizes.items()}  # index into the bin's pool; -1: no outlier
+        self._run_state = {r: np.zeros(n, int) for r, n in self.sizes.items()}  # the state whose pool a run replays
+        self._run_end = {r: np.zeros(n, int) for r, n in self.sizes.items()}  # where that run ends in its pool
         self._last: dict[str, np.ndarray | None] = {r: None for r in ROLES}
         self._last_truth: dict[str, np.ndarray | None] = {r: None for r in ROLES}
+        self._history: dict[str, list] = {r: [] for r in ROLES}  # the last three (lagged) truths, for accelerations
         self.counts = {"frames": 0, "held": 0, "outliers": 0}
 
     def __call__(self, lure: np.ndarray, robot: np.ndarray, fish: np.ndarray):
@@ -237,17 +301,39 @@ class ModelledObserver:
             self._truth.pop(0)
         lure_t, robot_t, fish_t = self._truth[0]  # the oldest kept: lag frames back (fewer at the start)
         gap = np.hypot(*(lure_t[:, None, :2] - fish_t[None, :, :2]).transpose(2, 0, 1))  # (pairs, fish)
-        d = {"lure": gap.min(axis=1) if gap.size else np.full(len(lure_t), np.inf),
-             "robot": gap.min(axis=1) if gap.size else np.full(len(robot_t), np.inf),
-             "fish": gap.min(axis=0) if gap.size else np.full(len(fish_t), np.inf)}
+        pair = _bin(gap.min(axis=1)) if gap.size else _bin(np.full(len(lure_t), np.inf))
+        fish_s = _bin(gap.min(axis=0)) if gap.size else _bin(np.full(len(fish_t), np.inf))
+        if self.model.off_magnet_m is not None:
+            off = np.hypot(*(lure_t[:, :2] - robot_t[:, :2]).T) >= self.model.off_magnet_m
+            pair = np.where(off, len(DISTANCE_BINS_M) - 1, pair)
+            if gap.size:
+                fish_s = np.where(off[gap.argmin(axis=0)], len(DISTANCE_BINS_M) - 1, fish_s)
         out = []
-        for role, truth in zip(ROLES, (lure_t, robot_t, fish_t)):
-            out.append(self._report(role, truth, _bin(d[role])))
+        for role, truth, states in zip(ROLES, (lure_t, robot_t, fish_t), (pair, pair, fish_s)):
+            out.append(self._report(role, truth, states))
         self.counts["frames"] += 1
         return tuple(out)
 
     def close(self) -> None:
         """Nothing to free (the tracked observer's renderers hold GL contexts; this one renders nothing)."""
+
+    def _replay_runs(self, role: str, e: RoleErrors, states: np.ndarray, u: np.ndarray, err: np.ndarray) -> None:
+        """Whole runs of the fit's outlying errors: one starts with its state's ``p_run`` and replays to its end,
+        whatever the state does meanwhile (a merge, once begun, plays out)."""
+        run, owner, end = self._run[role], self._run_state[role], self._run_end[role]
+        for i in range(len(states)):
+            k = int(states[i])
+            if run[i] < 0 and len(e.run_starts[k]) and u[i] < e.p_run[k]:
+                starts = e.run_starts[k]
+                j = int(self.rng.integers(len(starts)))
+                run[i], owner[i] = starts[j], k
+                end[i] = starts[j + 1] if j + 1 < len(starts) else len(e.outliers[k])
+            if run[i] >= 0:
+                err[i] = e.outliers[owner[i]][run[i]]
+                self.counts["outliers"] += 1
+                run[i] += 1
+                if run[i] >= end[i]:
+                    run[i] = -1
 
     def _report(self, role: str, truth: np.ndarray, bins: np.ndarray) -> np.ndarray:
         e = self.model.roles[role]
@@ -260,9 +346,18 @@ class ModelledObserver:
         core[:, 2] = rh * core[:, 2] + np.sqrt(1 - rh * rh) * e.sd_heading[bins] * z[:, 2]
         err = core.copy()
         err[:, :2] += e.bias_xy[bins]
+        hist = self._history[role]
+        hist.append(truth.copy())
+        if len(hist) > 3:
+            hist.pop(0)
+        if e.accel_gain is not None and len(hist) == 3 and all(len(h) == n for h in hist):
+            acc = _accelerations(np.stack(hist), self.model.frame_dt)[-1]
+            err += np.where(np.isfinite(acc), acc, 0.0) * e.accel_gain
         u = rng.random((n, 2))
         run = self._run[role]
-        for i in range(n):
+        if e.run_starts is not None:
+            self._replay_runs(role, e, bins, u[:, 0], err)
+        for i in range(n if e.run_starts is None else 0):
             k = bins[i]
             pool = e.outliers[k]
             if not len(pool):
@@ -323,6 +418,23 @@ def _errors(truth: np.ndarray, rep: np.ndarray, lag: int) -> np.ndarray:
     return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap_angle(r[:, 2] - t[:, 2])], axis=1)
 
 
+def _accelerations(truth: np.ndarray, dt: float) -> np.ndarray:
+    """(T, ..., 3) the truth's accelerations (T, ..., 3 poses: x, y, heading): along and across its heading
+    (m/s²) and angular (rad/s²), backward second differences over ``dt`` (NaN for the first two frames)."""
+    out = np.full(truth.shape, np.nan)
+    if len(truth) < 3:
+        return out
+    p = truth[..., :2]
+    a = (p[2:] - 2.0 * p[1:-1] + p[:-2]) / (dt * dt)
+    th = truth[2:, ..., 2]
+    c, s = np.cos(th), np.sin(th)
+    out[2:, ..., 0] = c * a[..., 0] + s * a[..., 1]
+    out[2:, ..., 1] = -s * a[..., 0] + c * a[..., 1]
+    out[2:, ..., 2] = (wrap_angle(truth[2:, ..., 2] - truth[1:-1, ..., 2])
+                       - wrap_angle(truth[1:-1, ..., 2] - truth[:-2, ..., 2])) / (dt * dt)
+    return out
+
+
 def _lag1(x: np.ndarray, ok: np.ndarray) -> float:
     """The lag-one autocorrelation of the series x (T, k) over consecutive frames both ``ok``."""
     both = ok[1:] & ok[:-1]
@@ -334,14 +446,70 @@ def _lag1(x: np.ndarray, ok: np.ndarray) -> float:
     return float(np.clip((a * b).sum() / den, -0.99, 0.99)) if den > 0 else 0.0
 
 
+def _fit_state(e: np.ndarray, held: np.ndarray, sel: np.ndarray, first: np.ndarray, seed: int = 0):
+    """One state's errors from the frames ``sel`` of the errors ``e`` (n, 3), ``held`` marking the held reports and
+    ``first`` each episode's first frame: (p_hold, p_outlier, p_stay, sd_xy, bias_xy, sd_heading, outlier pool,
+    the runs' starts in it, p_run, core mask). A run is consecutive outlying frames of one episode, begun in this
+    state; the pool keeps them whole, a random choice of them where they hold more than :data:`MAX_OUTLIERS`."""
+    from lurebot_sim.perception.realism import robust_sd
+
+    p_hold = held[sel].mean()
+    live = sel & ~held
+    # fewer than two finite errors give no spread
+    sx, sy = (robust_sd(c) if np.isfinite(c).sum() >= 2 else 0.0 for c in (e[live, 0], e[live, 1]))
+    mx, my = (np.median(e[live, 0]), np.median(e[live, 1])) if live.any() else (0.0, 0.0)
+    r = np.hypot(e[:, 0] - mx, e[:, 1] - my)
+    lim = max(OUTLIER_SDS * np.hypot(sx, sy), OUTLIER_MIN_M)
+    out = live & ((r > lim) | (np.abs(e[:, 2]) > OUTLIER_HEADING_RAD))
+    inside = live & ~out
+    p_out = out.sum() / max(live.sum(), 1)
+    after = np.zeros(len(e), bool)
+    after[1:] = out[:-1] & live[1:]
+    after &= sel
+    p_stay = (out & after).sum() / after.sum() if after.sum() else p_out
+    sd_xy = (np.std(e[inside, 0]), np.std(e[inside, 1])) if inside.sum() > 1 else (sx, sy)
+    bias = (np.mean(e[inside, 0]), np.mean(e[inside, 1])) if inside.any() else (mx, my)
+    sd_h = float(np.std(e[inside, 2])) if inside.sum() > 1 else 0.0
+    # every outlying frame of the fit (in any state), cut into runs; a run belongs to the state it began in
+    any_out = np.zeros(len(e), bool)
+    any_out[:] = ~held & np.all(np.isfinite(e), axis=1)
+    any_out &= (np.hypot(e[:, 0] - mx, e[:, 1] - my) > lim) | (np.abs(e[:, 2]) > OUTLIER_HEADING_RAD)
+    begins = any_out & (first | ~np.concatenate([[False], any_out[:-1]]))
+    idx = np.flatnonzero(begins & out)
+    runs = []
+    for b0 in idx.tolist():
+        b1 = b0 + 1
+        while b1 < len(e) and any_out[b1] and not first[b1]:
+            b1 += 1
+        runs.append((b0, b1))
+    quiet = sel & ~held & ~out
+    p_run = len(runs) / max(int(quiet.sum()), 1)
+    if sum(b - a for a, b in runs) > MAX_OUTLIERS:
+        # whole runs in a random order until the budget is spent (the last one whole, so that long runs are kept
+        # as often as short ones and the kept runs' lengths are the fit's), then in the fit's order
+        order = np.random.default_rng(seed).permutation(len(runs))
+        keep, total = [], 0
+        for j in order.tolist():
+            keep.append(j)
+            total += runs[j][1] - runs[j][0]
+            if total >= MAX_OUTLIERS:
+                break
+        runs = [runs[j] for j in sorted(keep)]
+    pool = np.concatenate([e[a:b] for a, b in runs]) if runs else np.zeros((0, 3))
+    starts = np.cumsum([0] + [b - a for a, b in runs])[:-1].astype(int) if runs else np.zeros(0, int)
+    return p_hold, p_out, p_stay, sd_xy, bias, sd_h, pool, starts, p_run, inside
+
+
 def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: dict[str, Any] | None = None,
-                    max_lag: int = 4, skip_s: float = 1.0) -> ErrorModel:
+                    max_lag: int = 4, skip_s: float = 1.0, off_magnet_m: float | None = None,
+                    accel: bool = True) -> ErrorModel:
     """Fit an :class:`ErrorModel` on DLI-BP-tracked episodes (one pair, one fish, every control step recorded).
 
     ``validated``: the settings the episodes ran with (:func:`settings_of`); ``skip_s``: seconds dropped at
-    each episode's start (the tracker's first fixes)."""
-    from lurebot_sim.perception.realism import robust_sd
-
+    each episode's start (the tracker's first fixes); ``off_magnet_m``: the lure–robot distance (m, true poses)
+    beyond which the lure is off its magnet, a state of its own (None: the distance bins only). A state seen on
+    fewer than :data:`MIN_STATE_FRAMES` frames takes the role's errors pooled over all states. ``accel``: fit each
+    role's ``accel_gain`` over the episodes' period (False: the core is noise alone)."""
     if not episodes:
         raise ValueError("fit_error_model: no episodes")
     series = []
@@ -358,14 +526,21 @@ def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: d
         e = np.concatenate([_errors(*s["lure"], lag) for s in series])
         med.append(np.nanmedian(np.hypot(e[:, 0], e[:, 1])))
     lag = int(np.argmin(med))
-    nb = len(DISTANCE_BINS_M) - 1
+    ns = n_states(off_magnet_m is not None)
+    dts = {round(float(ep.dt), 9) for ep in episodes}
+    if accel and len(dts) != 1:
+        raise ValueError(f"fit_error_model: the episodes' periods differ ({sorted(dts)}); fit them apart")
+    frame_dt = float(episodes[0].dt) if accel else None
     roles = {}
     for role in ROLES:
-        errs, bins, holds = [], [], []
+        errs, states, holds, accs = [], [], [], []
         for s in series:
-            truth_l = s["lure"][0]
-            truth_f = s["fish"][0]
+            truth_l, truth_r, truth_f = s["lure"][0], s["robot"][0], s["fish"][0]
             dist = np.hypot(*(truth_l[:, :2] - truth_f[:, :2]).T)[: len(truth_l) - lag]
+            state = _bin(dist)
+            if off_magnet_m is not None:
+                off = np.hypot(*(truth_l[:, :2] - truth_r[:, :2]).T)[: len(truth_l) - lag] >= off_magnet_m
+                state = np.where(off, ns - 1, state)
             truth, rep = s[role]
             e = _errors(truth, rep, lag)
             same = np.zeros(len(e), bool)
@@ -374,57 +549,52 @@ def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: d
             moved = np.ones(len(e), bool)
             moved[1:] = np.any(np.abs(np.diff(t, axis=0)) > STILL_M, axis=1)
             errs.append(e)
-            bins.append(_bin(dist))
+            accs.append(_accelerations(t, frame_dt) if accel else np.zeros_like(e))
+            states.append(state)
             holds.append(np.where(moved, same, -1))
-        e, b, hold_code = np.concatenate(errs), np.concatenate(bins), np.concatenate(holds)
+        e, b, hold_code = np.concatenate(errs), np.concatenate(states), np.concatenate(holds)
         # frames whose truth did not move repeat the report (the same render): neither a hold nor a sample
         ok = np.all(np.isfinite(e), axis=1) & (hold_code >= 0)
         held = hold_code == 1
-        frames = np.array([int(((b == k) & ok).sum()) for k in range(nb)])
-        sd_xy = np.zeros((nb, 2))
-        bias = np.zeros((nb, 2))
-        sd_h = np.zeros(nb)
-        p_out = np.zeros(nb)
-        p_stay = np.zeros(nb)
-        p_hold = np.zeros(nb)
-        pools = []
+        frames = np.array([int(((b == k) & ok).sum()) for k in range(ns)])
+        first = np.concatenate([np.arange(len(x)) == 0 for x in errs])
+        pooled = _fit_state(e, held, ok, first) if ok.any() else None
+        fits = []
         core = np.zeros(len(e), bool)
-        for k in range(nb):
+        for k in range(ns):
             sel = (b == k) & ok
-            if not sel.any():
-                pools.append(np.zeros((0, 3)))
-                continue
-            p_hold[k] = held[sel].mean()
-            live = sel & ~held
-            # fewer than two finite errors give no spread
-            sx, sy = (robust_sd(c) if np.isfinite(c).sum() >= 2 else 0.0 for c in (e[live, 0], e[live, 1]))
-            mx, my = (np.median(e[live, 0]), np.median(e[live, 1])) if live.any() else (0.0, 0.0)
-            r = np.hypot(e[:, 0] - mx, e[:, 1] - my)
-            lim = max(OUTLIER_SDS * np.hypot(sx, sy), OUTLIER_MIN_M)
-            out = live & ((r > lim) | (np.abs(e[:, 2]) > OUTLIER_HEADING_RAD))
-            inside = live & ~out
-            p_out[k] = out.sum() / max(live.sum(), 1)
-            after = np.zeros(len(e), bool)
-            after[1:] = out[:-1] & live[1:]
-            after &= sel
-            p_stay[k] = (out & after).sum() / after.sum() if after.sum() else p_out[k]
-            sd_xy[k] = (np.std(e[inside, 0]), np.std(e[inside, 1])) if inside.sum() > 1 else (sx, sy)
-            bias[k] = (np.mean(e[inside, 0]), np.mean(e[inside, 1])) if inside.any() else (mx, my)
-            sd_h[k] = float(np.std(e[inside, 2])) if inside.sum() > 1 else 0.0
-            pool = e[out]
-            if len(pool) > MAX_OUTLIERS:  # a stretch of consecutive ones from the middle: runs kept whole
-                start = (len(pool) - MAX_OUTLIERS) // 2
-                pool = pool[start:start + MAX_OUTLIERS]
-            pools.append(pool)
-            core |= inside
+            if frames[k] >= MIN_STATE_FRAMES or (pooled is None and sel.any()):
+                fits.append(_fit_state(e, held, sel, first, seed=k))
+                core |= fits[-1][-1]
+            elif pooled is not None:
+                fits.append(pooled)  # too few frames for a state of its own
+            else:
+                fits.append((0.0, 0.0, 0.0, (0.0, 0.0), (0.0, 0.0), 0.0, np.zeros((0, 3)), np.zeros(0, int), 0.0, core))
+        if not core.any() and pooled is not None:
+            core = pooled[-1]
+        p_hold, p_out, p_stay, sd_xy, bias, sd_h, pools, starts, p_run, insides = (list(x) for x in zip(*fits))
+        bias = np.array(bias, float)
         centred = e.copy()
         centred[:, :2] -= bias[b]
-        roles[role] = RoleErrors(frames, p_hold, p_out, sd_xy, sd_h, _lag1(centred[:, :2], core),
-                                 _lag1(centred[:, 2:], core), pools, bias, p_stay)
+        gain = None
+        if accel:  # the core's part in proportion to the truth's acceleration, then the core's spread without it
+            acc = np.concatenate(accs)
+            use = core & np.all(np.isfinite(acc), axis=1)
+            den = (acc[use] ** 2).sum(axis=0)
+            gain = np.where(den > 0, (acc[use] * centred[use]).sum(axis=0) / np.where(den > 0, den, 1.0), 0.0)
+            centred = centred - np.where(np.isfinite(acc), acc, 0.0) * gain
+            for k in range(ns):
+                inside = insides[k] & (b == k) if frames[k] >= MIN_STATE_FRAMES else None
+                if inside is not None and inside.sum() > 1:
+                    sd_xy[k] = (np.std(centred[inside, 0]), np.std(centred[inside, 1]))
+                    sd_h[k] = float(np.std(centred[inside, 2]))
+        roles[role] = RoleErrors(frames, np.array(p_hold, float), np.array(p_out, float), np.array(sd_xy, float),
+                                 np.array(sd_h, float), _lag1(centred[:, :2], core), _lag1(centred[:, 2:], core),
+                                 pools, bias, np.array(p_stay, float), starts, np.array(p_run, float), gain)
     prov = dict(provenance or {})
     prov.update({"episodes": len(episodes), "frames": int(sum(len(s["lure"][0]) for s in series)),
                  "latency_median_error_m_by_lag": [float(m) for m in med]})
-    return ErrorModel(lag, roles, dict(validated), prov)
+    return ErrorModel(lag, roles, dict(validated), prov, off_magnet_m=off_magnet_m, frame_dt=frame_dt)
 
 
 def settings_of(perception: dict, arena: str, physics: dict, pairs: int, fish: int,
@@ -461,15 +631,24 @@ def _settings_of_episode(ep) -> dict[str, Any]:
                        agents.get("pairs", 1), agents.get("fish", 1), ep.metadata.get("control_rate_hz", 30.0))
 
 
-def fit_folder(folder, out=None, command: str = "") -> ErrorModel:
-    """Fit on the DLI-BP-tracked episodes of ``folder`` (a ``lurebot-sim run`` output), all of one setting."""
+def fit_folder(folder, out=None, command: str = "", off_magnet: bool = True) -> ErrorModel:
+    """Fit on the DLI-BP-tracked episodes of ``folder`` (a ``lurebot-sim run`` output), all of one setting;
+    ``off_magnet``: the lure off its magnet a state of its own, beyond the episodes' capture radius
+    (``metadata["capture_radius_m"]``)."""
     eps = _episodes(folder)
     settings = [_settings_of_episode(ep) for ep in eps]
     if any(s != settings[0] for s in settings[1:]):
         raise ValueError(f"fit_error_model: the episodes of {folder} ran with different settings")
+    off_magnet_m = None
+    if off_magnet:
+        radii = {ep.metadata.get("capture_radius_m") for ep in eps}
+        if None in radii or len(radii) != 1:
+            raise ValueError(f"fit_error_model: the episodes of {folder} do not record one capture radius "
+                             f"(capture_radius_m: {sorted(radii, key=str)}); fit with --distance-bins-only")
+        off_magnet_m = float(radii.pop())
     prov = {"fit_command": command, "fit_episodes": sorted(str(ep.metadata.get("seed")) for ep in eps),
             "fit_condition": sorted({str(ep.metadata.get("condition")) for ep in eps})}
-    model = fit_error_model(eps, settings[0], prov)
+    model = fit_error_model(eps, settings[0], prov, off_magnet_m=off_magnet_m)
     if out is not None:
         model.save(out)
     return model
@@ -507,6 +686,8 @@ def main(argv=None) -> int:
     f = sub.add_parser("fit", help="fit on a folder of DLI-BP-tracked episodes (a `lurebot-sim run` output)")
     f.add_argument("episodes")
     f.add_argument("--out", default=str(DEFAULT_PATH))
+    f.add_argument("--distance-bins-only", action="store_true",
+                   help="no state of its own for the lure off its magnet (the models fitted before it)")
     v = sub.add_parser("validate", help="H(tracked, modelled) per observable with its floor, into the model file")
     v.add_argument("tracked")
     v.add_argument("modelled")
@@ -515,8 +696,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     command = "python -m lurebot_sim.perception.error_model " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
     if args.verb == "fit":
-        model = fit_folder(args.episodes, args.out, command)
-        print(json.dumps({"latency_frames": model.latency_frames, **{
+        model = fit_folder(args.episodes, args.out, command, off_magnet=not args.distance_bins_only)
+        print(json.dumps({"latency_frames": model.latency_frames, "off_magnet_m": model.off_magnet_m, **{
+            f"{r}_accel_gain": None if e.accel_gain is None else np.round(e.accel_gain, 7).tolist()
+            for r, e in model.roles.items()}, **{
             r: {"p_hold": e.p_hold.round(4).tolist(), "p_outlier": e.p_outlier.round(4).tolist(),
                 "sd_xy_mm": (1e3 * e.sd_xy).round(3).tolist(), "bias_xy_mm": (1e3 * e.bias_xy).round(3).tolist(),
                 "p_stay": e.p_stay.round(4).tolist(), "sd_heading": e.sd_heading.round(4).tolist(), "rho": [round(e.rho_xy, 3), round(e.rho_heading, 3)],

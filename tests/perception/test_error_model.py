@@ -142,3 +142,159 @@ def test_a_run_takes_the_shipped_model_fitted_on_its_settings(experiments_dir):
     # Settings no shipped model was fitted on are refused, naming what each model holds instead.
     with pytest.raises(UnvalidatedSetting, match=r"error_model\.json: .*error_model_best\.json: .*mask_radius_px"):
         ErrorModel.for_settings({**settings, "perception.tracker": {"lure_offset_gain": 0.3, "mask_radius_px": 190}})
+
+
+def _offset_episodes(n_eps=3, n=4000, off_sd=0.02, on_sd=0.0005, seed=0):
+    """A lure that rides its robot, then lies 5 cm off it for every fourth 250-frame stretch; its reports are
+    off by ``off_sd`` there and by ``on_sd`` elsewhere (the robot's and the fish's by ``on_sd``)."""
+    rng = np.random.default_rng(seed)
+    eps = []
+    for s in range(n_eps):
+        lure, robot, fish = _truth(n, seed=s)
+        off = (np.arange(n) // 250) % 4 == 3
+        robot = robot.copy()
+        robot[off, 0] += 0.05
+        rep = {}
+        for role, tr in zip(ROLES, (lure, robot, fish)):
+            sd = np.where(off[:, None] & (role == "lure"), off_sd, on_sd)
+            r = tr.copy()
+            r[:, :2] += sd * rng.standard_normal((n, 2))
+            rep[role] = r
+        pos = np.stack([t[:, :2] for t in (lure, robot, fish)], axis=1)
+        yaw = np.stack([t[:, 2] for t in (lure, robot, fish)], axis=1)
+        eps.append(Trajectories(pos, 1 / 30.0, ("lure", "robot", "fish"), yaw=yaw,
+                                roles={"lure": "lure", "robot": "robot", "fish": "fish"},
+                                extra={f"tracked_{r}": v for r, v in rep.items()}, metadata={"record_every": 1}))
+    return eps
+
+
+def test_a_lure_off_its_magnet_is_a_state_of_its_own(tmp_path):
+    eps = _offset_episodes()
+    split = fit_error_model(eps, SETTINGS, skip_s=0.0, off_magnet_m=0.03)
+    assert split.off_magnet_m == 0.03 and len(split.roles["lure"].p_outlier) == NB + 1
+    lure = split.roles["lure"]
+    # off its magnet the lure's errors are its own: 20 mm, not the coupled lure's 0.5 mm
+    assert lure.sd_xy[NB].mean() == pytest.approx(0.02, rel=0.15)
+    assert np.all(lure.sd_xy[:NB][lure.frames[:NB] > 500] < 0.001)
+    assert np.all(split.roles["robot"].sd_xy[NB] < 0.001)
+    # without the state the off-magnet errors are drawn while the lure rides its magnet
+    pooled = fit_error_model(eps, SETTINGS, skip_s=0.0)
+    assert pooled.off_magnet_m is None and len(pooled.roles["lure"].p_outlier) == NB
+    assert pooled.roles["lure"].p_outlier.max() > 0.1
+    # the observer draws each state's errors: big ones only where the true lure is off its robot
+    back = ErrorModel.load(split.save(tmp_path / "split.json"))
+    assert back.off_magnet_m == 0.03
+    n = 3000
+    lure_t, robot_t, fish_t = _truth(n)
+    robot_t = robot_t.copy()
+    off = (np.arange(n) // 300) % 2 == 1
+    robot_t[off, 0] += 0.05
+    obs = back.observer(1, 1, seed=3)
+    err = np.array([np.hypot(*(obs(lure_t[k:k + 1], robot_t[k:k + 1], fish_t[k:k + 1])[0][0, :2]
+                               - lure_t[k, :2])) for k in range(n)])
+    assert np.percentile(err[~off], 99) < 0.004
+    assert np.median(err[off]) > 0.01
+
+
+def test_a_model_without_the_off_magnet_state_refuses_arrays_of_its_size():
+    model = _model()
+    with pytest.raises(ValueError, match="states"):
+        ErrorModel(model.latency_frames, model.roles, SETTINGS, off_magnet_m=0.03)
+    with pytest.raises(ValueError, match="off_magnet_m"):
+        ErrorModel(model.latency_frames, model.roles, SETTINGS, off_magnet_m=-1.0)
+
+
+def _run_episodes(n_eps=3, n=6000, seed=0):
+    """Reports with outlier runs of 2 and of 60 frames (a blip, a long merge) in a clean core."""
+    rng = np.random.default_rng(seed)
+    eps = []
+    for s in range(n_eps):
+        lure, robot, fish = _truth(n, seed=s)
+        rep = {}
+        for role, tr in zip(ROLES, (lure, robot, fish)):
+            r = tr.copy()
+            r[:, :2] += 0.0005 * rng.standard_normal((n, 2))
+            if role == "lure":
+                k = 100
+                while k < n - 100:
+                    length = 60 if rng.random() < 0.25 else 2
+                    r[k:k + length, 0] += 0.03
+                    k += length + 200
+            rep[role] = r
+        pos = np.stack([t[:, :2] for t in (lure, robot, fish)], axis=1)
+        yaw = np.stack([t[:, 2] for t in (lure, robot, fish)], axis=1)
+        eps.append(Trajectories(pos, 1 / 30.0, ("lure", "robot", "fish"), yaw=yaw,
+                                roles={"lure": "lure", "robot": "robot", "fish": "fish"},
+                                extra={f"tracked_{r}": v for r, v in rep.items()}, metadata={"record_every": 1}))
+    return eps
+
+
+def _run_lengths(mask: np.ndarray) -> np.ndarray:
+    m = np.concatenate([[0], mask.astype(int), [0]])
+    d = np.diff(m)
+    return np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
+
+
+def test_outlier_runs_are_fitted_and_replayed_whole():
+    model = fit_error_model(_run_episodes(), SETTINGS, skip_s=0.0)
+    lure = model.roles["lure"]
+    lengths = np.concatenate([np.diff(np.append(s, len(p))) for s, p in zip(lure.run_starts, lure.outliers)
+                              if len(s)])
+    assert set(lengths.tolist()) <= {2, 60} and {2, 60} <= set(lengths.tolist())
+    # one run begins every 200 quiet frames
+    seen = lure.frames > 1000
+    np.testing.assert_allclose(lure.p_run[seen], 1 / 200, rtol=0.3)
+    n = 30000
+    lure_t, robot_t, fish_t = _truth(n)
+    obs = model.observer(1, 1, seed=5)
+    err = np.array([obs(lure_t[k:k + 1], robot_t[k:k + 1], fish_t[k:k + 1])[0][0, 0] - lure_t[k, 0] for k in range(n)])
+    runs = _run_lengths(np.abs(err) > 0.01)
+    # whole runs: only the fit's lengths (two runs back to back read as one), a quarter of them long ones
+    assert np.isin(runs, [2, 60, 4, 62, 120]).mean() > 0.97
+    assert 0.1 < (runs >= 60).mean() < 0.45
+    assert len(runs) == pytest.approx(n / (200 + 0.25 * 60 + 0.75 * 2), rel=0.25)
+
+
+def test_the_cores_part_in_proportion_to_the_acceleration_is_fitted_and_drawn():
+    """A report that lags the truth's acceleration (error = g a along the heading) plus noise: the fit finds g
+    and takes it out of the core's spread; the observer's reports carry it again."""
+    g, sd, n = -1.2e-3, 0.0002, 6000
+    t = np.arange(n) / 30.0
+    rng = np.random.default_rng(2)
+    eps = []
+    for s in range(3):
+        lure = np.stack([0.1 * np.sin(2.0 * t + s), 0.02 * np.cos(0.3 * t), 0 * t], axis=1)
+        acc = np.zeros(n)
+        acc[2:] = (lure[2:, 0] - 2 * lure[1:-1, 0] + lure[:-2, 0]) * 900.0  # along the heading (x): m/s^2
+        fish = lure + np.array([0.2, 0.0, 0.0])
+        rep = {}
+        for role, tr in zip(ROLES, (lure, lure.copy(), fish)):
+            r = tr.copy()
+            r[:, :2] += sd * rng.standard_normal((n, 2))
+            if role != "fish":
+                r[:, 0] += g * acc
+            rep[role] = r
+        pos = np.stack([lure[:, :2], lure[:, :2], fish[:, :2]], axis=1)
+        yaw = np.stack([lure[:, 2], lure[:, 2], fish[:, 2]], axis=1)
+        eps.append(Trajectories(pos, 1 / 30.0, ("lure", "robot", "fish"), yaw=yaw,
+                                roles={"lure": "lure", "robot": "robot", "fish": "fish"},
+                                extra={f"tracked_{r}": v for r, v in rep.items()}, metadata={"record_every": 1}))
+    model = fit_error_model(eps, SETTINGS, skip_s=0.0)
+    assert model.frame_dt == pytest.approx(1 / 30.0)
+    lure = model.roles["lure"]
+    assert lure.accel_gain[0] == pytest.approx(g, rel=0.05)
+    assert abs(model.roles["fish"].accel_gain[0]) < 0.1 * abs(g)
+    seen = lure.frames > 500
+    np.testing.assert_allclose(lure.sd_xy[seen, 0], sd, rtol=0.15)  # the lag is not counted as noise
+    without = fit_error_model(eps, SETTINGS, skip_s=0.0, accel=False)
+    assert without.roles["lure"].accel_gain is None and without.roles["lure"].sd_xy[seen, 0].min() > 1.5 * sd
+    # the modelled reports lag the acceleration as the fit's did
+    obs = model.observer(1, 1, seed=4)
+    truth = eps[0].positions
+    lure_t = np.concatenate([truth[:, 0], np.zeros((n, 1))], axis=1)
+    fish_t = np.concatenate([truth[:, 2], np.zeros((n, 1))], axis=1)
+    err = np.array([obs(lure_t[k:k + 1], lure_t[k:k + 1], fish_t[k:k + 1])[0][0, 0] - lure_t[k, 0] for k in range(n)])
+    acc = np.zeros(n)
+    acc[2:] = (lure_t[2:, 0] - 2 * lure_t[1:-1, 0] + lure_t[:-2, 0]) * 900.0
+    ok = np.abs(err) < 0.003
+    assert np.polyfit(acc[2:][ok[2:]], err[2:][ok[2:]], 1)[0] == pytest.approx(g, rel=0.1)
