@@ -18,7 +18,9 @@ magnet, such errors send the controller to fetch a lure that is not lost):
 - ``p_outlier``: how often the error leaves the core (position error beyond :data:`OUTLIER_SDS` robust
   SDs of its bin or :data:`OUTLIER_MIN_M`, or heading error beyond :data:`OUTLIER_HEADING_RAD`: a
   merge, a swap, a blob cut by the mask), ``p_stay``: how often an outlying frame follows an outlying
-  one (merges last), and the outlying errors themselves, in the order they came (kept, to replay);
+  one (merges last), and the outlying errors themselves, kept as whole runs (consecutive outlying frames
+  of one episode, each belonging to the state it began in: ``run_starts``), with ``p_run``, how often a run
+  begins on a frame outside one;
 - ``bias_xy``, ``sd_xy``: the mean and SD of the core's position errors in the body frame of the true
   pose (along, across the heading: a blob's centroid is not the body's reference point), per bin;
   ``sd_heading``: the SD of the core's heading errors;
@@ -30,10 +32,12 @@ magnet, such errors send the controller to fetch a lure that is not lost):
   noise, it moves with the motion, and drawn as noise it disturbs the loop where the filter's would not.
 
 :class:`ModelledObserver` turns the true poses of each control step into modelled reports: the
-truth ``latency_frames`` frames back, plus an AR(1) core error with the bin's SD and the fit's
-correlation, replaced by a drawn outlier with the bin's ``p_outlier``, the previous report held with
-its ``p_hold``; an outlier run, once entered (at the rate that gives ``p_outlier`` with ``p_stay``),
-goes on with ``p_stay`` and replays consecutive outlying errors of the fit from a random start.
+truth ``latency_frames`` frames back, plus an AR(1) core error with the state's SD and the fit's
+correlation and the acceleration term, the previous report held with its ``p_hold``; a run of the fit's
+outlying errors begins with the state's ``p_run`` and is replayed whole, from its first frame to its last,
+in place of the core. (A model fitted before runs were kept whole, the shipped default among them, enters a
+run at the rate that gives ``p_outlier`` with ``p_stay``, goes on with ``p_stay`` and replays consecutive
+outlying errors of the fit from a random start.)
 The model knows the settings it was fitted and validated on
 (``validated``: the ``[perception]`` table, the arena, the agents, the control rate) and refuses
 others (:meth:`ErrorModel.check`), naming the setting. The shipped models are
