@@ -643,6 +643,11 @@ def fit_folder(folder, out=None, command: str = "", off_magnet: bool = True) -> 
     settings = [_settings_of_episode(ep) for ep in eps]
     if any(s != settings[0] for s in settings[1:]):
         raise ValueError(f"fit_error_model: the episodes of {folder} ran with different settings")
+    for ep in eps:
+        missing = [f"tracked_{r}" for r in ROLES if f"tracked_{r}" not in ep.extra]
+        if missing:
+            raise ValueError(f"fit_error_model: {folder} holds episodes without {missing} (condition "
+                             f"{ep.metadata.get('condition')!r}): fit on DLI-BP-tracked episodes")
     off_magnet_m = None
     if off_magnet:
         radii = {ep.metadata.get("capture_radius_m") for ep in eps}
@@ -681,7 +686,6 @@ def validate_folders(model_path, tracked_folder, modelled_folder, n_boot: int = 
 
 def main(argv=None) -> int:
     import argparse
-    import shlex
     import sys
 
     ap = argparse.ArgumentParser(prog="python -m lurebot_sim.perception.error_model",
@@ -698,6 +702,17 @@ def main(argv=None) -> int:
     v.add_argument("--model", default=str(DEFAULT_PATH))
     v.add_argument("--n-boot", type=int, default=100)
     args = ap.parse_args(argv)
+    try:
+        return _main(args, argv)
+    except (ValueError, OSError) as exc:  # a wrong folder or file: said in one line, nothing written
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _main(args, argv) -> int:
+    import shlex
+    import sys
+
     command = "python -m lurebot_sim.perception.error_model " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
     if args.verb == "fit":
         model = fit_folder(args.episodes, args.out, command, off_magnet=not args.distance_bins_only)
