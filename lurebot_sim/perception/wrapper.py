@@ -89,9 +89,10 @@ class TrackedEnvironment(dm_env.Environment):
 
     def step(self, action) -> dm_env.TimeStep:
         self._settle()
-        wheels = np.asarray(action, float).reshape(-1, 2)
-        if len(wheels) == 1:  # the estimator of one pair's tracker is told the commands as they are sent
-            self.observer.command(wheels[0, 0], wheels[0, 1])
+        command = getattr(self.observer, "command", None)
+        wheels = np.asarray(action, float)
+        if command is not None and wheels.size == 2:  # one pair's wheels: its estimator is told them as sent
+            command(*wheels.reshape(2).tolist())
         return self._wrap(self._env.step(action))
 
     def observation_spec(self):

@@ -62,3 +62,25 @@ def test_every_step_is_tracked_once_in_order_and_the_last_only_if_read():
     assert env.physics == "physics" and env.control_timestep() == 0.5
     env.close()
     assert obs.closed
+
+
+class Commanded(Observer):
+    """An observer whose estimator predicts the robot from its commands."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.commands = []
+
+    def command(self, left, right):
+        self.commands.append((self.env.n, left, right))
+
+
+def test_a_pairs_wheel_commands_reach_the_observer_after_its_frame_and_before_the_twin_moves():
+    inner = Counter()
+    obs = Commanded(inner)
+    env = TrackedEnvironment(inner, observer=obs)
+    env.reset()
+    env.step(np.array([[0.1, 0.2]]))
+    env.step([0.3, -0.1])
+    # each command is told at the state its frame saw (the frame first), before the step it drives
+    assert obs.commands == [(0, 0.1, 0.2), (1, 0.3, -0.1)] and obs.seen == [0, 1]
