@@ -75,6 +75,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from lurebot_sim.angles import wrap_angle
+from lurebot_sim.physics.firmware import ramp
 from lurebot_sim.tables import Table, value
 from lurebot_sim.walls import DISC, Walls
 
@@ -316,8 +317,7 @@ class _Robot(_Target):
                 l2, r2 = left, right
             else:
                 step = self.accel * h
-                l2 = left + min(max(cmd[1] - left, -step), step)
-                r2 = right + min(max(cmd[2] - right, -step), step)
+                l2, r2 = ramp(left, cmd[1], step), ramp(right, cmd[2], step)  # the firmware's own law
             w = (r2 - l2 + right - left) / (4.0 * hb)  # the tick's mean turn rate
             mid = th + 0.5 * h * w
             v = 0.25 * (left + right + l2 + r2)

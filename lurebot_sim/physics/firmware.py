@@ -77,7 +77,9 @@ class FirmwareConfig(Table):
 # -- the law ---------------------------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
-def _ramp(speed, target, step):
+def ramp(speed, target, step):
+    """One wheel's ramp: its speed moved towards ``target`` by at most ``step`` (the firmware's tick, and the
+    estimator's prediction of the robot from its commands, :mod:`lurebot_sim.perception.estimator`)."""
     up = speed + step
     down = speed - step
     if target > up:
@@ -101,8 +103,8 @@ def tick_one(i, t, s, tripped, c, counts):
         return
     step = c[STEP, i]
     db = c[DEADBAND, i]
-    rl = _ramp(s[RAMP_LEFT, i], s[TARGET_LEFT, i], step)
-    rr = _ramp(s[RAMP_RIGHT, i], s[TARGET_RIGHT, i], step)
+    rl = ramp(s[RAMP_LEFT, i], s[TARGET_LEFT, i], step)
+    rr = ramp(s[RAMP_RIGHT, i], s[TARGET_RIGHT, i], step)
     s[RAMP_LEFT, i] = rl
     s[RAMP_RIGHT, i] = rr
     # The ramp passes through zero in steps smaller than the deadband (low max_acceleration): the stepper
