@@ -130,8 +130,14 @@ def fitted_names(config: EstimatorConfig) -> tuple[str, ...]:
 
 
 def start_config(exp) -> EstimatorConfig:
-    """The fit's start: the experiment's own ``[perception] estimator_settings`` (the defaults where it has none)."""
-    return EstimatorConfig.from_table(dict(exp.perception.estimator_settings or {}))
+    """The fit's start: the experiment's own ``[perception] estimator_settings`` (the defaults where it has none).
+    A filter told the robot's commands (``command_accel`` > 0) is refused: the recorded frames hold no commands."""
+    config = EstimatorConfig.from_table(dict(exp.perception.estimator_settings or {}))
+    if config.command_accel > 0.0:
+        raise ValueError(f"fit-estimator replays recorded frames, which hold no wheel commands: it cannot fit a "
+                         f"filter told them (estimator_settings command_accel = {config.command_accel}); fit with "
+                         f"command_accel = 0 and set it afterwards")
+    return config
 
 
 def fit(episodes: list[dict], start: EstimatorConfig | None = None, rounds: int = 2,

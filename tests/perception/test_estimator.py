@@ -303,6 +303,11 @@ def test_fit_estimator_starts_from_the_experiments_settings_and_fits_the_couplin
     assert start.predict_ahead == pytest.approx(0.033)
     assert fitted_names(start) == FITTED
     assert fitted_names(replace(start, sigma_coupled=0.01)) == FITTED + FITTED_COUPLED
+    # the recorded frames hold no commands: a filter told them is refused, by name, before any work
+    told = load_experiment(experiments_dir / "dli_bp_best.toml").with_overrides(
+        {"perception.estimator_settings": {"predict_ahead": 0.033, "command_accel": 1.75}})
+    with pytest.raises(ValueError, match="command_accel = 1.75"):
+        start_config(told)
 
 
 def test_a_slipped_lure_crossed_by_a_fish_keeps_its_identity_when_it_is_known_to_be_passive():
