@@ -754,7 +754,8 @@ def write_gap_report(episodes: dict[str, list], out_dir: Path, n_boot: int = 200
 
 def perception_models(episodes: dict[str, list]) -> dict[str, str]:
     """Per modelled condition, which perception error model its episodes ran and how that model's validation
-    against rendered episodes ended (the episode files' ``perception_model``)."""
+    against rendered episodes ended (the episode files' ``perception_model``); a rung with more modelled seconds
+    than the validation had is said to be beyond it (its floor lies below the one the model was validated within)."""
     out = {}
     for name, eps in episodes.items():
         rec = next((ep.metadata.get("perception_model") for ep in eps if ep.metadata.get("perception_model")), None)
@@ -769,6 +770,12 @@ def perception_models(episodes: dict[str, list]) -> dict[str, str]:
         out[name] = (f"{what}, validated against rendered episodes ({n[0]} tracked, {n[1]} modelled): "
                      f"H {v['H_mean']:.3f} ± {v.get('H_mean_se') or math.nan:.3f} against its floor p95 "
                      f"{v['floor_p95_mean']:.3f}: " + ("within it" if v.get("within_floor") else "NOT within it"))
+        seconds = v.get("seconds") or [None, None]
+        here = sum(float(getattr(ep, "duration", 0.0)) for ep in eps)
+        if seconds[1] and here > 1.01 * float(seconds[1]):
+            out[name] += (f"; this rung's {here:.0f} s of modelled episodes exceed the validation's {float(seconds[1]):.0f} s: "
+                          "its floor lies below the one the model was validated within, and a gap it resolves may be "
+                          "the model's (validate at this size: docs/perception.md, 'The perception error model')")
     return out
 
 

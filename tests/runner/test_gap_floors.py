@@ -263,3 +263,10 @@ def test_the_ladder_says_which_error_model_a_modelled_rung_ran_and_whether_it_he
     assert perception_models(eps)["dli_bp_modelled"].endswith("within it")
     text = format_summary({"gaps": [], "physics": {}, "skipped": {}, "perception_models": perception_models(eps)})
     assert "DLI-BP-modelled" in text and "error_model_best.json" in text
+    # a rung larger than the validation is said to be beyond it; one within its size is not
+    v["seconds"] = [23100.0, 23100.0]
+    eps["dli_bp_modelled"] = [SimpleNamespace(metadata=eps["dli_bp_modelled"][0].metadata, duration=300.0)
+                              for _ in range(100)]
+    assert "30000 s of modelled episodes exceed the validation's 23100 s" in perception_models(eps)["dli_bp_modelled"]
+    eps["dli_bp_modelled"] = eps["dli_bp_modelled"][:77]
+    assert "exceed" not in perception_models(eps)["dli_bp_modelled"]
