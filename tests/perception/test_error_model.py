@@ -67,17 +67,16 @@ def test_the_latency_is_whole_frames_of_the_truth():
     np.testing.assert_allclose(rep["lure"][2:, :2], truth[0][:-2, :2], atol=1e-7)
 
 
+def _tracked_episode(truth, reports: dict) -> Trajectories:
+    """A one-pair, one-fish DLI-BP-tracked episode at 30 frames/s: the true poses (lure, robot, fish: (T, 3)
+    each) and what the controllers saw (``reports``, per role)."""
+    return Trajectories(np.stack([t[:, :2] for t in truth], axis=1), 1 / 30.0, ROLES,
+                        yaw=np.stack([t[:, 2] for t in truth], axis=1), roles={r: r for r in ROLES},
+                        extra={f"tracked_{r}": reports[r] for r in ROLES}, metadata={"record_every": 1})
+
+
 def _episodes(model, n_eps=3, n=3000):
-    eps = []
-    for s in range(n_eps):
-        truth, rep, _ = _run(model, n, seed=10 + s)
-        pos = np.stack([t[:, :2] for t in truth], axis=1)
-        yaw = np.stack([t[:, 2] for t in truth], axis=1)
-        extra = {f"tracked_{r}": rep[r] for r in ROLES}
-        eps.append(Trajectories(pos, 1 / 30.0, ("lure", "robot", "fish"), yaw=yaw,
-                                roles={"lure": "lure", "robot": "robot", "fish": "fish"}, extra=extra,
-                                metadata={"record_every": 1}))
-    return eps
+    return [_tracked_episode(*_run(model, n, seed=10 + s)[:2]) for s in range(n_eps)]
 
 
 def test_a_fit_recovers_the_rates_it_was_given():
@@ -160,11 +159,7 @@ def _offset_episodes(n_eps=3, n=4000, off_sd=0.02, on_sd=0.0005, seed=0):
             r = tr.copy()
             r[:, :2] += sd * rng.standard_normal((n, 2))
             rep[role] = r
-        pos = np.stack([t[:, :2] for t in (lure, robot, fish)], axis=1)
-        yaw = np.stack([t[:, 2] for t in (lure, robot, fish)], axis=1)
-        eps.append(Trajectories(pos, 1 / 30.0, ("lure", "robot", "fish"), yaw=yaw,
-                                roles={"lure": "lure", "robot": "robot", "fish": "fish"},
-                                extra={f"tracked_{r}": v for r, v in rep.items()}, metadata={"record_every": 1}))
+        eps.append(_tracked_episode((lure, robot, fish), rep))
     return eps
 
 
@@ -221,11 +216,7 @@ def _run_episodes(n_eps=3, n=6000, seed=0):
                     r[k:k + length, 0] += 0.03
                     k += length + 200
             rep[role] = r
-        pos = np.stack([t[:, :2] for t in (lure, robot, fish)], axis=1)
-        yaw = np.stack([t[:, 2] for t in (lure, robot, fish)], axis=1)
-        eps.append(Trajectories(pos, 1 / 30.0, ("lure", "robot", "fish"), yaw=yaw,
-                                roles={"lure": "lure", "robot": "robot", "fish": "fish"},
-                                extra={f"tracked_{r}": v for r, v in rep.items()}, metadata={"record_every": 1}))
+        eps.append(_tracked_episode((lure, robot, fish), rep))
     return eps
 
 
@@ -274,11 +265,7 @@ def test_the_cores_part_in_proportion_to_the_acceleration_is_fitted_and_drawn():
             if role != "fish":
                 r[:, 0] += g * acc
             rep[role] = r
-        pos = np.stack([lure[:, :2], lure[:, :2], fish[:, :2]], axis=1)
-        yaw = np.stack([lure[:, 2], lure[:, 2], fish[:, 2]], axis=1)
-        eps.append(Trajectories(pos, 1 / 30.0, ("lure", "robot", "fish"), yaw=yaw,
-                                roles={"lure": "lure", "robot": "robot", "fish": "fish"},
-                                extra={f"tracked_{r}": v for r, v in rep.items()}, metadata={"record_every": 1}))
+        eps.append(_tracked_episode((lure, lure, fish), rep))
     model = fit_error_model(eps, SETTINGS, skip_s=0.0)
     assert model.frame_dt == pytest.approx(1 / 30.0)
     lure = model.roles["lure"]
