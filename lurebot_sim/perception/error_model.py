@@ -221,7 +221,8 @@ class ErrorModel:
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict:
         return {"latency_frames": self.latency_frames, "distance_bins_m": [float(b) for b in DISTANCE_BINS_M],
-                "off_magnet_m": self.off_magnet_m, "frame_dt": self.frame_dt, "roles": {r: e.to_dict() for r, e in self.roles.items()}, "validated": self.validated,
+                "off_magnet_m": self.off_magnet_m, "frame_dt": self.frame_dt,
+                "roles": {r: e.to_dict() for r, e in self.roles.items()}, "validated": self.validated,
                 "provenance": self.provenance, "validation": self.validation}
 
     @classmethod
@@ -277,6 +278,15 @@ def _bin(distance: np.ndarray) -> np.ndarray:
     return np.clip(np.searchsorted(DISTANCE_BINS_M, d, side="right") - 1, 0, len(DISTANCE_BINS_M) - 2)
 
 
+def _states(fish_lure: np.ndarray, lure_robot: np.ndarray, off_magnet_m: float | None) -> np.ndarray:
+    """Each sample's state: the bin of its fish–lure distance, or, with ``off_magnet_m``, the last state where the
+    lure lies that far or farther from its robot (the same rule in the fit and in the observer)."""
+    state = _bin(fish_lure)
+    if off_magnet_m is not None:
+        state = np.where(lure_robot >= off_magnet_m, len(DISTANCE_BINS_M) - 1, state)
+    return state
+
+
 class ModelledObserver:
     """The modelled reports of one episode, step by step: ``observer(lure, robot, fish) -> (lure, robot, fish)``
     (arrays (pairs, 3), (pairs, 3), (n_fish, 3): x, y, heading), the pair's own fish–lure distance choosing the
@@ -295,8 +305,8 @@ class ModelledObserver:
         self._run_state = {r: np.zeros(n, int) for r, n in self.sizes.items()}  # the state whose pool a run replays
         self._run_end = {r: np.zeros(n, int) for r, n in self.sizes.items()}  # where that run ends in its pool
         self._last: dict[str, np.ndarray | None] = {r: None for r in ROLES}
-        self._last_truth: dict[str, np.ndarray | None] = {r: None for r in ROLES}
-        self._history: dict[str, list] = {r: [] for r in ROLES}  # the last three (lagged) truths, for accelerations
+        self._history: dict[str, list] = {r: [] for r in ROLES}  # the last three (lagged) truths: the one before, and
+        # the accelerations
         self.counts = {"frames": 0, "held": 0, "outliers": 0}
 
     def __call__(self, lure: np.ndarray, robot: np.ndarray, fish: np.ndarray):
@@ -305,13 +315,14 @@ class ModelledObserver:
             self._truth.pop(0)
         lure_t, robot_t, fish_t = self._truth[0]  # the oldest kept: lag frames back (fewer at the start)
         gap = np.hypot(*(lure_t[:, None, :2] - fish_t[None, :, :2]).transpose(2, 0, 1))  # (pairs, fish)
-        pair = _bin(gap.min(axis=1)) if gap.size else _bin(np.full(len(lure_t), np.inf))
-        fish_s = _bin(gap.min(axis=0)) if gap.size else _bin(np.full(len(fish_t), np.inf))
-        if self.model.off_magnet_m is not None:
-            off = np.hypot(*(lure_t[:, :2] - robot_t[:, :2]).T) >= self.model.off_magnet_m
-            pair = np.where(off, len(DISTANCE_BINS_M) - 1, pair)
-            if gap.size:
-                fish_s = np.where(off[gap.argmin(axis=0)], len(DISTANCE_BINS_M) - 1, fish_s)
+        off = self.model.off_magnet_m
+        lure_robot = np.hypot(*(lure_t[:, :2] - robot_t[:, :2]).T)
+        if gap.size:  # each fish takes the state of its nearest lure's magnet
+            pair = _states(gap.min(axis=1), lure_robot, off)
+            fish_s = _states(gap.min(axis=0), lure_robot[gap.argmin(axis=0)], off)
+        else:
+            pair = _states(np.full(len(lure_t), np.inf), lure_robot, off)
+            fish_s = _bin(np.full(len(fish_t), np.inf))
         out = []
         for role, truth, states in zip(ROLES, (lure_t, robot_t, fish_t), (pair, pair, fish_s)):
             out.append(self._report(role, truth, states))
@@ -385,27 +396,33 @@ class ModelledObserver:
         rep[:, 0] += c * err[:, 0] - s * err[:, 1]
         rep[:, 1] += s * err[:, 0] + c * err[:, 1]
         rep[:, 2] = wrap_angle(truth[:, 2] + err[:, 2])
-        last, before = self._last[role], self._last_truth[role]
+        last = self._last[role]
         if last is not None:
-            still = np.all(np.abs(truth - before) <= STILL_M, axis=1)
+            still = np.all(np.abs(truth - hist[-2]) <= STILL_M, axis=1)
             hold = (u[:, 1] < e.p_hold[bins]) | still
             rep[hold] = last[hold]
             self.counts["held"] += int((hold & ~still).sum())
         self._last[role] = rep.copy()
-        self._last_truth[role] = truth.copy()
         return rep
 
 
 # --------------------------------------------------------------------------- the fit
 
 
+def _require_tracked(ep) -> None:
+    """Refuse an episode that does not record what the controllers saw (not a DLI-BP-tracked one), naming it."""
+    missing = [f"tracked_{r}" for r in ROLES if f"tracked_{r}" not in ep.extra]
+    if missing:
+        raise ValueError(f"fit_error_model: an episode without {missing} (condition "
+                         f"{ep.metadata.get('condition')!r}): fit on DLI-BP-tracked episodes")
+
+
 def _role_series(ep) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """(truth (T, 3), report (T, 3)) per role of a one-pair, one-fish tracked episode."""
+    _require_tracked(ep)
     roles = {}
     for role in ROLES:
         key = f"tracked_{role}"
-        if key not in ep.extra:
-            raise ValueError(f"fit_error_model: an episode without {key!r}: fit on DLI-BP-tracked episodes")
         i = ep.agent_index(role)
         truth = np.concatenate([ep.positions[:, i], ep.yaw[:, i:i + 1]], axis=1)
         rep = np.asarray(ep.extra[key], float).reshape(len(truth), 3)
@@ -462,9 +479,11 @@ def _fit_state(e: np.ndarray, held: np.ndarray, sel: np.ndarray, first: np.ndarr
     # fewer than two finite errors give no spread
     sx, sy = (robust_sd(c) if np.isfinite(c).sum() >= 2 else 0.0 for c in (e[live, 0], e[live, 1]))
     mx, my = (np.median(e[live, 0]), np.median(e[live, 1])) if live.any() else (0.0, 0.0)
-    r = np.hypot(e[:, 0] - mx, e[:, 1] - my)
     lim = max(OUTLIER_SDS * np.hypot(sx, sy), OUTLIER_MIN_M)
-    out = live & ((r > lim) | (np.abs(e[:, 2]) > OUTLIER_HEADING_RAD))
+    # every outlying frame of the fit, in any state (the runs go on whatever the state does), and this state's
+    any_out = (~held & np.all(np.isfinite(e), axis=1)
+               & ((np.hypot(e[:, 0] - mx, e[:, 1] - my) > lim) | (np.abs(e[:, 2]) > OUTLIER_HEADING_RAD)))
+    out = any_out & sel
     inside = live & ~out
     p_out = out.sum() / max(live.sum(), 1)
     after = np.zeros(len(e), bool)
@@ -474,18 +493,12 @@ def _fit_state(e: np.ndarray, held: np.ndarray, sel: np.ndarray, first: np.ndarr
     sd_xy = (np.std(e[inside, 0]), np.std(e[inside, 1])) if inside.sum() > 1 else (sx, sy)
     bias = (np.mean(e[inside, 0]), np.mean(e[inside, 1])) if inside.any() else (mx, my)
     sd_h = float(np.std(e[inside, 2])) if inside.sum() > 1 else 0.0
-    # every outlying frame of the fit (in any state), cut into runs; a run belongs to the state it began in
-    any_out = np.zeros(len(e), bool)
-    any_out[:] = ~held & np.all(np.isfinite(e), axis=1)
-    any_out &= (np.hypot(e[:, 0] - mx, e[:, 1] - my) > lim) | (np.abs(e[:, 2]) > OUTLIER_HEADING_RAD)
+    # runs: consecutive outlying frames of one episode; a run belongs to the state it began in
     begins = any_out & (first | ~np.concatenate([[False], any_out[:-1]]))
-    idx = np.flatnonzero(begins & out)
-    runs = []
-    for b0 in idx.tolist():
-        b1 = b0 + 1
-        while b1 < len(e) and any_out[b1] and not first[b1]:
-            b1 += 1
-        runs.append((b0, b1))
+    ends = any_out & np.concatenate([~any_out[1:] | first[1:], [True]])  # a run's last frame
+    b0, b1 = np.flatnonzero(begins), np.flatnonzero(ends) + 1
+    mine = out[b0]
+    runs = list(zip(b0[mine].tolist(), b1[mine].tolist()))
     quiet = sel & ~held & ~out
     p_run = len(runs) / max(int(quiet.sum()), 1)
     if sum(b - a for a, b in runs) > MAX_OUTLIERS:
@@ -540,11 +553,9 @@ def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: d
         errs, states, holds, accs = [], [], [], []
         for s in series:
             truth_l, truth_r, truth_f = s["lure"][0], s["robot"][0], s["fish"][0]
-            dist = np.hypot(*(truth_l[:, :2] - truth_f[:, :2]).T)[: len(truth_l) - lag]
-            state = _bin(dist)
-            if off_magnet_m is not None:
-                off = np.hypot(*(truth_l[:, :2] - truth_r[:, :2]).T)[: len(truth_l) - lag] >= off_magnet_m
-                state = np.where(off, ns - 1, state)
+            m = len(truth_l) - lag
+            state = _states(np.hypot(*(truth_l[:m, :2] - truth_f[:m, :2]).T),
+                            np.hypot(*(truth_l[:m, :2] - truth_r[:m, :2]).T), off_magnet_m)
             truth, rep = s[role]
             e = _errors(truth, rep, lag)
             same = np.zeros(len(e), bool)
@@ -567,13 +578,14 @@ def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: d
         core = np.zeros(len(e), bool)
         for k in range(ns):
             sel = (b == k) & ok
-            if frames[k] >= MIN_STATE_FRAMES or (pooled is None and sel.any()):
+            if frames[k] >= MIN_STATE_FRAMES:
                 fits.append(_fit_state(e, held, sel, first, seed=k))
                 core |= fits[-1][-1]
             elif pooled is not None:
                 fits.append(pooled)  # too few frames for a state of its own
             else:
-                fits.append((0.0, 0.0, 0.0, (0.0, 0.0), (0.0, 0.0), 0.0, np.zeros((0, 3)), np.zeros(0, int), 0.0, core))
+                fits.append((0.0, 0.0, 0.0, (0.0, 0.0), (0.0, 0.0), 0.0, np.zeros((0, 3)), np.zeros(0, int), 0.0,
+                             np.zeros(len(e), bool)))  # no frame at all
         if not core.any() and pooled is not None:
             core = pooled[-1]
         p_hold, p_out, p_stay, sd_xy, bias, sd_h, pools, starts, p_run, insides = (list(x) for x in zip(*fits))
@@ -588,8 +600,8 @@ def fit_error_model(episodes: Sequence, validated: dict[str, Any], provenance: d
             gain = np.where(den > 0, (acc[use] * centred[use]).sum(axis=0) / np.where(den > 0, den, 1.0), 0.0)
             centred = centred - np.where(np.isfinite(acc), acc, 0.0) * gain
             for k in range(ns):
-                inside = insides[k] & (b == k) if frames[k] >= MIN_STATE_FRAMES else None
-                if inside is not None and inside.sum() > 1:
+                inside = insides[k]  # its own fit's core (within the state), not the pooled one
+                if frames[k] >= MIN_STATE_FRAMES and inside.sum() > 1:
                     sd_xy[k] = (np.std(centred[inside, 0]), np.std(centred[inside, 1]))
                     sd_h[k] = float(np.std(centred[inside, 2]))
         roles[role] = RoleErrors(frames, np.array(p_hold, float), np.array(p_out, float), np.array(sd_xy, float),
@@ -643,11 +655,8 @@ def fit_folder(folder, out=None, command: str = "", off_magnet: bool = True) -> 
     settings = [_settings_of_episode(ep) for ep in eps]
     if any(s != settings[0] for s in settings[1:]):
         raise ValueError(f"fit_error_model: the episodes of {folder} ran with different settings")
-    for ep in eps:
-        missing = [f"tracked_{r}" for r in ROLES if f"tracked_{r}" not in ep.extra]
-        if missing:
-            raise ValueError(f"fit_error_model: {folder} holds episodes without {missing} (condition "
-                             f"{ep.metadata.get('condition')!r}): fit on DLI-BP-tracked episodes")
+    for ep in eps:  # before the capture radius, whose absence a folder of untracked episodes would explain less well
+        _require_tracked(ep)
     off_magnet_m = None
     if off_magnet:
         radii = {ep.metadata.get("capture_radius_m") for ep in eps}
