@@ -46,3 +46,24 @@ def test_the_fish_only_trials_are_eight_experiments_of_six_fish_in_the_ring():
     obs = targets.Observation.of_experiments(xs)
     assert (obs.group_size, obs.ring, obs.fps) == (6, (0.29, 0.19), 15.0)
     assert all(0.45 < x.hours < 0.6 for x in xs)   # about 31 min each at 15 frames/s
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason=f"the 2019 group trials are not at {DATA}")
+def test_the_shipped_group_fish_is_nearer_the_real_groups_than_the_published_fish():
+    """The shipped ``zebrafish_groups`` preset against the 8 real trials (0.5 h of simulated groups, observed as the
+    trials were): nearer than the published pair coefficients in the same ring with either neighbour rule, on the
+    mean and on the group observables the published fish misses most (cohesion, nearest-neighbour distance)."""
+    xs = targets.load_experiments([DATA])
+    obs = targets.Observation.of_experiments(xs)
+    real = targets.histograms([e for x in xs for e in x.episodes])
+
+    def scored(params):
+        return targets.distances(real, targets.histograms(targets.simulate(params, hours=0.5, seed=3,
+                                                                           observation=obs)))
+
+    shipped = scored(BurstCoastParams.preset("zebrafish_groups"))
+    for rule in ("nearest", "influential"):
+        published = scored(BurstCoastParams.calovi2018(neighbour_selection=rule))
+        assert shipped["mean"] < published["mean"] - 0.02, (rule, shipped["mean"], published["mean"])
+        assert shipped["nnd"] < published["nnd"] and shipped["cohesion"] < published["cohesion"], (rule, shipped,
+                                                                                                  published)
