@@ -57,6 +57,7 @@ FIT_RANGES: dict[str, tuple[float, float, bool]] = {
     # At most 0.4 with p_neighbour_speed at most 0.6: every pair of values in the ranges is a valid model.
     "p_own_speed": (0.0, 0.4, False),
     "kick_margin": (0.1, 2.0, True),
+    "body_margin": (0.0, 1.5, False),
     "gamma_wall": (0.02, 1.0, True),
     "wall_range": (1.0, 12.0, True),
     "wall_cos2": (0.0, 1.0, False),

@@ -97,7 +97,7 @@ class VirtualFish:
             position = np.asarray(position, dtype=float)
             if position.shape != (2,) or not np.all(np.isfinite(position)):
                 raise ValueError(f"position must be two finite numbers in metres; got {position!r}")
-            p = self.params
+            p = self.params.swimming()   # the walls the fish's centre swims in
             if p.walls.nearest(*(position * _CM).tolist())[0] < p.kick_margin:
                 raise ValueError(f"start position {position.tolist()} m is outside the usable tank (radius "
                                  f"{(p.radius - p.kick_margin) / _CM} m" + (f", inner radius "
@@ -106,7 +106,7 @@ class VirtualFish:
             raise ValueError(f"heading must be a finite angle in radians; got {heading!r}")
         self._start_position = position
         self._start_heading = heading
-        self._walls = self.params.walls
+        self._walls = self.params.swim_walls
         self._rule: KickRule | None = None
         self._time = 0.0
         self._extra_counts = {"neighbour_clipped": 0, "neighbour_missing": 0}
@@ -117,8 +117,8 @@ class VirtualFish:
         """Place the fish (random unless given), then let it kick at ``time`` seeing ``neighbour``."""
         if not math.isfinite(time):
             raise ValueError(f"time must be finite; got {time!r}")
-        p = self.params
-        self._rule = rule = KickRule(p, rng)
+        self._rule = rule = KickRule(self.params, rng)
+        p = rule.params   # in the walls the fish's centre swims in
         self._extra_counts = {"neighbour_clipped": 0, "neighbour_missing": 0}
         self._speeds, self._next_sample = [], []
         self._observe(neighbour, float(time))

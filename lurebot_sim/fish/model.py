@@ -83,10 +83,11 @@ class KickRule:
     """
 
     def __init__(self, params: BurstCoastParams, rng: np.random.Generator):
-        self.params = params
+        # The rule moves the fish's centre: in the tank's walls less the body margin (BurstCoastParams.swimming).
+        self.params = params.swimming()
         self.rng = rng
         self.counts = {name: 0 for name in COUNT_NAMES}
-        p = params
+        p = self.params
         self._walls = p.walls
         self._ring = p.inner_radius > 0.0
         self._influential = p.neighbour_selection == "influential"

@@ -8,7 +8,7 @@ and time that leaves :mod:`lurebot_sim.fish` is in SI (metres, m/s, s).
 from __future__ import annotations
 
 import functools
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from lurebot_sim.tables import Bound, Table, TableError, bounds, check_keys, value
@@ -32,7 +32,7 @@ CALOVI2018: dict[str, float | int] = {
     "gamma_att": 0.3, "att_d0": 3.0, "att_scale": 3.0, "att_range": 20.0, "att_cos": 0.33,
     "gamma_ali": 0.3, "ali_range": 20.0, "ali_cos2": 0.3, "ali_psi_cos": 0.6, "ali_psi_cos2": 0.32,
     "gamma_noise": 0.3, "noise_wall_reduction": 0.0, "n_perceived": 1, "neighbour_selection": "nearest",
-    "inner_radius": 0.0,
+    "inner_radius": 0.0, "body_margin": 0.0,
     "max_retries": 1000, "reset_jitter": 0.1, "max_resets": 10,
 }
 
@@ -78,6 +78,11 @@ class BurstCoastParams(Table):
     kick_margin : a kick is accepted only if its end point plus kick_margin (cm) along
         the new heading stays inside the tank (in a ring: off both walls, and the glide does not
         cut through the inner wall).
+    body_margin : how near a wall the fish's centre comes, cm (about half its body's width): the
+        fish swims in the walls moved inwards by it (:attr:`swim_walls`, every wall term and test
+        of the kick rule), while its episodes keep the tank's walls (:attr:`walls_m`), against
+        which its observables are measured, as a tracked fish's centroid is. 0 (the published
+        model): the centre reaches the wall.
 
     Heading change at a kick, delta_phi = wall + attraction + alignment + noise
     ------------------------------------------------------------------------
@@ -138,6 +143,7 @@ class BurstCoastParams(Table):
     p_neighbour_speed: float = value(0.41286581976492415, 0.0, 1.0, "", _PROBABILITY)
     p_own_speed: float = value(0.12332051695621984, 0.0, 1.0, "", _PROBABILITY)
     kick_margin: float = value(0.17480133159128675, 0.0, unit="cm")
+    body_margin: float = value(0.0, 0.0, unit="cm", reason="the fish's centre keeps this far from every wall")
 
     gamma_wall: float = value(0.053293914545032066)
     wall_range: float = value(5.212318054001578, 0.0, unit="cm", lo_open=True)
@@ -171,9 +177,13 @@ class BurstCoastParams(Table):
             v, w = getattr(self, name), getattr(self, other)
             if (v <= w) if above else (v >= w):
                 raise TableError(name, f"must be {'above' if above else 'below'} {other} = {w!r}; got {v!r}")
-        if self.inner_radius > 0.0 and not self.inner_radius + 2.0 * self.kick_margin < self.radius:
-            raise TableError("inner_radius", f"must leave a corridor wider than twice kick_margin = "
-                             f"{self.kick_margin!r} inside radius = {self.radius!r}; got {self.inner_radius!r}")
+        if not self.body_margin + self.kick_margin < self.radius:
+            raise TableError("body_margin", f"must leave a tank inside radius = {self.radius!r} with kick_margin = "
+                             f"{self.kick_margin!r}; got {self.body_margin!r}")
+        if self.inner_radius > 0.0 and not self.inner_radius + 2.0 * (self.kick_margin + self.body_margin) < self.radius:
+            raise TableError("inner_radius", f"must leave a corridor wider than twice kick_margin + body_margin = "
+                             f"{self.kick_margin + self.body_margin!r} inside radius = {self.radius!r}; "
+                             f"got {self.inner_radius!r}")
         if self.p_neighbour_speed + self.p_own_speed > 1.0 + 1e-12:
             raise TableError("p_own_speed", f"p_neighbour_speed + p_own_speed must be <= 1 (probabilities of one "
                              f"kick); got {self.p_neighbour_speed!r} + {self.p_own_speed!r}")
@@ -194,6 +204,20 @@ class BurstCoastParams(Table):
         from lurebot_sim.walls import Walls
 
         return Walls(self.radius, self.inner_radius)
+
+    def swimming(self) -> "BurstCoastParams":
+        """The model the fish's centre follows: these parameters in :attr:`swim_walls` with no body margin
+        (``self`` itself when ``body_margin`` is 0, so that the published model's arithmetic is untouched)."""
+        if self.body_margin == 0.0:
+            return self
+        m = self.body_margin
+        return replace(self, radius=self.radius - m,
+                       inner_radius=self.inner_radius + m if self.inner_radius > 0.0 else 0.0, body_margin=0.0)
+
+    @property
+    def swim_walls(self):
+        """The walls the fish's centre swims in (cm): the tank's moved inwards by ``body_margin``."""
+        return self.swimming().walls
 
     @property
     def walls_m(self):

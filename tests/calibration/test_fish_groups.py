@@ -52,7 +52,7 @@ def test_the_fish_only_trials_are_eight_experiments_of_six_fish_in_the_ring():
 def test_the_shipped_group_fish_is_nearer_the_real_groups_than_the_published_fish():
     """The shipped ``zebrafish_groups`` preset against the 8 real trials (0.5 h of simulated groups, observed as the
     trials were): nearer than the published pair coefficients in the same ring with either neighbour rule, on the
-    mean and on the group observables the published fish misses most (cohesion, nearest-neighbour distance)."""
+    mean, the nearest-neighbour distance and the distance to the wall (the body margin's)."""
     xs = targets.load_experiments([DATA])
     obs = targets.Observation.of_experiments(xs)
     real = targets.histograms([e for x in xs for e in x.episodes])
@@ -65,5 +65,4 @@ def test_the_shipped_group_fish_is_nearer_the_real_groups_than_the_published_fis
     for rule in ("nearest", "influential"):
         published = scored(BurstCoastParams.calovi2018(neighbour_selection=rule))
         assert shipped["mean"] < published["mean"] - 0.02, (rule, shipped["mean"], published["mean"])
-        assert shipped["nnd"] < published["nnd"] and shipped["cohesion"] < published["cohesion"], (rule, shipped,
-                                                                                                  published)
+        assert shipped["nnd"] < published["nnd"] and shipped["r_w"] < published["r_w"], (rule, shipped, published)

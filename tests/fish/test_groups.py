@@ -164,3 +164,45 @@ def test_in_the_disc_the_most_influential_neighbour_keeps_five_fish_together_the
     (m_near, se_near), (m_infl, se_infl) = disp["nearest"], disp["influential"]
     assert m_infl < 0.8 * m_near
     assert m_near - m_infl > 4 * math.hypot(se_near, se_infl)
+
+
+@pytest.mark.parametrize("arena", [{}, RING], ids=["disc", "ring"])
+def test_a_body_margin_keeps_every_centre_that_far_from_the_walls_and_the_episode_keeps_the_tanks(arena):
+    """With ``body_margin`` m the fish's centre swims in the walls moved inwards by m (every glide, sampled along
+    its length, and the stepping agent's samples), while the episode's arena stays the tank's; without the margin
+    the same fish come nearer the walls than m."""
+    m = 0.6
+    p = BurstCoastParams.calovi2018(neighbour_selection="nearest", n_perceived=2, body_margin=m, **arena)
+    outer, inner = p.radius, p.inner_radius
+    assert p.swim_walls.outer == outer - m and p.swim_walls.inner == (inner + m if inner else 0.0)
+
+    def reach(params):
+        log = simulate_kicks(6, duration=300.0, seed=5, params=params)
+        s = np.linspace(0.0, 1.0, 41)
+        length = log.length[:, None] * s
+        r = np.hypot(log.x0[:, None] + length * np.cos(log.phi)[:, None],
+                     log.y0[:, None] + length * np.sin(log.phi)[:, None])
+        return r.min(), r.max()
+
+    lo, hi = reach(p)
+    assert hi <= outer - m + 1e-9 and (not inner or lo >= inner + m - 1e-9)
+    lo0, hi0 = reach(BurstCoastParams.calovi2018(neighbour_selection="nearest", n_perceived=2, **arena))
+    assert hi0 > outer - m or (inner and lo0 < inner + m)
+    ep = simulate_fish_episodes(1, 6, duration=120.0, dt=0.12, seed=2, params=p)[0]
+    assert (ep.walls.outer, ep.walls.inner) == (outer / 100.0, inner / 100.0)
+    r = np.hypot(*ep.positions.reshape(-1, 2).T)
+    assert r.max() <= (outer - m) / 100.0 + 1e-9
+    # the stepping agent: its start and its samples in the same narrowed walls
+    fish = VirtualFish(p)
+    rng = np.random.default_rng(4)
+    still = AgentState(np.array([0.0, (inner + outer) / 200.0 if inner else 0.0]), np.zeros(2), 0.0, peak_speed=0.1)
+    rs = [float(np.hypot(*fish.reset(rng, still).position))]
+    rs += [float(np.hypot(*fish.advance(float(t), still).position)) for t in np.arange(0.1, 120.0, 0.1)]
+    assert max(rs) <= (outer - m) / 100.0 + 1e-9 and (not inner or min(rs) >= (inner + m) / 100.0 - 1e-9)
+    with pytest.raises(TableError, match="inner_radius"):
+        BurstCoastParams.calovi2018(radius=29.0, inner_radius=26.0, body_margin=0.9)
+
+
+def test_no_body_margin_is_the_model_itself():
+    p = BurstCoastParams.calovi2018(**RING)
+    assert p.swimming() is p and KickRule(p, np.random.default_rng(0)).params is p
