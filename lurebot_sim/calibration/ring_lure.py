@@ -64,13 +64,116 @@ def tracking_sigma(series_positions: Sequence[np.ndarray]) -> float:
     return float(mad.mean() / math.sqrt(6.0))
 
 
-def observed(positions: np.ndarray, dt: float, sigma: float, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+#: Frames of the Savitzky-Golay path (order 2) that :class:`RecordedNoise` takes a recorded track's residuals
+#: about (about 2 s at 15 frames/s), and the frames of each block it hands on (10 s).
+NOISE_WINDOW = 31
+NOISE_BLOCK = 150
+#: Speed (m/s) of the smooth path below which a recorded residual is not used, and a simulated path's heading is
+#: carried on from its last moving sample.
+NOISE_MOVING = 0.02
+
+
+def _path_frame(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A track's smooth path (T, 2), its heading (T,) and whether it moves (T,), from a Savitzky-Golay fit of
+    :data:`NOISE_WINDOW` frames (the track's step taken as 1/:data:`FRAME_RATE`)."""
+    from scipy.signal import savgol_filter
+
+    w = min(NOISE_WINDOW, len(p) - (1 - len(p) % 2))
+    smooth = savgol_filter(p, w, 2, axis=0)
+    v = savgol_filter(p, w, 2, deriv=1, axis=0) * FRAME_RATE
+    return smooth, np.arctan2(v[:, 1], v[:, 0]), np.hypot(v[:, 0], v[:, 1]) > NOISE_MOVING
+
+
+class RecordedNoise:
+    """The position noise of recorded lure tracks, handed on to simulated ones: what the camera, the tracker and the
+    lure's own jitter add to a smooth path, as the recordings hold it.
+
+    Built from recorded tracks at :data:`FRAME_RATE` (:meth:`from_tracks`): the residuals of each complete run of
+    frames about its smooth path (:data:`NOISE_WINDOW` frames), in the path's frame (along it and across it, where
+    the path moves), cut into blocks of :data:`NOISE_BLOCK` consecutive frames. A simulated track gets consecutive
+    blocks drawn at random (each with a random sign), turned into its own path's frame: the recorded noise's size,
+    its heavy tails, its correlation over frames and its difference along and across the path are all kept. In the
+    shared Despotic trials (real data, trials 1-4) it is 1.8 mm along the path and 0.77 mm across it (SD), with tails
+    a Gaussian of the second difference's robust SD (:func:`tracking_sigma`, 0.97 mm) does not have: the 95th
+    percentile of the second difference's size is 7.3 mm, the Gaussian's 4.6 mm (docs/twin_calibration.md).
+    """
+
+    def __init__(self, blocks: Sequence[np.ndarray]):
+        blocks = [np.asarray(b, float) for b in blocks]
+        if not blocks or any(b.ndim != 2 or b.shape[1] != 2 or not np.all(np.isfinite(b)) for b in blocks):
+            raise ValueError("recorded noise needs at least one finite block of (along, across) residuals (n, 2)")
+        self.blocks = blocks
+        allr = np.concatenate(blocks)
+        #: SD of the residuals along and across the path, m.
+        self.sd = (float(allr[:, 0].std()), float(allr[:, 1].std()))
+
+    @classmethod
+    def from_tracks(cls, tracks: Sequence[np.ndarray]) -> "RecordedNoise":
+        """From recorded tracks (T, 2) m at :data:`FRAME_RATE`, NaN where not found (those frames are skipped)."""
+        blocks = []
+        for p in tracks:
+            p = np.asarray(p, float)
+            ok = np.all(np.isfinite(p), axis=1)
+            edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
+            for a, b in zip(edges[::2], edges[1::2]):
+                if b - a < NOISE_WINDOW + NOISE_BLOCK:
+                    continue
+                q = p[a:b]
+                smooth, heading, moving = _path_frame(q)
+                r = q - smooth
+                c, s = np.cos(heading), np.sin(heading)
+                frame = np.stack([r[:, 0] * c + r[:, 1] * s, -r[:, 0] * s + r[:, 1] * c], axis=1)
+                half = NOISE_WINDOW // 2
+                for i in range(half, len(q) - half - NOISE_BLOCK + 1, NOISE_BLOCK):
+                    if moving[i:i + NOISE_BLOCK].all():
+                        blocks.append(frame[i:i + NOISE_BLOCK])
+        if not blocks:
+            raise ValueError(f"no run of {NOISE_WINDOW + NOISE_BLOCK} complete moving frames in the tracks to "
+                             "measure the noise on")
+        return cls(blocks)
+
+    def __call__(self, p: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The track ``p`` (T, 2) m at :data:`FRAME_RATE` with recorded noise added (turned into its path's frame)."""
+        n = len(p)
+        if n == 0:
+            return p.copy()
+        parts, m = [], 0
+        while m < n:
+            b = self.blocks[int(rng.integers(len(self.blocks)))]
+            parts.append(b if rng.random() < 0.5 else -b)
+            m += len(b)
+        noise = np.concatenate(parts)[:n]
+        if n >= 5:
+            _, heading, moving = _path_frame(p)
+            last = np.maximum.accumulate(np.where(moving, np.arange(n), -1))
+            heading = np.where(last >= 0, heading[np.maximum(last, 0)], heading)
+        else:
+            heading = np.zeros(n)
+        c, s = np.cos(heading), np.sin(heading)
+        return p + np.stack([noise[:, 0] * c - noise[:, 1] * s, noise[:, 0] * s + noise[:, 1] * c], axis=1)
+
+    def describe(self) -> str:
+        return (f"recorded ({len(self.blocks)} blocks of {NOISE_BLOCK} frames; SD {self.sd[0] * 1000:.2f} mm along "
+                f"the path, {self.sd[1] * 1000:.2f} mm across)")
+
+
+def tracking_noise(root, fit_trials: Sequence[int]) -> RecordedNoise:
+    """The twin's observation noise: :class:`RecordedNoise` of the real Despotic lure in ``fit_trials`` (its steady
+    path is where the noise and the path are told apart best; the same noise serves every behaviour)."""
+    return RecordedNoise.from_tracks([s["positions"] for s in real_lure(Path(root) / FOLDERS["despotic"],
+                                                                         tuple(fit_trials))])
+
+
+def observed(positions: np.ndarray, dt: float, noise, rng: np.random.Generator) -> tuple[np.ndarray, float]:
     """A simulated track (T, 2) as the camera saw the real one: sampled at :data:`FRAME_RATE` (the nearest step)
-    with Gaussian noise of ``sigma`` m per axis; returns (positions, their step)."""
+    with ``noise``: a :class:`RecordedNoise`, or a number, Gaussian noise of that SD (m per axis; 0: none);
+    returns (positions, their step)."""
     every = max(1, int(round(1.0 / (FRAME_RATE * dt))))
     p = np.asarray(positions, float)[::every]
-    if sigma > 0:
-        p = p + rng.normal(0.0, sigma, p.shape)
+    if isinstance(noise, RecordedNoise):
+        p = noise(p, rng)
+    elif noise > 0:
+        p = p + rng.normal(0.0, noise, p.shape)
     return p, every * dt
 
 
@@ -317,8 +420,9 @@ def lure_motion(series: Sequence[dict]) -> dict[str, float]:
             "turn_abs": float(np.abs(turn).mean()) if turn.size else math.nan}
 
 
-def twin_lure(episodes, sigma: float = 0.0, seed: int = 0) -> list[dict]:
-    """The lure series of twin episodes (role ``lure``), each seen through :func:`observed` (noise ``sigma``)."""
+def twin_lure(episodes, sigma=0.0, seed: int = 0) -> list[dict]:
+    """The lure series of twin episodes (role ``lure``), each seen through :func:`observed` (noise ``sigma``: a
+    :class:`RecordedNoise` or a Gaussian SD, m)."""
     out = []
     for i, ep in enumerate(episodes):
         if isinstance(ep, BaseException):
@@ -400,7 +504,7 @@ def experiment(behaviour: str, *, episodes: int, duration: float, seed: int, fis
     return validate(d, source=f"{path} (calibrate-twin --rig plos2019)", default_name=path.stem)
 
 
-def run_twin(exp, sigma: float = 0.0) -> list[dict]:
+def run_twin(exp, sigma=0.0) -> list[dict]:
     from lurebot_sim.runner.closed_loop import run_episodes
     from lurebot_sim.runner.seeds import episode_seed
 
@@ -435,16 +539,18 @@ def fit(args) -> int:
     real_hold = real_lure(root / FOLDERS["despotic"], hold_trials)
     real_all = real_fit + real_hold
     floor = split_floor(real_all, size=min(len(real_fit), len(real_hold)))
-    sigma = tracking_sigma([s["positions"] for s in real_fit]) if args.tracking_noise is None else args.tracking_noise
-    print(f"tracking noise of the twin's observation: {sigma * 1000:.3f} mm per axis "
-          f"({'measured on the fit trials' if args.tracking_noise is None else '--tracking-noise'})", flush=True)
+    sigma = tracking_noise(root, fit_trials) if args.tracking_noise is None else args.tracking_noise
+    print("noise of the twin's observation: " + (sigma.describe() + ", the fit trials' lure" if args.tracking_noise
+                                                  is None else f"Gaussian {sigma * 1000:.3f} mm per axis "
+                                                  "(--tracking-noise)"), flush=True)
     print(f"real Despotic: fit trials {fit_trials}, held-out {hold_trials}; floor (real vs real, "
           f"{min(len(real_fit), len(real_hold))} vs as many trials): "
           + ", ".join(f"{k} {v:.3f}" for k, v in floor.items()), flush=True)
     us = unknowns()
     settings = {"rig": "plos2019", "target": str(root), "fit_trials": list(fit_trials), "episodes": args.episodes,
                 "duration": args.duration, "fit_seed": args.fit_seed, "fish": args.fish,
-                "unknowns": [u.name for u in us], "tracking_noise_m": sigma}
+                "unknowns": [u.name for u in us],
+                "tracking_noise": sigma.describe() if isinstance(sigma, RecordedNoise) else sigma}
     journal = out / "study_plos2019.journal"
     if getattr(args, "fresh", False) and journal.exists():
         journal.unlink()
@@ -522,7 +628,7 @@ def write_preset(name: str, report: dict, args) -> Path:
             "fit_objective": report["fit_score"]["objective"], "holdout_objective": hold["objective"],
             "holdout_objective_before": report["holdout"]["before"]["objective"],
             "holdout_H": hold["H"], "floor_H": report["floor"],
-            "tracking_noise_m": report["settings"]["tracking_noise_m"],
+            "tracking_noise": report["settings"]["tracking_noise"],
             "uncertainty": "SD and range of the fitted value over the best trials; spread as a fraction of the range; "
                            "importance: PED-ANOVA over the study"}
     prov["fitted"] = {n: {"value": float(report["best_values"][n]), **{k: ident[n][p] for k, p in (
@@ -629,7 +735,7 @@ def behaviour_matrix(root, *, episodes: int, duration: float, seed: int, n_boot:
 
 def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: float, fit_seed: int,
               holdout_seed: int, fit_trials=(1, 2, 3, 4), holdout_trials=(5, 6, 7, 8), values: dict | None = None,
-              sigma: float | None = None, behaviour: str = "despotic", base: dict | None = None,
+              sigma=None, behaviour: str = "despotic", base: dict | None = None,
               fish: int | None = None, holdout: bool = True) -> dict[str, Any]:
     """A behaviour's open ``[lure]`` settings scanned under the physics ``values``: each candidate
     (``{"radius": 0.241, "speed_sd": 0.05, ...}``, keys of :class:`~lurebot_sim.controllers.ring_behaviours.
@@ -637,14 +743,15 @@ def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: floa
     scored against the real lure of ``behaviour`` on the fit trials; the best one then on the held-out trials (another seed). The lure
     runs among ``fish`` virtual fish (default: none for the Despotic, which ignores them; 5 for the others, as
     in the trials). Each row holds the twin's :func:`lure_motion` beside its distances. ``holdout=False``: the fit
-    trials' rows only (a stage of a scan)."""
+    trials' rows only (a stage of a scan). ``sigma``: the observation's noise, :func:`observed` (default: the
+    :class:`RecordedNoise` of the real Despotic lure in ``fit_trials``)."""
     if behaviour not in FOLDERS:
         raise ValueError(f"unknown behaviour {behaviour!r}; choose one of {tuple(FOLDERS)}")
     fish = (0 if behaviour == "despotic" else 5) if fish is None else int(fish)
     real_fit = real_lure(Path(root) / FOLDERS[behaviour], tuple(fit_trials))
     real_hold = real_lure(Path(root) / FOLDERS[behaviour], tuple(holdout_trials))
     floor = split_floor(real_fit + real_hold, size=min(len(real_fit), len(real_hold)))
-    sigma = tracking_sigma([s["positions"] for s in real_fit]) if sigma is None else sigma
+    sigma = tracking_noise(root, fit_trials) if sigma is None else sigma
     base = {k: v for k, v in (base or {}).items() if k != "kind"}
 
     def lure_experiment(seed, lure):

@@ -648,8 +648,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "they move no body: 0 gives the same lure)")
     parser.add_argument("--tracking-noise", type=cliflags.fraction,
                         default=None, metavar="M",
-                        help="plos2019: the camera's position noise added to the twin's lure at 15 frames/s, m per "
-                             "axis (default: measured on the fit trials' lure tracks)")
+                        help="plos2019: Gaussian position noise added to the twin's lure at 15 frames/s, m per axis "
+                             "(default: the noise recorded on the fit trials' Despotic lure, handed on as it is)")
     parser.add_argument("--diagnose", default=None, metavar="PRESET",
                         help="no fit: score PRESET alone and with each of BOBI's controller-side settings the "
                              "default DLI-BP does not use, on the held-out seed")

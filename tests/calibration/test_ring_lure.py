@@ -44,6 +44,66 @@ def test_the_tracking_noise_of_white_noise_on_a_smooth_path():
     assert tracking_sigma([p]) == pytest.approx(0.001, rel=0.05)
 
 
+def _path_noise(rng, n, along=0.0018, across=0.0008, df=4.0, rho=0.3):
+    """Heavy-tailed (Student t), correlated (AR(1)) noise, different along and across the path (n, 2) m."""
+    z = rng.standard_t(df, (n, 2)) * math.sqrt((df - 2) / df)
+    e = np.empty_like(z)
+    e[0] = z[0]
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + math.sqrt(1 - rho * rho) * z[i]
+    return e * np.array([along, across])
+
+
+def _in_path_frame(p, e):
+    v = np.gradient(p, axis=0)
+    h = np.arctan2(v[:, 1], v[:, 0])
+    c, s = np.cos(h), np.sin(h)
+    return p + np.stack([e[:, 0] * c - e[:, 1] * s, e[:, 0] * s + e[:, 1] * c], axis=1)
+
+
+def test_recorded_noise_gives_back_the_size_the_shape_and_the_frame_of_the_noise_it_was_measured_on():
+    """Noise measured on one noisy circle, handed on to a clean path elsewhere in the ring (other radius, the other
+    direction): the same SD along and across the path, the same tails and correlation over frames."""
+    from lurebot_sim.calibration.ring_lure import RecordedNoise
+
+    rng = np.random.default_rng(7)
+    clean = _circle(-0.3, r=0.24, seconds=1800.0)
+    e = _path_noise(rng, len(clean))
+    noise = RecordedNoise.from_tracks([_in_path_frame(clean, e)])
+    # Savitzky-Golay residuals over 31 frames keep most of the noise (the smooth path takes a share of it, the more
+    # the noise is correlated over frames: here about 6 %)
+    assert noise.sd[0] == pytest.approx(0.0018, rel=0.1) and noise.sd[1] == pytest.approx(0.0008, rel=0.1)
+    other = _circle(0.25, r=0.22, seconds=1800.0, phase=1.0)
+    seen = noise(other, np.random.default_rng(8))
+    again = RecordedNoise.from_tracks([seen])
+    assert again.sd == pytest.approx(noise.sd, rel=0.05)
+    r = np.concatenate(again.blocks)
+    ref = np.concatenate(noise.blocks)
+    for k in (0, 1):   # the tails (99th percentile over the robust SD) and the lag-1 correlation, along and across
+        tail = [np.percentile(np.abs(x[:, k]), 99) / (1.4826 * np.median(np.abs(x[:, k]))) for x in (r, ref)]
+        lag1 = [np.corrcoef(x[1:, k], x[:-1, k])[0, 1] for x in (r, ref)]
+        assert tail[0] == pytest.approx(tail[1], rel=0.1) and tail[1] > 1.15 * 2.576   # a Gaussian's is 2.576
+        assert lag1[0] == pytest.approx(lag1[1], abs=0.05)
+    # a Gaussian of the same robust second-difference SD misses the tails: its 99th percentile is smaller
+    d2 = np.abs(np.diff(seen, 2, axis=0)).ravel()
+    gauss = other + rng.normal(0.0, tracking_sigma([seen]), other.shape)
+    assert np.percentile(d2, 99) > 1.15 * np.percentile(np.abs(np.diff(gauss, 2, axis=0)).ravel(), 99)
+
+
+def test_recorded_noise_refuses_tracks_it_cannot_measure_on():
+    from lurebot_sim.calibration.ring_lure import RecordedNoise
+
+    short = _circle(0.3, seconds=5.0)
+    with pytest.raises(ValueError, match="no run of 181 complete moving frames"):
+        RecordedNoise.from_tracks([short])
+    gappy = _circle(0.3, seconds=120.0)
+    gappy[::100] = np.nan   # no complete run long enough
+    with pytest.raises(ValueError, match="complete moving frames"):
+        RecordedNoise.from_tracks([gappy])
+    with pytest.raises(ValueError, match="finite block"):
+        RecordedNoise([np.full((10, 2), np.nan)])
+
+
 def test_distances_and_floor_of_identical_and_different_lures():
     # off every bin edge (an edge value falls either side by rounding): 0.31 rad/s on 0.245 m
     same = [lure_series(_circle(-0.31, r=0.245, phase=k), DT, RING_2019) for k in range(4)]
@@ -71,6 +131,27 @@ def test_the_real_despotic_lure_goes_clockwise_at_its_own_pace():
     follower = real_lure(DATA / "Follower_model", trials=(1,))
     other = distances(real[:1], follower)
     assert floor["V"] < other["V"] and floor["omega"] < other["omega"]
+
+
+@pytest.mark.skipif(not (DATA / "Despotic_model").is_dir(), reason="../shared/data/groups (the 2019 trials) is absent")
+def test_the_real_lures_noise_makes_the_twins_turning_rate_meet_the_held_out_trials():
+    """Real data: the Despotic lure's recorded noise is larger along its path than across it and heavy-tailed;
+    seen through it, the twin's turning rate on held-out trials 5-8 is within 0.05 of the real floor, and
+    through Gaussian noise of the same robust size it is not (docs/twin_calibration.md, "The recorded tracking
+    noise")."""
+    from lurebot_sim.calibration.ring_lure import (experiment, real_lure, run_twin, score, tracking_noise,
+                                                   tracking_sigma)
+
+    noise = tracking_noise(DATA, (1, 2, 3, 4))
+    assert noise.sd[0] > 2.0 * noise.sd[1] and 0.0012 < noise.sd[0] < 0.0025
+    fit = real_lure(DATA / "Despotic_model", (1, 2, 3, 4))
+    hold = real_lure(DATA / "Despotic_model", (5, 6, 7, 8))
+    floor = split_floor(fit + hold, size=4)
+    exp = experiment("despotic", episodes=4, duration=240, seed=202, fish=0)
+    recorded = score(run_twin(exp, noise), hold, floor)
+    gauss = score(run_twin(exp, tracking_sigma([s["positions"] for s in fit])), hold, floor)
+    assert recorded["met"]["turn"] and recorded["met"]["r_w"]
+    assert not gauss["met"]["turn"] and gauss["H"]["turn"] > recorded["H"]["turn"] + 0.04
 
 
 def test_path_wander_recovers_an_off_centre_wandering_circle():
