@@ -93,7 +93,7 @@ class RecordedNoise:
     the path moves), cut into blocks of :data:`NOISE_BLOCK` consecutive frames. A simulated track gets consecutive
     blocks drawn at random (each with a random sign), turned into its own path's frame: the recorded noise's size,
     its heavy tails, its correlation over frames and its difference along and across the path are all kept. In the
-    shared Despotic trials (real data, trials 1-4) it is 1.8 mm along the path and 0.77 mm across it (SD), with tails
+    shared Despotic trials (real data, trials 1-4) it is 1.77 mm along the path and 0.75 mm across it (SD), with tails
     a Gaussian of the second difference's robust SD (:func:`tracking_sigma`, 0.97 mm) does not have: the 95th
     percentile of the second difference's size is 7.3 mm, the Gaussian's 4.6 mm (docs/twin_calibration.md).
     """
