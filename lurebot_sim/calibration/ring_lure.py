@@ -110,12 +110,12 @@ class RecordedNoise:
     @classmethod
     def from_tracks(cls, tracks: Sequence[np.ndarray]) -> "RecordedNoise":
         """From recorded tracks (T, 2) m at :data:`FRAME_RATE`, NaN where not found (those frames are skipped)."""
+        from lurebot_sim.trajectories.preprocess import _runs
+
         blocks = []
         for p in tracks:
             p = np.asarray(p, float)
-            ok = np.all(np.isfinite(p), axis=1)
-            edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
-            for a, b in zip(edges[::2], edges[1::2]):
+            for a, b in _runs(np.all(np.isfinite(p), axis=1)):
                 if b - a < NOISE_WINDOW + NOISE_BLOCK:
                     continue
                 q = p[a:b]
@@ -157,11 +157,20 @@ class RecordedNoise:
                 f"the path, {self.sd[1] * 1000:.2f} mm across)")
 
 
-def tracking_noise(root, fit_trials: Sequence[int]) -> RecordedNoise:
+def tracking_noise(root, fit_trials: Sequence[int], despotic: Sequence[dict] | None = None) -> RecordedNoise:
     """The twin's observation noise: :class:`RecordedNoise` of the real Despotic lure in ``fit_trials`` (its steady
-    path is where the noise and the path are told apart best; the same noise serves every behaviour)."""
-    return RecordedNoise.from_tracks([s["positions"] for s in real_lure(Path(root) / FOLDERS["despotic"],
-                                                                         tuple(fit_trials))])
+    path is where the noise and the path are told apart best; the same noise serves every behaviour). ``despotic``:
+    those trials' series when already read (:func:`real_lure`)."""
+    if despotic is None:
+        despotic = real_lure(Path(root) / FOLDERS["despotic"], tuple(fit_trials))
+    return RecordedNoise.from_tracks([s["positions"] for s in despotic])
+
+
+def describe_noise(noise) -> str:
+    """What :func:`observed` adds: a :class:`RecordedNoise`'s description, or the Gaussian's SD."""
+    if isinstance(noise, RecordedNoise):
+        return noise.describe()
+    return f"Gaussian {noise * 1000:.3f} mm per axis" if noise > 0 else "none"
 
 
 def observed(positions: np.ndarray, dt: float, noise, rng: np.random.Generator) -> tuple[np.ndarray, float]:
@@ -539,10 +548,9 @@ def fit(args) -> int:
     real_hold = real_lure(root / FOLDERS["despotic"], hold_trials)
     real_all = real_fit + real_hold
     floor = split_floor(real_all, size=min(len(real_fit), len(real_hold)))
-    sigma = tracking_noise(root, fit_trials) if args.tracking_noise is None else args.tracking_noise
-    print("noise of the twin's observation: " + (sigma.describe() + ", the fit trials' lure" if args.tracking_noise
-                                                  is None else f"Gaussian {sigma * 1000:.3f} mm per axis "
-                                                  "(--tracking-noise)"), flush=True)
+    sigma = tracking_noise(root, fit_trials, real_fit) if args.tracking_noise is None else args.tracking_noise
+    source = "the fit trials' lure" if args.tracking_noise is None else "--tracking-noise"
+    print(f"noise of the twin's observation: {describe_noise(sigma)} ({source})", flush=True)
     print(f"real Despotic: fit trials {fit_trials}, held-out {hold_trials}; floor (real vs real, "
           f"{min(len(real_fit), len(real_hold))} vs as many trials): "
           + ", ".join(f"{k} {v:.3f}" for k, v in floor.items()), flush=True)
@@ -751,7 +759,8 @@ def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: floa
     real_fit = real_lure(Path(root) / FOLDERS[behaviour], tuple(fit_trials))
     real_hold = real_lure(Path(root) / FOLDERS[behaviour], tuple(holdout_trials))
     floor = split_floor(real_fit + real_hold, size=min(len(real_fit), len(real_hold)))
-    sigma = tracking_noise(root, fit_trials) if sigma is None else sigma
+    if sigma is None:
+        sigma = tracking_noise(root, fit_trials, real_fit if behaviour == "despotic" else None)
     base = {k: v for k, v in (base or {}).items() if k != "kind"}
 
     def lure_experiment(seed, lure):

@@ -142,9 +142,9 @@ def test_the_real_lures_noise_makes_the_twins_turning_rate_meet_the_held_out_tri
     from lurebot_sim.calibration.ring_lure import (experiment, real_lure, run_twin, score, tracking_noise,
                                                    tracking_sigma)
 
-    noise = tracking_noise(DATA, (1, 2, 3, 4))
-    assert noise.sd[0] > 2.0 * noise.sd[1] and 0.0012 < noise.sd[0] < 0.0025
     fit = real_lure(DATA / "Despotic_model", (1, 2, 3, 4))
+    noise = tracking_noise(DATA, (1, 2, 3, 4), fit)
+    assert noise.sd[0] > 2.0 * noise.sd[1] and 0.0012 < noise.sd[0] < 0.0025
     hold = real_lure(DATA / "Despotic_model", (5, 6, 7, 8))
     floor = split_floor(fit + hold, size=4)
     exp = experiment("despotic", episodes=4, duration=240, seed=202, fish=0)
