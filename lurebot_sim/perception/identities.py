@@ -26,6 +26,15 @@ crossing after the pass, from how the animals look on either side of it:
    (the crops nearest the crossing), in nats of a Gaussian likelihood tempered for the
    crops' correlation, plus ``swap_cost`` for every identity the motion would not have
    kept: the tracker is right at most crossings, and is overruled only on evidence.
+6. **Global identities** (:func:`accumulate`): a chain of crossings loses an identity for
+   good at its first wrong decision. So the fragments of every global fragment are also
+   identified against the animals of the longest one, all of a global fragment's at once
+   (its animals are certainly distinct), nearest in time first, each accepted when its
+   assignment is certain (``global_threshold``), its crops then joining their animals'
+   descriptions; then each fragment left is identified alone, as are, after the second
+   pass, the fragments inside a crossing (:func:`_identify_inner`). These identities are
+   fixed, and the crossings decided again around them (step 5): a crossing's motion and
+   local look decide only what the animals' whole record leaves open.
 
 An animal hidden under another (a complete overlap: it vanishes beside an animal measured all
 the while and reappears beside it) lay where that animal is: :func:`hidden_under` finds those
@@ -34,8 +43,9 @@ half the carrier's confidence) instead of leaving it unmeasured.
 
 The result is a relabelling of the tracker's rows, per frame a permutation, with an
 identity probability per sample (idtracker.ai's ``id_probabilities``): for a fragment,
-the probability of the assignment chosen at the crossing that started it among all the
-assignments of that crossing (1 for a fragment that starts the video or follows no
+the probability of the assignment that identified it (of its global fragment, or its
+own posterior), else of the assignment chosen at the crossing that started it among all
+the assignments of that crossing (1 for a fragment that starts the video or follows no
 crossing); inside a crossing, the tracker's own confidence times the lower of the
 neighbouring fragments' probabilities.
 
@@ -86,6 +96,10 @@ class IdentityConfig:
         overlapping times, belong to one crossing.
     min_fragment_frames : int
         Fragments with fewer crops carry no appearance evidence.
+    global_threshold : float
+        A global fragment's animals are identified against those of the longest one
+        (:func:`accumulate`) when the assignment's probability among all assignments is at
+        least this; 1 turns the accumulation off (every identity then follows the crossings).
     """
 
     crop_height: int = 16
@@ -99,6 +113,7 @@ class IdentityConfig:
     swap_cost: float = 3.0
     crossing_body_lengths: float = 3.0
     min_fragment_frames: int = 3
+    global_threshold: float = 0.99
 
     def __post_init__(self):
         for name in ("crop_height", "crop_width", "components", "side_crops", "min_fragment_frames"):
@@ -111,6 +126,8 @@ class IdentityConfig:
             raise ValueError(f"identities: shrinkage must be in [0, 1]; got {self.shrinkage!r}")
         if not self.swap_cost >= 0:
             raise ValueError(f"identities: swap_cost must be >= 0; got {self.swap_cost!r}")
+        if not 0 < self.global_threshold <= 1:
+            raise ValueError(f"identities: global_threshold must be in (0, 1]; got {self.global_threshold!r}")
         if not self.temperature >= 1:
             raise ValueError(f"identities: temperature must be >= 1; got {self.temperature!r}")
 
@@ -446,6 +463,120 @@ def _decide(cost: np.ndarray) -> tuple[np.ndarray, float]:
     return out, float(prob)
 
 
+def accumulate(frags: list[Fragment], gfs: list[list[int]], z: np.ndarray, evidence, config: IdentityConfig
+               ) -> tuple[dict[int, int], dict[int, float], int, np.ndarray]:
+    """The fragments of global fragments identified against the animals of the first, ``gfs[0]``.
+
+    Each animal of ``gfs[0]`` is one class, described by the mean embedding of every crop given
+    it so far. Repeatedly, among the global fragments not yet identified, the one nearest in time
+    to ``gfs[0]`` whose assignment of fragments to classes (Hungarian, by the squared distance of
+    each fragment's mean embedding from each class mean over ``2 * temperature / crops`` nats;
+    fragments already identified keep their class) has a probability of at least
+    ``config.global_threshold`` among all assignments is accepted, and its crops join their
+    classes. The animals of a global fragment are certainly distinct, so each is identified
+    with the others: one animal that looks like another's class cannot take it. Then each
+    fragment left with at least ``config.min_fragment_frames`` describing crops is identified
+    alone, most certain first, among the classes not held by an identified fragment overlapping
+    it in time, when its posterior is at least ``config.global_threshold`` (the classes do not
+    learn from these).
+
+    ``evidence(k)`` gives the indices of fragment ``k``'s crops that describe it (those of an
+    animal alone in its surroundings); in a global fragment, one without any is described by all
+    its crops (the animal beside another: weaker, and two animals side by side through a whole
+    fragment would describe each other). Returns ``(class of each identified fragment, the
+    probability of the assignment that identified it, global fragments accepted, the classes' mean
+    embeddings)``.
+    """
+    anchor = gfs[0]
+    label = {k: j for j, k in enumerate(anchor)}
+    prob = {k: 1.0 for k in anchor}
+    sums = [z[frags[k].crops].sum(axis=0) for k in anchor]
+    counts = [len(frags[k].crops) for k in anchor]
+    centre = np.mean([(frags[k].first + frags[k].last) / 2 for k in anchor])
+    todo = [g for g in gfs[1:]]
+    accepted = 0
+    while todo and config.global_threshold < 1:
+        means = np.array([s / c for s, c in zip(sums, counts)])
+        best = None
+        for gi, g in enumerate(todo):
+            known = {i: label[k] for i, k in enumerate(g) if k in label}
+            if len(known) == len(g):
+                continue
+            cost = np.zeros((len(g), len(means)))
+            for i, k in enumerate(g):
+                if i in known:
+                    cost[i] = np.inf
+                    cost[i, known[i]] = 0.0
+                    continue
+                c = evidence(k)
+                c = c if len(c) else frags[k].crops  # no crop of the animal alone: those beside another
+                cost[i] = ((z[c].mean(axis=0) - means) ** 2).sum(axis=1) * len(c) / (2.0 * config.temperature)
+            cost = np.where(np.isfinite(cost), cost - cost.min(axis=1, keepdims=True), 1e9)
+            choice, p = _decide(cost)
+            if p < config.global_threshold:
+                continue
+            near = -abs(np.mean([(frags[k].first + frags[k].last) / 2 for k in g]) - centre)
+            if best is None or near > best[0]:
+                best = (near, gi, choice, p)
+        if best is None:
+            break
+        _, gi, choice, p = best
+        for i, k in enumerate(todo.pop(gi)):
+            if k not in label:
+                j = int(choice[i])
+                label[k], prob[k] = j, p
+                c = evidence(k)
+                c = c if len(c) else frags[k].crops
+                sums[j] = sums[j] + z[c].sum(axis=0)
+                counts[j] += len(c)
+        accepted += 1
+    means = np.array([s / c for s, c in zip(sums, counts)])
+    if config.global_threshold < 1:  # then every fragment left, alone
+        _identify_alone(range(len(frags)), frags, label, prob, z, evidence, means, list(range(len(means))),
+                        list(range(len(means))), config)
+    return label, prob, accepted, means
+
+
+def _identify_alone(ks, frags, label, prob, z, evidence, means, ids, classes, config) -> int:
+    """The fragments of ``ks`` not yet in ``label``, each identified alone: among the identities
+    ``ids`` (described by the class means ``means[classes]``) not held by a fragment of ``label``
+    overlapping it in time, most certain first, when its posterior is at least
+    ``config.global_threshold``. ``label`` and ``prob`` are updated in place; returns how many."""
+    cand = []
+    for k in ks:
+        c = evidence(k)
+        if k in label or len(c) < config.min_fragment_frames:
+            continue
+        ll = -((z[c].mean(axis=0) - means[classes]) ** 2).sum(axis=1) * len(c) / (2.0 * config.temperature)
+        cand.append((1.0 / float(np.exp(ll - ll.max()).sum()), k, ll))
+    done = 0
+    for _, k, ll in sorted(cand, key=lambda x: -x[0]):
+        f = frags[k]
+        taken = {label[m] for m in label if frags[m].first <= f.last and frags[m].last >= f.first}
+        ll = np.where([j in taken for j in ids], -np.inf, ll)
+        if not np.isfinite(ll).any():
+            continue
+        p = np.exp(ll - ll.max())
+        p /= p.sum()
+        if p.max() >= config.global_threshold:
+            label[k], prob[k] = ids[int(p.argmax())], float(p.max())
+            done += 1
+    return done
+
+
+def _identify_inner(evs, frags, label, prob, z, evidence, means, class_of, config) -> int:
+    """The fragments inside each crossing (between its first and last) identified alone
+    (:func:`_identify_alone`) among the crossing's identities; ``class_of``: identity -> class of
+    ``means``. Returns how many."""
+    done = 0
+    for ev in evs:
+        ids = sorted({label[k] for k in ev["before"] + ev["after"] if k in label and label[k] in class_of})
+        if len(ids) >= 2:
+            done += _identify_alone([k for inner in ev["inner"] for k in inner], frags, label, prob, z, evidence,
+                                    means, ids, [class_of[j] for j in ids], config)
+    return done
+
+
 def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarray,
            fixed: tuple[int, ...] = (), progress=None) -> IdentityResult:
     """Identities by appearance for a tracked video (see the module docstring).
@@ -501,14 +632,10 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
         f"({report['embedding']['embedding_dims']} dimensions)")
     evs = crossings(frags, pos, cfg.crossing_body_lengths * collector.body_length_px)
     col = {r: j for j, r in enumerate(free_rows)}
-    label: dict[int, int] = {}
-    prob: dict[int, float] = {}
     first_of = {}
     for k, f in enumerate(frags):
         if f.row not in first_of or f.first < frags[first_of[f.row]].first:
             first_of[f.row] = k
-    for r, k in first_of.items():
-        label[k], prob[k] = col[r], 1.0
 
     nearest = np.asarray(collector.nearest, float)
     far = nearest >= cfg.isolation_body_lengths * collector.body_length_px
@@ -534,29 +661,64 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     same_var = float(np.median(lone)) / 2.0 if len(lone) >= 3 else None
     report["same_animal_variance"] = same_var
     report["same_animal_breaks"] = len(lone)
-    changed = 0
-    for ev in evs:
-        before = [label.get(k) for k in ev["before"]]
-        if any(v is None for v in before):
-            continue  # a row whose history was not reached (cannot happen when rows start in order)
-        k_n = len(before)
-        cost = np.where(np.eye(k_n, dtype=bool), 0.0, cfg.swap_cost)
-        a = [side(k, end=True) for k in ev["before"]]
-        b = [side(k, end=False) for k in ev["after"]]
-        for i, (bi, nbi) in enumerate(b):
-            for j, (aj, naj) in enumerate(a):
-                if bi is not None and aj is not None:
-                    var = cfg.temperature * (1.0 / nbi + 1.0 / naj)
-                    if same_var is not None:
-                        var = max(var, 2.0 * same_var)
-                    cost[i, j] += float(((bi - aj) ** 2).sum()) / (2.0 * var)
-        # constant offsets per after-fragment cancel in the assignment; keep the costs comparable
-        cost -= cost.min(axis=1, keepdims=True)
-        choice, p = _decide(cost)
-        for i, k in enumerate(ev["after"]):
-            label[k] = before[choice[i]]
-            prob[k] = p
-        changed += int((choice != np.arange(k_n)).sum())
+
+    def decide(forced: dict[int, int], forced_prob: dict[int, float]):
+        """Every crossing in time order; ``forced``: fragments whose identity is known (global)."""
+        label = dict(start)
+        prob = {k: 1.0 for k in label}
+        for k, j in forced.items():
+            label[k], prob[k] = j, forced_prob[k]
+        changed = 0
+        for ev in evs:
+            before = [label.get(k) for k in ev["before"]]
+            if any(v is None for v in before):
+                continue  # a row whose history was not reached (a fragment inside another crossing)
+            k_n = len(before)
+            cost = np.where(np.eye(k_n, dtype=bool), 0.0, cfg.swap_cost)
+            a = [side(k, end=True) for k in ev["before"]]
+            b = [side(k, end=False) for k in ev["after"]]
+            for i, (bi, nbi) in enumerate(b):
+                for j, (aj, naj) in enumerate(a):
+                    if bi is not None and aj is not None:
+                        var = cfg.temperature * (1.0 / nbi + 1.0 / naj)
+                        if same_var is not None:
+                            var = max(var, 2.0 * same_var)
+                        cost[i, j] += float(((bi - aj) ** 2).sum()) / (2.0 * var)
+            # constant offsets per after-fragment cancel in the assignment; keep the costs comparable
+            cost -= cost.min(axis=1, keepdims=True)
+            for i, k in enumerate(ev["after"]):
+                if k in forced and forced[k] in before:  # an identity known globally is not re-decided
+                    cost[i] = np.where(np.array(before) == forced[k], 0.0, 1e9)
+            choice, p = _decide(cost)
+            for i, k in enumerate(ev["after"]):
+                if k not in forced:
+                    label[k] = before[choice[i]]
+                    prob[k] = p
+            changed += int((choice != np.arange(k_n)).sum())
+        return label, prob, changed
+
+    start = {k: col[r] for r, k in first_of.items()}
+    label, prob, changed = decide({}, {})
+    report.update(global_fragments_identified=0, fragments_identified_globally=0, frames_identified_globally=0,
+                  inner_fragments_identified=0)
+    if gfs and cfg.global_threshold < 1:
+        # the global fragments' identities, in the first one's animals, then in the crossings' identities
+        # (those the crossings gave the first one's fragments), fixed in a second pass over the crossings
+        glabel, gprob, report["global_fragments_identified"], means = accumulate(
+            frags, gfs, z, lambda k: frags[k].crops[far[frags[k].crops]], cfg)
+        if len(glabel) > len(gfs[0]):
+            anchor = gfs[0]
+            to_ids = [label.get(k) for k in anchor]
+            if None in to_ids or len(set(to_ids)) < len(to_ids):
+                perm0 = _fill(frags, label, free_rows, fixed, n, t_n, pos, clean)
+                t_a = max(frags[k].first for k in anchor)
+                to_ids = [col[int(perm0[t_a, frags[k].row])] for k in anchor]
+            label, prob, changed = decide({k: to_ids[j] for k, j in glabel.items()}, gprob)
+            report["inner_fragments_identified"] = _identify_inner(
+                evs, frags, label, prob, z, lambda k: frags[k].crops[far[frags[k].crops]], means,
+                {v: j for j, v in enumerate(to_ids)}, cfg)
+        report["fragments_identified_globally"] = len(glabel)
+        report["frames_identified_globally"] = int(sum(frags[k].frames for k in glabel))
     report.update({"crossings": len(evs), "identities_changed_at_crossings": changed,
                    "fragments_identified": len(label),
                    "fragments_relabelled": int(sum(1 for k, j in label.items() if free_rows[j] != frags[k].row))})

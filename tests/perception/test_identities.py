@@ -228,3 +228,64 @@ def test_an_animal_hidden_under_another_is_found_under_it_and_only_there():
     # the carrier (and the other fish beside it) unseen for a frame of it: nobody to lie under
     pos[15, 0] = pos[15, 2] = np.nan
     assert (hidden_under(pos, reach_px=10.0)[:, 1] == -1).all()
+
+
+def _collector_with_lost_evidence(n_frames=300, seed=1):
+    """Three animals of different looks tracked by rows 0-2. Rows 0 and 1 merge at frames 80-99 and the
+    tracker exchanges them there (at 90); at 100-119 they swim side by side, measured apart but
+    within a body length of each other, merge again at 120-124 and part for good at 125. Row 2 swims
+    apart all the while. The crossings alone cannot tell the exchange: their fragments at 100-119
+    hold no crop of an animal alone, the only kind that describes an animal at a crossing. The
+    stretches in which every animal is in a fragment (global fragments: 0-79, 100-119, 125-299) can."""
+    rng = np.random.default_rng(seed)
+    col = CropCollector(3, 30.0)
+    h, w = col.config.crop_height, col.config.crop_width
+    looks = [rng.uniform(40, 200, (h, w)) for _ in range(3)]
+
+    def animal_of_row(t):
+        return (0, 1, 2) if t < 90 else (1, 0, 2)
+
+    for t in range(n_frames):
+        merged = 80 <= t < 100 or 120 <= t < 125
+        side_by_side = 100 <= t < 120
+        clean = np.array([not merged, not merged, True])
+        a = animal_of_row(t)
+        gap = 4.0 if (merged or side_by_side) else 90.0
+        pos = np.array([[100.0 + t, 100.0], [100.0 + t, 100.0 + gap], [100.0 + t, 400.0]])
+        col.clean_rows.append(clean)
+        col.position_rows.append(pos)
+        for r in np.flatnonzero(clean):
+            col.crops.append(np.clip(looks[a[r]] + rng.normal(0, 10, (h, w)), 0, 255).astype(np.uint8))
+            col.frame.append(t)
+            col.row.append(int(r))
+            col.nearest.append(gap if r < 2 else 300.0)
+    return col, animal_of_row
+
+
+def test_global_fragments_identify_the_animals_the_crossings_lose():
+    """The animals of every global fragment are identified against those of the longest one, all of
+    them at once (``accumulate``): the exchange that no crossing could see is undone from frame 125 on;
+    with the accumulation off (``global_threshold`` = 1) the identities stay exchanged."""
+    col, animal_of_row = _collector_with_lost_evidence()
+    conf, meas = np.ones((300, 3)), np.ones((300, 3), bool)
+
+    def animal_of_identity(ids, frames):
+        out = {}
+        for t in frames:
+            for r in range(3):
+                out.setdefault(int(ids.permutation[t, r]), set()).add(animal_of_row(t)[r])
+        return out
+
+    ids = assign(col, conf, meas)
+    assert ids.report["global_fragments_identified"] == 2 and ids.report["fragments_identified_globally"] == 7
+    early = animal_of_identity(ids, range(0, 80))
+    assert all(len(v) == 1 for v in early.values())
+    assert animal_of_identity(ids, range(100, 120)) == early == animal_of_identity(ids, range(125, 300))
+    # the global fragment's fragments carry the probability of the assignment that identified them
+    assert np.all(ids.probability[125:] > 0.99) and np.all(ids.probability[:80] > 0.99)
+    assert ids.report["identities_changed_at_crossings"] == 2  # the exchange, undone inside the first merge
+
+    col.config = IdentityConfig(global_threshold=1.0)
+    off = assign(col, conf, meas)
+    assert off.report["global_fragments_identified"] == 0
+    assert animal_of_identity(off, range(0, 80)) != animal_of_identity(off, range(125, 300))

@@ -100,22 +100,45 @@ def test_zebrafish_all_eight_tracked_in_95_percent_of_frames(tmp_path):
     assert np.nanmax(step) <= gate + 1e-6
 
 
+def _reference_areas(fish: int, first: int, last: int) -> float:
+    """Median ``areaBody`` (px) of the reference's ``fish`` over frames ``first..last``."""
+    lines = (FASTTRACK / "reference_tracking.txt").read_text().splitlines()
+    head = lines[0].split("\t")
+    col = {k: head.index(k) for k in ("areaBody", "imageNumber", "id")}
+    rows = [line.split("\t") for line in lines[1:] if line.strip()]
+    return float(np.median([float(r[col["areaBody"]]) for r in rows
+                            if int(float(r[col["id"]])) == fish and first <= float(r[col["imageNumber"]]) <= last]))
+
+
+def test_the_reference_exchanges_fish_1_and_8_where_they_touch():
+    """FastTrack's reference gives fish 1 and 8 each other's identity at their touch (frames 44-60):
+    by its own record of their areas, fish 1 is the small one before and the large one after."""
+    need(FASTTRACK, "reference_tracking.txt")
+    a1, b1 = _reference_areas(1, 0, 39), _reference_areas(1, 61, 199)
+    a8, b8 = _reference_areas(8, 0, 39), _reference_areas(8, 61, 199)
+    assert b1 > 1.2 * a1 and a8 > 1.2 * b8, (a1, b1, a8, b8)  # measured 70 -> 95 px and 99 -> 70 px
+    assert abs(a1 - b8) < 0.1 * a1 and abs(a8 - b1) < 0.1 * a8  # each keeps the other's size
+
+
 def test_fasttrack_identities_by_appearance(fasttrack_run):
-    """Appearance identities (the default) on real footage: better identities than motion alone gave
-    (IDF1 0.925 with unannotated fish ignored, 12 switches), no detection lost (raw MOTA 0.8578)."""
+    """Appearance identities (the default) on real footage, scored against the reference with its one
+    exchange of identities (fish 1 and 8 before frame 44, see the test above) undone: better
+    identities than motion alone gives, no detection lost."""
     from lurebot_sim.perception.scoring import mot_scores_px, read_fasttrack_reference
 
     traj, out = fasttrack_run
     px, prob = read_px(out)
     ref, body = read_fasttrack_reference(FASTTRACK / "reference_tracking.txt")
+    ref[:44, [1, 8]] = ref[:44, [8, 1]].copy()
     raw = mot_scores_px(ref, px, body / 2)
     s = mot_scores_px(ref, px, body / 2, ignore_unannotated=True, n_present=14)
     assert traj.metadata["identities"]["method"] == "appearance"
+    assert traj.metadata["identities"]["global_fragments_identified"] >= 1
     assert raw["mota"] >= 0.8577, raw  # motion alone: 0.8578 (9 misses, 331 false positives, 12 switches)
-    assert s["idf1"] >= 0.97, s  # measured 0.993 (motion alone 0.925)
-    # measured 6 switches, each where the reference keeps one point for two touching fish and gives it
+    assert s["idf1"] >= 0.97, s  # measured 0.993 (motion alone 0.925; 0.962 against the reference as published)
+    # measured 4 switches, each where the reference keeps one point for two touching fish and gives it
     # one identity, then the other (docs/perception.md): with those points ambiguous, none is left
-    assert s["id_switches"] <= 6, s
+    assert s["id_switches"] <= 4, s
     amb = mot_scores_px(ref, px, body / 2, ignore_unannotated=True, n_present=14, ambiguous_px=body)
     assert amb["id_switches"] == 0, amb
     measured = np.isfinite(px[..., 0])
