@@ -183,10 +183,45 @@ class FootageStats:
     noise_corr_lag4: float = 0.0
     noise_corr_fraction: float = 0.0
     noise_corr_px: float = 0.0
+    #: the flicker's line (:func:`flicker_line`): its frequency (cycles per frame, as the frame rate
+    #: aliases it) and its share of the flicker's variance; 0 and 0 for white flicker
+    flicker_cycles_per_frame: float = 0.0
+    flicker_line_fraction: float = 0.0
     notes: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+#: a line of the flicker's spectrum: the peak's neighbourhood (cycles per frame either side) and the
+#: share of the variance it must hold to count as one
+FLICKER_LINE_WIDTH = 0.01
+FLICKER_LINE_MIN = 0.5
+
+
+def flicker_line(levels: np.ndarray) -> tuple[float, float]:
+    """The lights' flicker in a series of frame levels (consecutive frames): the frequency of the
+    spectrum's highest peak in cycles per frame (mains lighting at 100 or 120 Hz filmed at a frame
+    rate that does not divide it, aliased; per frame, so that a render at another frame rate samples
+    it alike) and the share of the variance within :data:`FLICKER_LINE_WIDTH` of it; ``(0, 0)`` when
+    that share is under :data:`FLICKER_LINE_MIN` (white flicker) or the series is too short."""
+    x = np.asarray(levels, float)
+    x = x[np.isfinite(x)]
+    if len(x) < 32:
+        return 0.0, 0.0
+    x = x - x.mean()
+    power = np.abs(np.fft.rfft(x)) ** 2
+    freq = np.fft.rfftfreq(len(x))
+    power[0] = 0.0
+    if power.sum() <= 0:
+        return 0.0, 0.0
+    peak = float(freq[int(np.argmax(power))])
+    near = np.abs(freq - peak) <= FLICKER_LINE_WIDTH
+    share = float(power[near].sum() / power.sum())
+    if share < FLICKER_LINE_MIN:
+        return 0.0, 0.0
+    # the peak's frequency refined as the power-weighted mean of its neighbourhood
+    return float((freq[near] * power[near]).sum() / power[near].sum()), share
 
 
 def background_and_arena(frames: np.ndarray, n_sample: int = BACKGROUND_FRAMES, arena_tolerance: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
@@ -212,7 +247,8 @@ def background_and_arena(frames: np.ndarray, n_sample: int = BACKGROUND_FRAMES, 
 
 
 def measure_frames(frames: np.ndarray, source: str = "frames") -> FootageStats:
-    """Every statistic of :class:`FootageStats` from a (T, H, W) uint8 stack (see the module doc)."""
+    """Every statistic of :class:`FootageStats` from a (T, H, W) uint8 stack of consecutive frames
+    (see the module doc)."""
     frames = np.asarray(frames)
     if frames.ndim != 3 or frames.shape[0] < 10:
         raise ValueError(f"measure_frames needs a (T >= 10, H, W) grey stack; got shape {frames.shape}")
@@ -262,6 +298,8 @@ def measure_frames(frames: np.ndarray, source: str = "frames") -> FootageStats:
     r1, r4 = (float(np.mean([spatial_autocorrelation(r, lag) for r in resid_t])) for lag in (1, 4))
     corr_fraction, corr_px = fit_noise_correlation(r1, r4)
     flicker = float(np.std(levels) / grey)
+    # the flicker's line, from every frame's level (the arena's median grey: animals cover a few % of it)
+    line_cpf, line_share = flicker_line(np.array([np.median(frames[t][arena]) for t in range(T)]))
     # The median background still holds noise of SD 1.2533 σ / √n: taken out of the texture in quadrature.
     n_bg = min(BACKGROUND_FRAMES, T)
     residual_rel = MEDIAN_SD_FACTOR * noise_sd / math.sqrt(n_bg) / grey
@@ -311,6 +349,7 @@ def measure_frames(frames: np.ndarray, source: str = "frames") -> FootageStats:
                         fish_length_px=float(np.median(lengths)),
                         fish_length_p90_px=float(np.percentile(lengths, 90)), noise_corr_lag1=r1,
                         noise_corr_lag4=r4, noise_corr_fraction=corr_fraction, noise_corr_px=corr_px,
+                        flicker_cycles_per_frame=line_cpf, flicker_line_fraction=line_share,
                         notes=notes)
 
 
@@ -539,10 +578,12 @@ MEASURED = {
     "fasttrack_14": dict(background_grey=181.0, vignetting=0.1012, texture_rel_sd=0.0082, texture_length_px=0.82,
                          noise_sd=4.21, flicker_rel_sd=0.0111, fish_rel_contrast=0.664, fish_length_px=26.7,
                          size=512, fish_rgb_scale=1.0, noise_corr_fraction=0.167, noise_corr_px=1.80,
+                         flicker_cycles_per_frame=0.1839, flicker_line_fraction=0.792,
                          source="fasttrack_14/frames.mkv (FastTrackOrg/FastTrack test data set)"),
     "zebrafish_8": dict(background_grey=182.0, vignetting=-0.0287, texture_rel_sd=0.0075, texture_length_px=17.1,
                         noise_sd=1.17, flicker_rel_sd=0.0176, fish_rel_contrast=0.401, fish_length_px=52.2,
                         size=1024, fish_rgb_scale=FISH_SCALE, noise_corr_fraction=0.927, noise_corr_px=3.35,
+                        flicker_cycles_per_frame=0.4396, flicker_line_fraction=0.868,
                         source="zebrafish_8/video.avi (idtracker.ai example video)"),
 }
 
@@ -555,11 +596,11 @@ MEASURED = {
 #: centroid noise by speed class; docs/perception.md, "The tracker's error statistics"); the
 #: fish's colour again, as the blur lowers its measured contrast (``measure`` on the render).
 SHAPE = {
-    "fasttrack_14": dict(fish_rgb_scale=0.5, blur_px=1.2, bend_jitter_rad=0.03,
-                         bend_jitter_per_speed=0.25, bend_jitter_corr=0.0, fin_scale_jitter=0.4,
+    "fasttrack_14": dict(fish_rgb_scale=0.5, blur_px=1.2, bend_jitter_rad=0.01,
+                         bend_jitter_per_speed=0.06, bend_jitter_corr=0.0, fin_scale_jitter=0.1,
                          tail_rgb_scale=1.0),
-    "zebrafish_8": dict(fish_rgb_scale=1.8, blur_px=1.2, bend_jitter_rad=0.05,
-                        bend_jitter_per_speed=0.3, bend_jitter_corr=0.0, fin_scale_jitter=0.4,
+    "zebrafish_8": dict(fish_rgb_scale=1.8, blur_px=2.1, bend_jitter_rad=0.0,
+                        bend_jitter_per_speed=0.02, bend_jitter_corr=0.0, fin_scale_jitter=0.05,
                         tail_rgb_scale=0.8),
 }
 #: A look name is a recording of :data:`MEASURED`, alone (the whole realism profile: its look and
@@ -588,7 +629,8 @@ def look_of(name: str, seed: int = 0):
     extra.setdefault("fish_rgb_scale", m["fish_rgb_scale"])
     return Look(texture_rel_sd=m["texture_rel_sd"], texture_length_px=m["texture_length_px"],
                 vignetting=m["vignetting"], flicker_rel_sd=m["flicker_rel_sd"], noise_sd=m["noise_sd"],
-                seed=seed, source=m["source"], **extra)
+                flicker_cycles_per_frame=m.get("flicker_cycles_per_frame", 0.0),
+                flicker_line_fraction=m.get("flicker_line_fraction", 0.0), seed=seed, source=m["source"], **extra)
 
 
 def look_settings(name: str, base=None, seed: int = 0, changes: dict | None = None):
@@ -783,7 +825,8 @@ def compare(real: dict[str, str], seconds: float = 40.0, seed: int = 0,
     statistics (:func:`shape_statistics`) of each real recording (``name -> video path``, names of
     :data:`MEASURED`) and of the twin rendered with that recording's look — ``"static"``: the look
     alone, ``"full"``: with :data:`SHAPE` — tracked the same way (self-configured); on the renders
-    also against the truth."""
+    also against the truth. The silhouettes' statistics of the twin are those of its fish alone (a
+    render with the lure out of view), as the recordings hold fish only."""
     from dataclasses import asdict
 
     from lurebot_sim.perception.errorstats import footage_statistics
@@ -804,11 +847,17 @@ def compare(real: dict[str, str], seconds: float = 40.0, seed: int = 0,
         del frames
         for prof in profiles:
             look = name + (STATIC_SUFFIX if prof == "static" else "")
+            # the silhouettes of the fish alone (the recordings hold fish only; the lure's rigid body
+            # would be half the samples and set the tracker's threshold and one animal's area)
+            rf, *_ = render_twin(look, seconds, seed, with_lure=False)
+            pos, head, _, cfg, ac = track_frames(rf, 1, 30.0, with_autoconfig=True)
+            out[name]["twin_shape"][prof] = tracked_shape_statistics(rf, pos, head, cfg, ac, 30.0)
+            del rf
+            # the fish with the lure: close passes, headings, the errors against the truth
             rf, truth, th, resting, _ = render_twin(look, seconds, seed)
             pos, head, merges, cfg, ac = track_frames(rf, 2, 30.0, with_autoconfig=True)
             body = float(cfg.body_length_px)
             out[name]["twin"][prof] = footage_statistics(pos, head, merges, 30.0, body, reference_heading=th)
-            out[name]["twin_shape"][prof] = tracked_shape_statistics(rf, pos, head, cfg, ac, 30.0)
             del rf
             rest = np.stack([np.zeros_like(resting), resting], axis=1)  # the lure never rests
             out[name]["twin_truth"][prof] = truth_stats(pos, head, merges, truth, th, rest, body)
@@ -854,11 +903,8 @@ def comparison_rows(res: dict) -> list[tuple[str, str, dict]]:
         return lambda st, sh: (None if fn(st, sh) is None else 100 * fn(st, sh), None, None)
 
     n_cls = len(SPEED_CLASSES)
-    rows = [("centroid noise σ per frame, second differences, all samples (% BL)",
-             lambda st, sh: (None if g(st, "second_difference_jitter", "sigma_bl") is None
-                             else 100 * g(st, "second_difference_jitter", "sigma_bl"),
-                             None if g(sh, "sigma_by_speed", n_cls, "se_bl") is None else 100 * g(sh, "sigma_by_speed", n_cls, "se_bl"),
-                             g(st, "second_difference_jitter", "samples"))),
+    # the silhouettes' rows (``sh``) are those of single-animal blobs: on the twin, its fish alone
+    rows = [("centroid noise σ per frame, second differences, all samples (% BL)", speed(n_cls, "sigma_bl", "se_bl")),
             ("white measurement noise within it, all samples (% BL)", speed(n_cls, "white_bl", "white_se_bl"))]
     for i, (lo, hi) in enumerate(SPEED_CLASSES):
         label = f"{lo:g}–{hi:g}" if np.isfinite(hi) else f"≥ {lo:g}"

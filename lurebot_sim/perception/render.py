@@ -56,8 +56,9 @@ class Look:
     then scaled to the relative SD ``texture_rel_sd``) that multiplies the pinhole image, as a
     floor's albedo would. Vignetting ``g (1 − v ρ²)`` (ρ: distance to the image centre over the
     half-diagonal; v < 0 brightens the corners), the frame's global level (relative SD
-    ``flicker_rel_sd``, drawn per frame) and per-pixel noise (SD ``noise_sd`` DN, drawn per
-    frame) are the camera's: :meth:`CameraRenderer.finish` applies them to the final frame.
+    ``flicker_rel_sd``, drawn per frame; a share ``flicker_line_fraction`` of its variance a sine of
+    ``flicker_cycles_per_frame``, the lights' flicker as the frame rate aliases it) and per-pixel noise (SD
+    ``noise_sd`` DN, drawn per frame) are the camera's: :meth:`CameraRenderer.finish` applies them to the final frame.
     ``source`` says where the numbers were measured (:mod:`lurebot_sim.perception.realism`).
 
     What makes a tracker's errors look like those on real footage (all off by default; measured
@@ -104,6 +105,11 @@ class Look:
     #: per-frame random relative change (SD, white, clipped to [0.2, 2]) of the tail fin's length
     #: and width, its front edge kept at the joint: a caudal fin spreading, folding and flicking
     fin_scale_jitter: float = 0.0
+    #: the lights' flicker as the camera samples it: a line at this frequency (cycles per frame, after
+    #: aliasing by the frame rate) that holds ``flicker_line_fraction`` of the flicker's variance, the
+    #: rest white (mains lighting filmed at a frame rate that does not divide its 100 or 120 Hz)
+    flicker_cycles_per_frame: float = 0.0
+    flicker_line_fraction: float = 0.0
     #: the camera's frame rate (Hz): turns the head's displacement per frame into a speed
     frame_rate_hz: float = 30.0
     seed: int = 0
@@ -120,6 +126,12 @@ class Look:
             v = getattr(self, name)
             if not (np.isfinite(v) and 0 <= v < 1):
                 raise ValueError(f"Look.{name} must be in [0, 1); got {v!r}")
+        if not (np.isfinite(self.flicker_line_fraction) and 0 <= self.flicker_line_fraction <= 1):
+            raise ValueError(f"Look.flicker_line_fraction must be in [0, 1]; got {self.flicker_line_fraction!r}")
+        if self.flicker_line_fraction > 0 and not (np.isfinite(self.flicker_cycles_per_frame)
+                                                   and 0 < self.flicker_cycles_per_frame <= 0.5):
+            raise ValueError("Look.flicker_cycles_per_frame must be in (0, 0.5] when flicker_line_fraction > 0; "
+                             f"got {self.flicker_cycles_per_frame!r}")
         if self.noise_corr_fraction > 0 and not self.noise_corr_px > 0:
             raise ValueError(f"Look.noise_corr_px must be > 0 when noise_corr_fraction > 0; got {self.noise_corr_px!r}")
         for name in ("texture_rel_sd", "texture_length_px", "flicker_rel_sd", "noise_sd", "blur_px",
@@ -423,6 +435,9 @@ class CameraRenderer:
         self._texture = look.texture(s.height, s.width) if look and look.texture_rel_sd else None
         self._vignette = look.vignette(s.height, s.width) if look and look.vignetting else None
         self._look_rng = np.random.default_rng(0 if look is None else look.seed + 1)
+        # the flicker's line: its own stream, so that the white flicker and the noise stay as they were
+        self._flicker_phase = float(np.random.default_rng(0 if look is None else look.seed + 3).uniform(0, 2 * np.pi))
+        self._flicker_frame = 0
         # The fish's shape jitter: its own stream, so that switching it on leaves the noise as it was.
         self._bend_rng = np.random.default_rng(0 if look is None else look.seed + 2)
         self._fish = None
@@ -811,7 +826,14 @@ class CameraRenderer:
         if self._vignette is not None:
             img *= self._vignette if img.ndim == 2 else self._vignette[..., None]
         if look.flicker_rel_sd:
-            img *= np.float32(1.0 + look.flicker_rel_sd * self._look_rng.standard_normal())
+            eps = self._look_rng.standard_normal()
+            if look.flicker_line_fraction:
+                # the line: a sine of the frames finished so far, its phase drawn once
+                f, k = look.flicker_line_fraction, self._flicker_frame
+                self._flicker_frame += 1
+                eps = np.sqrt(1.0 - f) * eps + np.sqrt(2.0 * f) * np.sin(
+                    2 * np.pi * look.flicker_cycles_per_frame * k + self._flicker_phase)
+            img *= np.float32(1.0 + look.flicker_rel_sd * eps)
         if look.noise_sd:
             img += self._noise_frame(img.shape)
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)

@@ -249,3 +249,39 @@ def test_renderer_noise_is_white_in_time_and_keeps_its_sd_and_spatial_correlatio
     assert abs(lag1_time) < 0.02
     spatial = float(np.mean([R.spatial_autocorrelation(x - x.mean(), 1) for x in f[:50]]))
     assert spatial == pytest.approx(0.6 * math.exp(-1 / 16) * 9 / (9 + 1 / 12), abs=0.03)
+
+
+def test_flicker_line_finds_a_sampled_mains_flicker_and_not_white_flicker():
+    """A line at 0.44 cycles per frame (100 Hz lights at 28 frames/s alias to 12.3 Hz) holding 80 % of
+    the level's variance is found with its share; white flicker has no line."""
+    rng = np.random.default_rng(8)
+    k = np.arange(500)
+    line = np.sqrt(2 * 0.8) * np.sin(2 * np.pi * 0.44 * k + 1.0) + np.sqrt(0.2) * rng.standard_normal(500)
+    cpf, share = R.flicker_line(180 * (1 + 0.02 * line))
+    assert cpf == pytest.approx(0.44, abs=0.002)
+    assert share == pytest.approx(0.8, abs=0.05)
+    assert R.flicker_line(180 * (1 + 0.02 * rng.standard_normal(500))) == (0.0, 0.0)
+
+
+def test_renderer_flicker_has_its_line_and_its_sd(scene):
+    """``flicker_line_fraction`` of the frame level's variance at ``flicker_cycles_per_frame``, the
+    rest white, the level's SD ``flicker_rel_sd``: measured back from the finished frames; the
+    same look without a line keeps the white flicker it had."""
+    from dataclasses import replace
+
+    from lurebot_sim.perception.render import TOP_TRACKING, CameraRenderer
+
+    model = scene[0]
+    flat = np.full((32, 32), 150, np.uint8)
+    levels = {}
+    for share in (0.0, 0.85):
+        look = Look(flicker_rel_sd=0.03, flicker_cycles_per_frame=0.3, flicker_line_fraction=share, seed=5)
+        with CameraRenderer(model, "top", replace(TOP_TRACKING, height=32, width=32, look=look)) as r:
+            levels[share] = np.array([r.finish(flat).astype(float).mean() for _ in range(600)]) / 150 - 1
+    for share, lv in levels.items():
+        assert float(lv.std()) == pytest.approx(0.03, rel=0.12), share
+    cpf, got = R.flicker_line(levels[0.85])
+    assert cpf == pytest.approx(0.3, abs=0.002) and got == pytest.approx(0.85, abs=0.06)
+    assert R.flicker_line(levels[0.0]) == (0.0, 0.0)
+    with pytest.raises(ValueError, match="flicker_cycles_per_frame"):
+        Look(flicker_rel_sd=0.03, flicker_line_fraction=0.5)
