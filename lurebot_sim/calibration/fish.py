@@ -58,6 +58,8 @@ FIT_RANGES: dict[str, tuple[float, float, bool]] = {
     "p_own_speed": (0.0, 0.4, False),
     "kick_margin": (0.1, 2.0, True),
     "body_margin": (0.0, 1.5, False),
+    "p_rest": (0.0, 0.05, False),
+    "v_rest": (0.2, 5.0, True),
     "gamma_wall": (0.02, 1.0, True),
     "wall_range": (1.0, 12.0, True),
     "wall_cos2": (0.0, 1.0, False),

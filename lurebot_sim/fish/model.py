@@ -38,6 +38,9 @@ COUNT_NAMES = (
     "wall_resets",      # heading reset to the wall tangent after max_retries failed draws
     "kicks_shortened",  # last resort after max_resets resets: kick towards the centre, shortened
 )
+#: Counted only by a rule whose rests are on (``p_rest`` > 0), so that the published model's counts keep
+#: their names.
+REST_COUNT = "rests"  # kicks that were rests: the heading kept, the peak speed v_rest
 #: Counted only by a rule whose U-turns at the wall are on (``wall_uturn`` or ``wall_uturn_follow`` > 0), so
 #: that the published model's counts keep their names.
 UTURN_COUNT = "wall_uturns"  # kicks that reversed the fish along the wall before the heading change
@@ -94,6 +97,8 @@ class KickRule:
         self._uturns = p.makes_uturns
         if self._uturns:
             self.counts[UTURN_COUNT] = 0
+        if p.p_rest > 0.0:
+            self.counts[REST_COUNT] = 0
         tau_scale = (p.tau_mean - p.tau_min) / p.tau_shape
         self._uniform = _Pool(lambda n: rng.random(n))
         self._gauss = _Pool(lambda n: rng.standard_normal(n))
@@ -350,6 +355,15 @@ class KickRule:
         counts["kicks"] += 1
         limit2 = p.radius * p.radius
         tau0 = p.tau0
+        if p.p_rest > 0.0 and self._next(self._uniform) < p.p_rest:
+            # A rest, decided once per kick (before any try at the wall): the fish keeps its heading and
+            # glides at v_rest for a duration of the usual law; one that would end outside kicks instead.
+            tau = self._next(self._tau)
+            reach = glide(tau, 0.0, 0.0, 0.0, p.v_rest, tau0)[0] + p.kick_margin
+            ex, ey = x + reach * math.cos(phi), y + reach * math.sin(phi)
+            if self._walls.segment_inside(x, y, ex, ey) if self._ring else ex * ex + ey * ey <= limit2:
+                counts[REST_COUNT] += 1
+                return wrap_angle(phi), p.v_rest, tau
         if self._influential and neighbours:
             neighbours, contrib = self.influence(x, y, phi, neighbours)
         else:

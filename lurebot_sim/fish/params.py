@@ -32,7 +32,7 @@ CALOVI2018: dict[str, float | int] = {
     "gamma_att": 0.3, "att_d0": 3.0, "att_scale": 3.0, "att_range": 20.0, "att_cos": 0.33,
     "gamma_ali": 0.3, "ali_range": 20.0, "ali_cos2": 0.3, "ali_psi_cos": 0.6, "ali_psi_cos2": 0.32,
     "gamma_noise": 0.3, "noise_wall_reduction": 0.0, "n_perceived": 1, "neighbour_selection": "nearest",
-    "inner_radius": 0.0, "body_margin": 0.0,
+    "inner_radius": 0.0, "body_margin": 0.0, "p_rest": 0.0, "v_rest": 0.5,
     "max_retries": 1000, "reset_jitter": 0.1, "max_resets": 10,
 }
 
@@ -144,6 +144,8 @@ class BurstCoastParams(Table):
     p_own_speed: float = value(0.12332051695621984, 0.0, 1.0, "", _PROBABILITY)
     kick_margin: float = value(0.17480133159128675, 0.0, unit="cm")
     body_margin: float = value(0.0, 0.0, unit="cm", reason="the fish's centre keeps this far from every wall")
+    p_rest: float = value(0.0, 0.0, 1.0, "", "a probability per kick: the kick is a rest")
+    v_rest: float = value(0.5, 0.0, unit="cm/s", lo_open=True, reason="a resting fish's peak speed")
 
     gamma_wall: float = value(0.053293914545032066)
     wall_range: float = value(5.212318054001578, 0.0, unit="cm", lo_open=True)

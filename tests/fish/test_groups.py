@@ -206,3 +206,27 @@ def test_a_body_margin_keeps_every_centre_that_far_from_the_walls_and_the_episod
 def test_no_body_margin_is_the_model_itself():
     p = BurstCoastParams.calovi2018(**RING)
     assert p.swimming() is p and KickRule(p, np.random.default_rng(0)).params is p
+
+
+def test_a_rest_is_decided_once_per_kick_and_keeps_the_heading():
+    """With ``p_rest`` a kick is a rest with that probability, decided before any try at the wall (so rests
+    cannot pile up where kicks are retried): the rests' share of the kicks is p_rest, less the few that would
+    end outside; a rest keeps the fish's heading and glides at ``v_rest``. Without rests there is no counter."""
+    p_rest, v_rest = 0.2, 0.5
+    p = BurstCoastParams.calovi2018(neighbour_selection="nearest", n_perceived=2, p_rest=p_rest, v_rest=v_rest,
+                                    **RING)
+    log = simulate_kicks(6, duration=600.0, seed=3, params=p)
+    kicks, rests = log.counts["kicks"], log.counts["rests"]
+    se = math.sqrt(p_rest * (1 - p_rest) / kicks)
+    assert p_rest - 4 * se - 0.01 <= rests / kicks <= p_rest + 4 * se, (rests, kicks)
+    # a rest glides at v_rest with the heading of the fish's previous glide (a kick that copies v_rest from
+    # memory turns: its heading is the model's draw); the first kick of each fish has no previous glide
+    kept = 0
+    for i in range(6):
+        k = np.flatnonzero(log.fish == i)
+        kept += int((np.isclose(np.cos(log.phi[k[1:]] - log.phi[k[:-1]]), 1.0, rtol=0, atol=1e-12)
+                     & (log.v[k[1:]] == v_rest)).sum())
+    assert rests - 6 <= kept <= rests, (kept, rests)
+    assert (log.v == v_rest).sum() > kept  # the memory rule copies rests' speeds too
+    plain = simulate_kicks(6, duration=60.0, seed=3, params=BurstCoastParams.calovi2018(**RING))
+    assert "rests" not in plain.counts
