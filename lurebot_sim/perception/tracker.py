@@ -692,9 +692,17 @@ class Tracker:
             claims = self._claims(dets, preds)
             by_id = {t.id: t for t in live}
             new_dets = []
+            # Blobs of an animal's size that no track claims: an animal is there, so a blob that more tracks
+            # claim than its area holds is not split for the extra tracks while such a blob is left (they
+            # coast and re-link to it) — else two tracks sit on one animal and another is left untracked.
+            spare = sum(1 for d, claim in zip(dets, claims) if not claim and d.pixel_area >= 0.6 * c.single_area_px)
             for g, (d, claim) in enumerate(zip(dets, claims)):
                 k_area = int(round(d.pixel_area / c.single_area_px))
                 k = max(k_area, len(claim)) if len(claim) >= 2 else k_area
+                if spare and k > max(k_area, 1):
+                    use = min(k - max(k_area, 1), spare)
+                    k -= use
+                    spare -= use
                 k = min(k, c.n_targets)
                 if k >= 2 and d.pixels is not None and len(d.pixels) >= 2 * k:
                     init = np.array([preds[t] for t in claim]) if len(claim) == k else None

@@ -343,3 +343,37 @@ def test_the_region_path_needs_a_quiet_still_frame_and_an_unscaled_light():
     # boxes that touch once grown by the dilation: the whole frame
     boxed.update(frames[0], regions=[(100, 100, 150, 150), (152, 100, 200, 150)])
     assert boxed.region_counts["region_fallback_frames"] == 31
+
+
+def test_a_blob_is_not_cut_for_a_track_whose_fish_swims_free():
+    """Fish A is larger than B and C (its blob 1.45 animals' area: kept for a split, but one animal).
+    After a wrong association B's track sits on A too. While B's blob is left unclaimed, A's blob is not
+    cut for the second track (it would keep both tracks on A and leave B untracked): that track coasts,
+    re-links to B, and every fish is tracked again by its own track."""
+    from lurebot_sim.perception.autoconfig import autoconfigure, sample_frames
+    from lurebot_sim.perception.synthetic import FishShape
+
+    n = 90
+    shapes = [FishShape(length=0.042, width=0.0078), FishShape(), FishShape()]
+    pa, ha = straight_line(n, speed=0.08, start=(-0.15, -0.03), heading=0.3)
+    pb, hb = straight_line(n, speed=0.08, start=(-0.12, 0.01), heading=0.25)
+    pc, hc = straight_line(n, speed=0.06, start=(-0.05, -0.12), heading=1.2)
+    pos, head = np.stack([pa, pb, pc], axis=1), np.stack([ha, hb, hc], axis=1)
+    frames = [draw_top_frame(pos[k], head[k], shapes=shapes) for k in range(n)]
+    truth = world_to_pixel(pos)
+    sampled, first = sample_frames(iter(frames), n)
+    ac = autoconfigure(sampled, 3, first, fps=30.0)
+    assert ac.config.split_method == "kmeans" and ac.config.relink_speed_px > 0
+    tr = Tracker(ac.config, frames[0].shape, mask=ac.mask)
+    tr.set_background(ac.background)
+    for k in range(20):
+        tr.update(frames[k])
+    on_b = min(tr.tracks, key=lambda t: np.linalg.norm(t.position - truth[19, 1]))
+    on_a = min(tr.tracks, key=lambda t: np.linalg.norm(t.position - truth[19, 0]))
+    on_b.position, on_b.velocity = on_a.position.copy(), on_a.velocity.copy()
+    splits = tr.counts["merged_blob_splits"]
+    out = [tr.update(frames[k]) for k in range(20, 40)]
+    assert tr.counts["merged_blob_splits"] == splits  # A's blob is not cut for the extra track
+    out += [tr.update(frames[k]) for k in range(40, n)]
+    d = np.linalg.norm(out[-1].positions[:, None] - truth[-1][None], axis=2)
+    assert np.all(np.nanmin(d, axis=0) < 2.0) and sorted(np.nanargmin(d, axis=1)) == [0, 1, 2], d
