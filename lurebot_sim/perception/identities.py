@@ -468,11 +468,12 @@ def accumulate(frags: list[Fragment], gfs: list[list[int]], z: np.ndarray, evide
     """The fragments of global fragments identified against the animals of the first, ``gfs[0]``.
 
     Each animal of ``gfs[0]`` is one class, described by the mean embedding of every crop given
-    it so far. Repeatedly, among the global fragments not yet identified, the one nearest in time
-    to ``gfs[0]`` whose assignment of fragments to classes (Hungarian, by the squared distance of
-    each fragment's mean embedding from each class mean over ``2 * temperature / crops`` nats;
-    fragments already identified keep their class) has a probability of at least
-    ``config.global_threshold`` among all assignments is accepted, and its crops join their
+    it so far. The other global fragments, nearest in time to ``gfs[0]`` first (and again, those
+    refused, while a pass accepts any), are accepted when their assignment of fragments to
+    classes (Hungarian, by the squared distance of each fragment's mean embedding from each
+    class mean over ``2 * temperature / crops`` nats; fragments already identified keep their
+    class) has a probability of at least
+    ``config.global_threshold`` among all assignments; an accepted one's crops join their
     classes. The animals of a global fragment are certainly distinct, so each is identified
     with the others: one animal that looks like another's class cannot take it. Then each
     fragment left with at least ``config.min_fragment_frames`` describing crops is identified
@@ -493,15 +494,17 @@ def accumulate(frags: list[Fragment], gfs: list[list[int]], z: np.ndarray, evide
     sums = [z[frags[k].crops].sum(axis=0) for k in anchor]
     counts = [len(frags[k].crops) for k in anchor]
     centre = np.mean([(frags[k].first + frags[k].last) / 2 for k in anchor])
-    todo = [g for g in gfs[1:]]
+    # nearest in time first; one refused now may be accepted once the classes have learnt more: passes
+    # over the refused until one accepts none (each pass is linear in the global fragments)
+    todo = sorted(gfs[1:], key=lambda g: abs(np.mean([(frags[k].first + frags[k].last) / 2 for k in g]) - centre))
     accepted = 0
     while todo and config.global_threshold < 1:
-        means = np.array([s / c for s, c in zip(sums, counts)])
-        best = None
-        for gi, g in enumerate(todo):
+        refused = []
+        for g in todo:
             known = {i: label[k] for i, k in enumerate(g) if k in label}
             if len(known) == len(g):
                 continue
+            means = np.array([s / c for s, c in zip(sums, counts)])
             cost = np.zeros((len(g), len(means)))
             for i, k in enumerate(g):
                 if i in known:
@@ -514,22 +517,20 @@ def accumulate(frags: list[Fragment], gfs: list[list[int]], z: np.ndarray, evide
             cost = np.where(np.isfinite(cost), cost - cost.min(axis=1, keepdims=True), 1e9)
             choice, p = _decide(cost)
             if p < config.global_threshold:
+                refused.append(g)
                 continue
-            near = -abs(np.mean([(frags[k].first + frags[k].last) / 2 for k in g]) - centre)
-            if best is None or near > best[0]:
-                best = (near, gi, choice, p)
-        if best is None:
+            for i, k in enumerate(g):
+                if k not in label:
+                    j = int(choice[i])
+                    label[k], prob[k] = j, p
+                    c = evidence(k)
+                    c = c if len(c) else frags[k].crops
+                    sums[j] = sums[j] + z[c].sum(axis=0)
+                    counts[j] += len(c)
+            accepted += 1
+        if len(refused) == len(todo):
             break
-        _, gi, choice, p = best
-        for i, k in enumerate(todo.pop(gi)):
-            if k not in label:
-                j = int(choice[i])
-                label[k], prob[k] = j, p
-                c = evidence(k)
-                c = c if len(c) else frags[k].crops
-                sums[j] = sums[j] + z[c].sum(axis=0)
-                counts[j] += len(c)
-        accepted += 1
+        todo = refused
     means = np.array([s / c for s, c in zip(sums, counts)])
     if config.global_threshold < 1:  # then every fragment left, alone
         _identify_alone(range(len(frags)), frags, label, prob, z, evidence, means, list(range(len(means))),
