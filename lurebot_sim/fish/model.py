@@ -332,6 +332,10 @@ class KickRule:
 
     # -- a whole kick ------------------------------------------------------------------
 
+    def _ends_inside(self, x: float, y: float, ex: float, ey: float, limit2: float) -> bool:
+        """Whether a straight glide from (x, y) to (ex, ey) stays in the arena (``limit2``: the disc's radius²)."""
+        return self._walls.segment_inside(x, y, ex, ey) if self._ring else ex * ex + ey * ey <= limit2
+
     def kick(self, x: float, y: float, phi: float, own_previous: float,
              neighbours: list[Neighbour]) -> tuple[float, float, float]:
         """Draw the kick of a fish at (x, y) heading phi: returns (new heading, peak speed, duration).
@@ -361,7 +365,7 @@ class KickRule:
             tau = self._next(self._tau)
             reach = glide(tau, 0.0, 0.0, 0.0, p.v_rest, tau0)[0] + p.kick_margin
             ex, ey = x + reach * math.cos(phi), y + reach * math.sin(phi)
-            if self._walls.segment_inside(x, y, ex, ey) if self._ring else ex * ex + ey * ey <= limit2:
+            if self._ends_inside(x, y, ex, ey, limit2):
                 counts[REST_COUNT] += 1
                 return wrap_angle(phi), p.v_rest, tau
         if self._influential and neighbours:
@@ -410,7 +414,7 @@ class KickRule:
                 reach = glide(tau, 0.0, 0.0, 0.0, v, tau0)[0] + p.kick_margin
                 ex = x + reach * math.cos(phi_new)
                 ey = y + reach * math.sin(phi_new)
-                if (self._walls.segment_inside(x, y, ex, ey) if self._ring else ex * ex + ey * ey <= limit2):
+                if self._ends_inside(x, y, ex, ey, limit2):
                     return wrap_angle(phi_new), v, tau
                 counts["kick_retries"] += 1
             counts["wall_resets"] += 1

@@ -488,6 +488,10 @@ def accumulate(frags: list[Fragment], gfs: list[list[int]], z: np.ndarray, evide
     probability of the assignment that identified it, global fragments accepted, the classes' mean
     embeddings)``.
     """
+    def describing(k):  # no crop of the animal alone: those beside another
+        c = evidence(k)
+        return c if len(c) else frags[k].crops
+
     anchor = gfs[0]
     label = {k: j for j, k in enumerate(anchor)}
     prob = {k: 1.0 for k in anchor}
@@ -511,8 +515,7 @@ def accumulate(frags: list[Fragment], gfs: list[list[int]], z: np.ndarray, evide
                     cost[i] = np.inf
                     cost[i, known[i]] = 0.0
                     continue
-                c = evidence(k)
-                c = c if len(c) else frags[k].crops  # no crop of the animal alone: those beside another
+                c = describing(k)
                 cost[i] = ((z[c].mean(axis=0) - means) ** 2).sum(axis=1) * len(c) / (2.0 * config.temperature)
             cost = np.where(np.isfinite(cost), cost - cost.min(axis=1, keepdims=True), 1e9)
             choice, p = _decide(cost)
@@ -523,8 +526,7 @@ def accumulate(frags: list[Fragment], gfs: list[list[int]], z: np.ndarray, evide
                 if k not in label:
                     j = int(choice[i])
                     label[k], prob[k] = j, p
-                    c = evidence(k)
-                    c = c if len(c) else frags[k].crops
+                    c = describing(k)
                     sums[j] = sums[j] + z[c].sum(axis=0)
                     counts[j] += len(c)
             accepted += 1
@@ -641,9 +643,11 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     nearest = np.asarray(collector.nearest, float)
     far = nearest >= cfg.isolation_body_lengths * collector.body_length_px
 
+    def alone(k):  # the crops of fragment k's animal alone in its surroundings: those that describe it
+        return frags[k].crops[far[frags[k].crops]]
+
     def side(k, end: bool):
-        c = frags[k].crops
-        c = c[far[c]]
+        c = alone(k)
         if len(c) < cfg.min_fragment_frames:
             return None, 0
         c = c[-cfg.side_crops:] if end else c[:cfg.side_crops]
@@ -705,8 +709,7 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     if gfs and cfg.global_threshold < 1:
         # the global fragments' identities, in the first one's animals, then in the crossings' identities
         # (those the crossings gave the first one's fragments), fixed in a second pass over the crossings
-        glabel, gprob, report["global_fragments_identified"], means = accumulate(
-            frags, gfs, z, lambda k: frags[k].crops[far[frags[k].crops]], cfg)
+        glabel, gprob, report["global_fragments_identified"], means = accumulate(frags, gfs, z, alone, cfg)
         if len(glabel) > len(gfs[0]):
             anchor = gfs[0]
             to_ids = [label.get(k) for k in anchor]
@@ -716,8 +719,7 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
                 to_ids = [col[int(perm0[t_a, frags[k].row])] for k in anchor]
             label, prob, changed = decide({k: to_ids[j] for k, j in glabel.items()}, gprob)
             report["inner_fragments_identified"] = _identify_inner(
-                evs, frags, label, prob, z, lambda k: frags[k].crops[far[frags[k].crops]], means,
-                {v: j for j, v in enumerate(to_ids)}, cfg)
+                evs, frags, label, prob, z, alone, means, {v: j for j, v in enumerate(to_ids)}, cfg)
         report["fragments_identified_globally"] = len(glabel)
         report["frames_identified_globally"] = int(sum(frags[k].frames for k in glabel))
     report.update({"crossings": len(evs), "identities_changed_at_crossings": changed,
