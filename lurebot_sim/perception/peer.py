@@ -79,6 +79,28 @@ def disagreements(a: np.ndarray, b: np.ndarray, max_distance_px: float, min_fram
             "disagreements": stretches}
 
 
+def body_length_px(f: Path) -> float | None:
+    """The body length (px) a tracker wrote into its output: idtracker.ai's ``body_length`` (its ``.npy``
+    dictionary or its ``.h5`` attributes; this project's exports write it too), None where there is none."""
+    value = None
+    if f.suffix == ".npy":
+        from lurebot_sim.trajectories import load_npy
+
+        d = load_npy(f)
+        if isinstance(d, dict):
+            value = d.get("body_length")
+    elif f.suffix in (".h5", ".hdf5"):
+        import h5py
+
+        with h5py.File(f, "r") as h:
+            value = h.attrs.get("body_length")
+    try:
+        value = float(np.asarray(value))
+    except (TypeError, ValueError):
+        return None
+    return value if np.isfinite(value) and value > 0 else None
+
+
 def compare(ours, theirs, max_distance_px: float | None = None) -> dict:
     """Scores of ``ours`` against ``theirs`` and back, and their disagreements (see the module docstring).
 
@@ -86,16 +108,11 @@ def compare(ours, theirs, max_distance_px: float | None = None) -> dict:
     wrote into ``theirs``, else 10 px).
     """
     from lurebot_sim.perception.scoring import mot_scores_px
-    from lurebot_sim.trajectories import load_npy
 
     a, b = read_px(ours), read_px(theirs)
     if max_distance_px is None:
-        max_distance_px = 10.0
-        f = resolve(theirs)
-        if f.suffix == ".npy":
-            d = load_npy(f)
-            if isinstance(d, dict) and d.get("body_length") is not None and float(np.asarray(d["body_length"])) > 0:
-                max_distance_px = 0.5 * float(np.asarray(d["body_length"]))
+        body = body_length_px(resolve(theirs))
+        max_distance_px = 0.5 * body if body else 10.0
     n = min(len(a), len(b))
     frames = {"ours": int(len(a)), "theirs": int(len(b)), "compared": int(n)}
     s_ab = mot_scores_px(b[:n], a[:n], max_distance_px)

@@ -85,11 +85,17 @@ def test_fasttrack_outputs_are_consistent(fasttrack_run):
     assert counts["merge_events"] == len(tr.metadata["merge_events"])
 
 
-def test_zebrafish_all_eight_tracked_in_95_percent_of_frames(tmp_path):
+@pytest.fixture(scope="module")
+def zebrafish_run(tmp_path_factory):
     need(ZEBRAFISH, "video.avi")
     from lurebot_sim.perception.track_cli import track_video
 
-    traj = track_video(ZEBRAFISH / "video.avi", tmp_path, tracker={"n_targets": 8}, video_seconds=0)
+    out = tmp_path_factory.mktemp("zebrafish")
+    return track_video(ZEBRAFISH / "video.avi", out, tracker={"n_targets": 8}, video_seconds=0), out
+
+
+def test_zebrafish_all_eight_tracked_in_95_percent_of_frames(zebrafish_run):
+    traj, tmp_path = zebrafish_run
     found = np.isfinite(traj.positions[..., 0])
     assert traj.n_samples == 501
     assert found.mean(axis=0).min() >= 0.95, found.mean(axis=0)
@@ -98,6 +104,32 @@ def test_zebrafish_all_eight_tracked_in_95_percent_of_frames(tmp_path):
     step = np.linalg.norm(np.diff(px, axis=0), axis=2)
     gate = traj.metadata["tracker_config"]["max_match_distance_px"]
     assert np.nanmax(step) <= gate + 1e-6
+
+
+#: idtracker.ai 6.0.14's own tracks of zebrafish_8, run on this project's reference machine (CPU, 16 min 35 s)
+#: with the session file beside them (docs/perception.md, "idtracker.ai side by side").
+IDTRACKERAI_ZEBRAFISH = Path(__file__).resolve().parent / "data" / "idtrackerai_zebrafish_8"
+#: idtracker.ai 6.0.14's tracks of fasttrack_14 (its segmentation chosen for the video; session file beside them).
+IDTRACKERAI_FASTTRACK = Path(__file__).resolve().parent / "data" / "idtrackerai_fasttrack_14"
+
+
+def test_zebrafish_identities_agree_with_idtrackerai(zebrafish_run, tmp_path):
+    """Our identities on zebrafish_8 against idtracker.ai's own tracks of it (IDF1 of one against the other; the
+    issue's target 0.95), read by the project's reader from idtracker.ai's own file."""
+    from lurebot_sim.perception.peer import compare
+    from lurebot_sim.trajectories import read_trajectories
+
+    _, out = zebrafish_run
+    theirs = IDTRACKERAI_ZEBRAFISH / "trajectories.h5"
+    tr = read_trajectories(theirs, scale=1.0, center=(0.0, 0.0), flip_y=False, verbose=False)
+    assert tr.positions.shape == (501, 8, 2) and "id_probability" in tr.extra
+    res = compare(out, theirs)
+    assert res["max_distance_px"] == pytest.approx(0.5 * 57.43, abs=0.01)  # half the body length idtracker.ai wrote
+    s = res["ours_against_theirs"]
+    assert s["idf1"] >= 0.95, s  # measured 0.991
+    assert s["mota"] >= 0.98, s  # measured 0.995
+    assert s["id_switches"] <= 4, s  # measured 2: one exchange at the end (frames 477-500), see docs/perception.md
+    assert res["agreeing_samples"] >= 0.98 * res["matched_samples"], res
 
 
 def _reference_areas(fish: int, first: int, last: int) -> float:
@@ -118,6 +150,43 @@ def test_the_reference_exchanges_fish_1_and_8_where_they_touch():
     a8, b8 = _reference_areas(8, 0, 39), _reference_areas(8, 61, 199)
     assert b1 > 1.2 * a1 and a8 > 1.2 * b8, (a1, b1, a8, b8)  # measured 70 -> 95 px and 99 -> 70 px
     assert abs(a1 - b8) < 0.1 * a1 and abs(a8 - b1) < 0.1 * a8  # each keeps the other's size
+
+
+def _partners(tracked: np.ndarray, ref: np.ndarray, fish: int, first: int, last: int, gate: float) -> dict:
+    """How often each tracked identity is the nearest within ``gate`` to the reference's ``fish`` in frames
+    ``first..last``."""
+    ids = []
+    for k in range(first, last + 1):
+        if np.isfinite(ref[k, fish, 0]):
+            d = np.linalg.norm(tracked[k] - ref[k, fish], axis=1)
+            if np.nanmin(d) < gate:
+                ids.append(int(np.nanargmin(d)))
+    v, c = np.unique(ids, return_counts=True)
+    return dict(zip(v.tolist(), c.tolist()))
+
+
+def test_idtrackerai_keeps_fish_1_and_8_where_the_reference_exchanges_them():
+    """A second tracker, by its own appearance network, sides with our reading of the reference's touch at
+    frames 44-60: idtracker.ai's identity of the reference's fish 1 before it is that of fish 8 after it, and
+    the other way round."""
+    need(FASTTRACK, "reference_tracking.txt")
+    from lurebot_sim.perception.peer import read_px
+    from lurebot_sim.perception.scoring import mot_scores_px, read_fasttrack_reference
+
+    theirs = read_px(IDTRACKERAI_FASTTRACK / "trajectories.h5")
+    ref, body = read_fasttrack_reference(FASTTRACK / "reference_tracking.txt")
+    p1a, p1b = _partners(theirs, ref, 1, 0, 39, body / 2), _partners(theirs, ref, 1, 61, 199, body / 2)
+    p8a, p8b = _partners(theirs, ref, 8, 0, 39, body / 2), _partners(theirs, ref, 8, 61, 199, body / 2)
+    one_before, eight_before = max(p1a, key=p1a.get), max(p8a, key=p8a.get)
+    assert one_before != eight_before
+    # measured: fish 1 is its 3 then its 7 (114 of 125 samples), fish 8 its 7 then its 3 (112 of 123)
+    assert p1b.get(eight_before, 0) >= 0.8 * sum(p1b.values()), (p1a, p1b)
+    assert p8b.get(one_before, 0) >= 0.8 * sum(p8b.values()), (p8a, p8b)
+    fixed = ref.copy()
+    fixed[:44, [1, 8]] = ref[:44, [8, 1]]
+    raw = mot_scores_px(ref, theirs, body / 2, ignore_unannotated=True, n_present=14)["idf1"]
+    undone = mot_scores_px(fixed, theirs, body / 2, ignore_unannotated=True, n_present=14)["idf1"]
+    assert undone > raw + 0.02, (raw, undone)  # measured 0.877 -> 0.909
 
 
 def test_fasttrack_identities_by_appearance(fasttrack_run):
