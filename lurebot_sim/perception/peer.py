@@ -31,12 +31,14 @@ def resolve(path) -> Path:
     path = Path(path)
     if path.is_file():
         return path
-    for rel in ("trajectories/without_gaps.npy", "trajectories/with_gaps.npy", "trajectories/trajectories.npy",
-                "trajectories.npy", "trajectories.h5"):
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file or folder")
+    looked = ("trajectories/without_gaps.npy", "trajectories/with_gaps.npy", "trajectories/trajectories.npy",
+              "trajectories/trajectories.h5", "trajectories.npy", "trajectories.h5")
+    for rel in looked:
         if (path / rel).is_file():
             return path / rel
-    raise FileNotFoundError(f"{path}: no trajectory file found (looked for trajectories/without_gaps.npy, "
-                            "trajectories/with_gaps.npy, trajectories.npy, trajectories.h5)")
+    raise FileNotFoundError(f"{path}: no trajectory file found (looked for {', '.join(looked)})")
 
 
 def read_px(path) -> np.ndarray:

@@ -169,6 +169,21 @@ def test_peer_comparison_finds_a_swapped_stretch(crossing, tmp_path):
     assert same["ours_against_theirs"]["idf1"] == pytest.approx(1.0) and not same["disagreements"]
 
 
+def test_peer_names_a_missing_output_and_takes_the_gate_from_an_h5(crossing, tmp_path):
+    from lurebot_sim.perception.peer import body_length_px, compare, resolve
+
+    _, runs, d = crossing
+    with pytest.raises(FileNotFoundError, match="no such file or folder"):
+        resolve(tmp_path / "nowhere")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="trajectories/trajectories.h5"):
+        resolve(tmp_path / "empty")
+    h5 = d / "appearance" / "trajectories.h5"
+    body = body_length_px(h5)
+    assert body is not None and body > 0
+    assert compare(d / "appearance", h5)["max_distance_px"] == pytest.approx(0.5 * body)
+
+
 def _collector_with_exchange(exchange_at=52, inner=45, n_frames=100, seed=0):
     """Two animals of different looks (fixed random patterns plus noise) tracked by rows 0 and 1: apart
     until frame 39, merged 40-59 except one frame (``inner``) where both are measured alone, the
