@@ -46,7 +46,8 @@ SETTINGS_FORMAT = "lurebot-sim tracker settings v1"
 #: settings that are derived from the video (the rest keep their defaults unless overridden)
 DERIVED = ("polarity", "threshold", "background_margin", "mask_shape", "mask_centre_px", "mask_radius_px",
            "mask_rect_px", "dilate_px", "min_area_px", "max_area_px", "merged_area_factor", "single_area_px",
-           "body_length_px", "max_match_distance_px", "relink_speed_px", "max_coast_frames", "max_predict_frames",
+           "body_length_px", "max_match_distance_px", "relink_speed_px", "carry_hidden_px", "max_coast_frames",
+           "max_predict_frames",
            "min_motion_px", "corner_min_distance", "corner_sign_min_px", "split_method", "velocity_alpha",
            "learn_frames")
 
@@ -324,6 +325,7 @@ def autoconfigure(sampled: list[np.ndarray], n_targets: int, consecutive: list[n
         "body_length_px": body,
         "max_match_distance_px": gate,
         "relink_speed_px": p99,
+        "carry_hidden_px": body,
         "max_coast_frames": int(round(2.0 * fps)),
         "max_predict_frames": 5,
         "min_motion_px": 0.02 * body,

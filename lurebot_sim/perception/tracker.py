@@ -122,6 +122,11 @@ class TrackerConfig(Table):
     #: ``max_match_distance_px + relink_speed_px × frames missed`` (global assignment;
     #: 0 = off, lost tracks then take the nearest free blob: BOBI preset)
     relink_speed_px: float = value(0.0, 0.0)
+    #: a track that stops being measured within this distance (px) of a track measured in that frame is carried
+    #: by it: its prediction is the carrier's position until it is measured again, so that an animal hidden
+    #: under another (a complete overlap) is looked for where it lies, not where its own motion would have
+    #: taken it (``None`` = off: its own constant-velocity prediction)
+    carry_hidden_px: float | None = value(None, 0.0, kind=float, unit="px", lo_open=True, optional=True)
     #: velocity smoothing factor (0..1, weight of the newest measurement)
     velocity_alpha: float = value(0.5, 0.0, 1.0, lo_open=True)
     #: "kmeans" split: while a track is merged its velocity is held and its next prediction
@@ -202,6 +207,8 @@ class Track:
 
     #: through a merge, the dead-reckoned position the predictions start from (None: ``position``)
     reckoned: np.ndarray | None = None
+    #: while unmeasured, the track it is hidden under (``TrackerConfig.carry_hidden_px``), else None
+    carrier: int | None = None
 
     def predict(self, frame: int) -> np.ndarray:
         gap = frame - self.last_frame
@@ -824,6 +831,25 @@ class Tracker:
                                      else (1 - g) * self._lure_offset + g * off)
         return matched
 
+    def _carrier_of(self, t: Track, matched: dict[int, Detection]) -> int | None:
+        """The track measured now nearest to where ``t`` was last measured, within ``carry_hidden_px``."""
+        best, best_d = None, self.config.carry_hidden_px
+        for tid, d in matched.items():
+            if tid != t.id:
+                dist = float(np.linalg.norm(d.centroid - t.position))
+                if dist <= best_d:
+                    best, best_d = tid, dist
+        return best
+
+    def _predict(self, t: Track, frame: int) -> np.ndarray:
+        """``t``'s predicted position: its carrier's while it is carried (and the carrier is not lost), else its
+        own constant-velocity prediction."""
+        if t.carrier is not None:
+            c = next((u for u in self.tracks if u.id == t.carrier), None)
+            if c is not None and not c.lost and c.carrier is None:
+                return c.predict(frame) if c.last_frame < frame else c.position.copy()
+        return t.predict(frame)
+
     def _relink(self, free: list[Detection], matched: dict[int, Detection], hint) -> list[Detection]:
         """Re-link unmatched tracks (coasting or lost) to free detections by one global assignment;
         the gate grows with the frames a track has missed. Returns the detections left free."""
@@ -836,7 +862,7 @@ class Tracker:
         for i, t in enumerate(waiting):
             gap = f - t.last_frame
             gate = c.max_match_distance_px + c.relink_speed_px * gap
-            p = t.predict(f)
+            p = self._predict(t, f)
             for j, d in enumerate(free):
                 dist = float(np.linalg.norm(p - d.centroid))
                 if dist <= gate:
@@ -884,7 +910,7 @@ class Tracker:
                 else:
                     t.reckoned = None
                 t.position = d.centroid.copy()
-                t.last_frame, t.coasting = f, 0
+                t.last_frame, t.coasting, t.carrier = f, 0, None
                 t.heading = self._resolve_heading(t, d)
                 pos[t.id] = t.position
                 measured[t.id] = True
@@ -897,6 +923,8 @@ class Tracker:
             elif not t.lost:
                 t.coasting += 1
                 self.counts["coasted_track_frames"] += 1
+                if t.coasting == 1 and c.carry_hidden_px is not None:
+                    t.carrier = self._carrier_of(t, matched)
                 if t.coasting > c.max_coast_frames:
                     t.lost = True
                     self.counts["lost_tracks"] += 1

@@ -377,3 +377,51 @@ def test_a_blob_is_not_cut_for_a_track_whose_fish_swims_free():
     out += [tr.update(frames[k]) for k in range(40, n)]
     d = np.linalg.norm(out[-1].positions[:, None] - truth[-1][None], axis=2)
     assert np.all(np.nanmin(d, axis=0) < 2.0) and sorted(np.nanargmin(d, axis=1)) == [0, 1, 2], d
+
+
+def _det(x, y):
+    from lurebot_sim.perception.tracker import Detection
+
+    return Detection(np.array([x, y], float), 300.0, 0.0, 0.0, False)
+
+
+def test_a_track_hidden_under_another_is_looked_for_beside_it():
+    """Track 1 stopped being measured beside track 0 (its fish lies under 0's) 40 frames ago and 0 has swum on
+    100 px; track 2 was lost alone 40 px from there. Two blobs appear: one beside 0 (1's fish coming out from
+    under it) and one where 1 vanished (2's fish back). Looked for at its own last position, 1 would take 2's
+    fish and 2 would take 1's; carried by 0, each takes its own."""
+    from lurebot_sim.perception.tracker import Track
+
+    def tracker(carry):
+        cfg = TrackerConfig(n_targets=3, max_match_distance_px=15.0, relink_speed_px=3.0, max_predict_frames=5,
+                            carry_hidden_px=carry)
+        tr = Tracker(cfg)
+        tr.frame_index = 60
+        a = Track(0, np.array([200.0, 100.0]), np.array([2.5, 0.0]), last_frame=60)
+        # predictions capped at 5 frames, as the footage's settings are (autoconfig)
+        b = Track(1, np.array([100.0, 100.0]), np.array([2.5, 0.0]), last_frame=20, coasting=40, max_predict=5)
+        c = Track(2, np.array([140.0, 100.0]), np.zeros(2), last_frame=20, coasting=40, max_predict=5)
+        b.carrier = 0 if carry else None
+        tr.tracks = [a, b, c]
+        return tr
+
+    beside, back = _det(200.0, 112.0), _det(101.0, 100.0)
+    for carry, want in ((None, {1: back, 2: beside}), (20.0, {1: beside, 2: back})):
+        tr = tracker(carry)
+        matched = {0: _det(200.0, 100.0)}
+        left = tr._relink([beside, back], matched, None)
+        assert not left and all(matched[k] is d for k, d in want.items()), carry
+
+
+def test_a_track_that_vanishes_beside_a_measured_one_is_carried_only_within_reach():
+    from lurebot_sim.perception.tracker import Track
+
+    for far, carrier in ((10.0, 0), (30.0, None)):
+        tr = Tracker(TrackerConfig(n_targets=2, carry_hidden_px=20.0))
+        tr.frame_index = 5
+        tr.tracks = [Track(0, np.array([50.0, 50.0]), last_frame=4), Track(1, np.array([50.0 + far, 50.0]), last_frame=4)]
+        tr._result({0: _det(52.0, 50.0)}, 1)
+        assert tr.tracks[1].coasting == 1 and tr.tracks[1].carrier == carrier
+        tr.frame_index = 6
+        tr._result({0: _det(54.0, 50.0), 1: _det(54.0 + far, 51.0)}, 2)
+        assert tr.tracks[1].carrier is None  # measured again: carried no more
