@@ -123,9 +123,9 @@ class TrackerConfig(Table):
     #: 0 = off, lost tracks then take the nearest free blob: BOBI preset)
     relink_speed_px: float = value(0.0, 0.0)
     #: a track that stops being measured within this distance (px) of a track measured in that frame is carried
-    #: by it: its prediction is the carrier's position until it is measured again, so that an animal hidden
-    #: under another (a complete overlap) is looked for where it lies, not where its own motion would have
-    #: taken it (``None`` = off: its own constant-velocity prediction)
+    #: by it: until it is measured again the re-linking looks for it at the carrier's position, so that an animal
+    #: hidden under another (a complete overlap) is looked for where it lies, not where its own capped prediction
+    #: stopped; the matching and the splits keep its own prediction (``None`` = off)
     carry_hidden_px: float | None = value(None, 0.0, kind=float, unit="px", lo_open=True, optional=True)
     #: velocity smoothing factor (0..1, weight of the newest measurement)
     velocity_alpha: float = value(0.5, 0.0, 1.0, lo_open=True)
