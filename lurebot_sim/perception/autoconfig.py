@@ -195,7 +195,7 @@ class NoAnimalsError(ValueError):
 
 def autoconfigure(sampled: list[np.ndarray], n_targets: int, consecutive: list[np.ndarray] | None = None,
                   overrides: dict | None = None, fps: float = 30.0, source: str | None = None,
-                  video: str | None = None) -> AutoConfig:
+                  video: str | None = None, carry_hidden: bool = True) -> AutoConfig:
     """Derive the tracker's settings from ``sampled`` grayscale frames (see the module docstring).
 
     Parameters
@@ -325,7 +325,9 @@ def autoconfigure(sampled: list[np.ndarray], n_targets: int, consecutive: list[n
         "body_length_px": body,
         "max_match_distance_px": gate,
         "relink_speed_px": p99,
-        "carry_hidden_px": body,
+        # carried tracks help when appearance decides identities afterwards; by motion alone they hurt
+        # (docs/perception.md, "Re-linking")
+        "carry_hidden_px": body if carry_hidden else None,
         "max_coast_frames": int(round(2.0 * fps)),
         "max_predict_frames": 5,
         "min_motion_px": 0.02 * body,

@@ -96,9 +96,10 @@ def _arena_centre(cfg: TrackerConfig, size) -> tuple[float, float] | None:
 
 
 def configure_tracker(path, tracker: dict | None, max_frames: int | None = None, source: str | None = None,
-                      fps: float = 30.0):
-    """The tracker for a video: self-configured from its frames (``autoconfigure``), the values in
-    ``tracker`` overriding; ``{"preset": "bobi"}`` keeps BOBI's 512 px settings (the twin's preset).
+                      fps: float = 30.0, identities: str = "appearance"):
+    """The tracker for a video: self-configured from its frames (``autoconfigure``; tracks hidden under
+    another carried only for identities by ``"appearance"``), the values in ``tracker`` overriding;
+    ``{"preset": "bobi"}`` keeps BOBI's 512 px settings (the twin's preset).
 
     Returns ``(Tracker, settings_record)``, the record being what ``tracker.json`` holds.
     """
@@ -124,7 +125,8 @@ def configure_tracker(path, tracker: dict | None, max_frames: int | None = None,
     try:
         n = _check_type("n_targets", tracker.get("n_targets", 2), "int", where)
         sampled, first = sample_frames((fr.image for fr in frames), frames.counts.declared or None)
-        ac = autoconfigure(sampled, n, first, overrides=tracker, fps=fps, source=source, video=str(path))
+        ac = autoconfigure(sampled, n, first, overrides=tracker, fps=fps, source=source, video=str(path),
+                           carry_hidden=identities == "appearance")
     except VideoOpenError:
         raise
     except ValueError as exc:
@@ -176,7 +178,7 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     if identities not in ("appearance", "motion"):
         raise _SettingsError(f"--identities must be 'appearance' or 'motion'; got {identities!r}")
     say = progress or (lambda line: print(line, file=sys.stderr, flush=True))
-    tr, record = configure_tracker(path, tracker, max_frames, tracker_source, fps)
+    tr, record = configure_tracker(path, tracker, max_frames, tracker_source, fps, identities)
     cfg = tr.config
     collector = None
     if identities == "appearance" and cfg.n_targets >= 2 and cfg.body_length_px:

@@ -147,3 +147,15 @@ def test_bad_settings_files_name_the_file_and_the_key(tmp_path):
         load_settings(bad)
     with pytest.raises(ValueError, match="cannot read"):
         load_settings(tmp_path / "missing.json")
+
+
+def test_hidden_tracks_are_carried_one_body_length_unless_identities_are_by_motion_alone():
+    n = 40
+    p, h = circling(2, n, speed=0.4)
+    frames = [draw_top_frame(p[k], h[k]) for k in range(n)]
+    ac = autoconfigure(frames[::2], 2, frames[:20])
+    assert ac.config.carry_hidden_px == pytest.approx(ac.config.body_length_px)
+    off = autoconfigure(frames[::2], 2, frames[:20], carry_hidden=False)
+    assert off.config.carry_hidden_px is None
+    on = autoconfigure(frames[::2], 2, frames[:20], carry_hidden=False, overrides={"carry_hidden_px": 12.0})
+    assert on.config.carry_hidden_px == 12.0  # a user's value is kept
