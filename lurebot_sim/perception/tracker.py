@@ -842,12 +842,12 @@ class Tracker:
         return best
 
     def _predict(self, t: Track, frame: int) -> np.ndarray:
-        """``t``'s predicted position: its carrier's while it is carried (and the carrier is not lost), else its
-        own constant-velocity prediction."""
+        """Where the re-linking looks for ``t``: its carrier's prediction while it is carried (and the carrier is
+        neither lost nor carried), else its own constant-velocity prediction."""
         if t.carrier is not None:
             c = next((u for u in self.tracks if u.id == t.carrier), None)
             if c is not None and not c.lost and c.carrier is None:
-                return c.predict(frame) if c.last_frame < frame else c.position.copy()
+                return c.predict(frame)
         return t.predict(frame)
 
     def _relink(self, free: list[Detection], matched: dict[int, Detection], hint) -> list[Detection]:

@@ -113,7 +113,7 @@ IDTRACKERAI_ZEBRAFISH = Path(__file__).resolve().parent / "data" / "idtrackerai_
 IDTRACKERAI_FASTTRACK = Path(__file__).resolve().parent / "data" / "idtrackerai_fasttrack_14"
 
 
-def test_zebrafish_identities_agree_with_idtrackerai(zebrafish_run, tmp_path):
+def test_zebrafish_identities_agree_with_idtrackerai(zebrafish_run):
     """Our identities on zebrafish_8 against idtracker.ai's own tracks of it (IDF1 of one against the other; the
     issue's target 0.95), read by the project's reader from idtracker.ai's own file."""
     from lurebot_sim.perception.peer import compare
@@ -152,31 +152,24 @@ def test_the_reference_exchanges_fish_1_and_8_where_they_touch():
     assert abs(a1 - b8) < 0.1 * a1 and abs(a8 - b1) < 0.1 * a8  # each keeps the other's size
 
 
-def _partners(tracked: np.ndarray, ref: np.ndarray, fish: int, first: int, last: int, gate: float) -> dict:
-    """How often each tracked identity is the nearest within ``gate`` to the reference's ``fish`` in frames
-    ``first..last``."""
-    ids = []
-    for k in range(first, last + 1):
-        if np.isfinite(ref[k, fish, 0]):
-            d = np.linalg.norm(tracked[k] - ref[k, fish], axis=1)
-            if np.nanmin(d) < gate:
-                ids.append(int(np.nanargmin(d)))
-    v, c = np.unique(ids, return_counts=True)
-    return dict(zip(v.tolist(), c.tolist()))
-
-
 def test_idtrackerai_keeps_fish_1_and_8_where_the_reference_exchanges_them():
     """A second tracker, by its own appearance network, sides with our reading of the reference's touch at
     frames 44-60: idtracker.ai's identity of the reference's fish 1 before it is that of fish 8 after it, and
     the other way round."""
     need(FASTTRACK, "reference_tracking.txt")
     from lurebot_sim.perception.peer import read_px
-    from lurebot_sim.perception.scoring import mot_scores_px, read_fasttrack_reference
+    from lurebot_sim.perception.scoring import match_frames, mot_scores_px, read_fasttrack_reference
 
     theirs = read_px(IDTRACKERAI_FASTTRACK / "trajectories.h5")
     ref, body = read_fasttrack_reference(FASTTRACK / "reference_tracking.txt")
-    p1a, p1b = _partners(theirs, ref, 1, 0, 39, body / 2), _partners(theirs, ref, 1, 61, 199, body / 2)
-    p8a, p8b = _partners(theirs, ref, 8, 0, 39, body / 2), _partners(theirs, ref, 8, 61, 199, body / 2)
+    mt = match_frames(theirs, ref, body / 2)  # (frames, reference fish) -> idtracker.ai's identity, -1 none
+
+    def partners(fish, first, last):  # how often each of idtracker.ai's identities is the reference's fish
+        v = mt[first:last + 1, fish]
+        ids, n = np.unique(v[v >= 0], return_counts=True)
+        return dict(zip(ids.tolist(), n.tolist()))
+
+    p1a, p1b, p8a, p8b = partners(1, 0, 39), partners(1, 61, 199), partners(8, 0, 39), partners(8, 61, 199)
     one_before, eight_before = max(p1a, key=p1a.get), max(p8a, key=p8a.get)
     assert one_before != eight_before
     # measured: fish 1 is its 3 then its 7 (114 of 125 samples), fish 8 its 7 then its 3 (112 of 123)
