@@ -105,6 +105,70 @@ def campaign_slice(weights: str, episodes: int, seconds: float, repeats: int) ->
     return statistics.median(a), statistics.median(b), statistics.median(r)
 
 
+class Parts:
+    """While active, the thread CPU seconds of the closed loop's parts are summed by name: ``plant`` (the
+    twins' substeps: MuJoCo and the law), ``dli`` (the DLI network's calls: windows in, Gaussians out), ``fish`` (the
+    virtual fish's kicks and glides). What the loop spends besides them is the rest (the behaviour's draw, the
+    PID, the firmware's commands, the record, the files)."""
+
+    def __init__(self):
+        self.cpu = dict.fromkeys(("plant", "dli", "fish"), 0.0)
+
+    def __enter__(self):
+        from lurebot_sim.dli.model import DLIModel
+        from lurebot_sim.task.twins import Twins
+
+        self._saved = [(DLIModel, "predict_groups", "dli"), (DLIModel, "predict_neighbours", "dli"),
+                       (Twins, "advance_fish", "fish"), (Twins, "step", "plant")]
+        self._saved = [(cls, name, part, getattr(cls, name)) for cls, name, part in self._saved]
+        for cls, name, part, fn in self._saved:
+            setattr(cls, name, self._timed(fn, part))
+        return self
+
+    def _timed(self, fn, part):
+        def timed(*args, **kwargs):
+            t = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.cpu[part] += time.thread_time() - t
+        return timed
+
+    def __exit__(self, *exc):
+        for cls, name, _, fn in self._saved:
+            setattr(cls, name, fn)
+
+
+def _parts_of(weights: str, episodes: int, seconds: float) -> dict[str, float]:
+    """:class:`Parts` of one lockstep batch of ``episodes`` x ``seconds`` (episode files written), with the rest."""
+    from lurebot_sim.runner.closed_loop import run_episodes
+
+    exp = _exp(weights, seconds, episodes=episodes, lockstep=episodes)
+    with Parts() as parts, tempfile.TemporaryDirectory() as d:
+        t = time.thread_time()
+        run_episodes(exp, list(range(episodes)), [1234 + i for i in range(episodes)],
+                     paths=[f"{d}/{i}.parquet" for i in range(episodes)])
+        total = time.thread_time() - t
+    return dict(parts.cpu, rest=total - sum(parts.cpu.values()))
+
+
+def breakdown_rows(weights: str, episodes: int, short: float, long_: float, mj_short: float,
+                   mj_long: float) -> list[Row]:
+    """The loop's CPU per simulated second by part (:class:`Parts`; the difference of a ``long_`` and a ``short``
+    slice, so the set-up drops out, as in the campaign's projection), each beside MuJoCo alone over the same
+    substeps (``mj_short``, ``mj_long``: :func:`campaign_slice`'s, measured just before)."""
+    a, b = _parts_of(weights, episodes, short), _parts_of(weights, episodes, long_)
+    per = {k: b[k] - a[k] for k in a}
+    mujoco, total = mj_long - mj_short, sum(per.values())
+    what = {"plant": "the twins' substeps (MuJoCo and the law)", "dli": "the DLI network's calls",
+            "fish": "the virtual fish", "rest": "the rest (behaviour draw, PID, firmware commands, record)"}
+    rows = [Row(f"per simulated second, {what[k]} / MuJoCo alone", v / mujoco, "x",
+                f"{v / total:.0%} of the loop's CPU; slices of {short:.0f} and {long_:.0f} s, one run each")
+            for k, v in per.items()]
+    return rows + [Row("per simulated second, the parts together / MuJoCo alone", total / mujoco, "x",
+                       "one run of each slice (the batch row above: medians of paired runs)")]
+
+
 def campaign_rows(weights: str, quick: bool) -> list[Row]:
     """The 11 h campaign's CPU beside MuJoCo alone, from two slices of its unit of work (a lockstep batch of
     episodes): their difference is the cost of simulated time, the short one's the set-up."""
@@ -123,6 +187,7 @@ def campaign_rows(weights: str, quick: bool) -> list[Row]:
         Row(f"the {long_:.0f} s slice itself / MuJoCo alone", r_l, "x", "median of paired runs, set-up included"),
         Row("11 h campaign CPU / MuJoCo alone", campaign / mujoco, "x",
             f"projected: {campaign:.0f} vs {mujoco:.0f} CPU s (target <= 1.3)"),
+        *breakdown_rows(weights, eps, short, long_, mj_s, mj_l),
     ]
 
 
