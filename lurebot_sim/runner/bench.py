@@ -113,6 +113,7 @@ class Parts:
 
     def __init__(self):
         self.cpu = dict.fromkeys(("plant", "dli", "fish"), 0.0)
+        self._inside = False  # a timed call within a timed call (predict_neighbours -> predict_groups) counts once
 
     def __enter__(self):
         from lurebot_sim.dli.model import DLIModel
@@ -127,11 +128,14 @@ class Parts:
 
     def _timed(self, fn, part):
         def timed(*args, **kwargs):
-            t = time.thread_time()
+            if self._inside:
+                return fn(*args, **kwargs)
+            self._inside, t = True, time.thread_time()
             try:
                 return fn(*args, **kwargs)
             finally:
                 self.cpu[part] += time.thread_time() - t
+                self._inside = False
         return timed
 
     def __exit__(self, *exc):

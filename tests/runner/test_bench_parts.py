@@ -20,3 +20,20 @@ def test_the_loops_parts_are_timed_while_active_and_the_methods_given_back():
     for c, n in ((DLIModel, "predict_groups"), (DLIModel, "predict_neighbours"), (Twins, "advance_fish"),
                  (Twins, "step")):
         assert getattr(c, n) is before[n], n
+
+
+def test_a_timed_call_inside_another_counts_once():
+    """A pair network among a group: predict_neighbours calls predict_groups; the time is the outer call's."""
+    import time
+
+    parts = bench.Parts()
+
+    def inner():
+        t = time.thread_time()
+        while time.thread_time() - t < 0.02:
+            pass
+
+    timed_inner = parts._timed(inner, "dli")
+    outer = parts._timed(lambda: timed_inner(), "dli")
+    outer()
+    assert 0.02 <= parts.cpu["dli"] < 0.035, parts.cpu
