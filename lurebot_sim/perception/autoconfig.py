@@ -47,9 +47,8 @@ SETTINGS_FORMAT = "lurebot-sim tracker settings v1"
 DERIVED = ("polarity", "threshold", "background_margin", "mask_shape", "mask_centre_px", "mask_radius_px",
            "mask_rect_px", "dilate_px", "min_area_px", "max_area_px", "merged_area_factor", "single_area_px",
            "body_length_px", "max_match_distance_px", "relink_speed_px", "carry_hidden_px", "max_coast_frames",
-           "max_predict_frames",
-           "min_motion_px", "corner_min_distance", "corner_sign_min_px", "split_method", "velocity_alpha",
-           "learn_frames")
+           "max_predict_frames", "min_motion_px", "corner_min_distance", "corner_sign_min_px", "split_method",
+           "velocity_alpha", "learn_frames")
 
 
 @dataclass

@@ -119,10 +119,10 @@ class Parts:
         from lurebot_sim.dli.model import DLIModel
         from lurebot_sim.task.twins import Twins
 
-        self._saved = [(DLIModel, "predict_groups", "dli"), (DLIModel, "predict_neighbours", "dli"),
-                       (Twins, "advance_fish", "fish"), (Twins, "step", "plant")]
-        self._saved = [(cls, name, part, getattr(cls, name)) for cls, name, part in self._saved]
-        for cls, name, part, fn in self._saved:
+        timed = ((DLIModel, "predict_groups", "dli"), (DLIModel, "predict_neighbours", "dli"),
+                 (Twins, "advance_fish", "fish"), (Twins, "step", "plant"))
+        self._saved = [(cls, name, getattr(cls, name)) for cls, name, _ in timed]
+        for (cls, name, part), (_, _, fn) in zip(timed, self._saved):
             setattr(cls, name, self._timed(fn, part))
         return self
 
@@ -139,7 +139,7 @@ class Parts:
         return timed
 
     def __exit__(self, *exc):
-        for cls, name, _, fn in self._saved:
+        for cls, name, fn in self._saved:
             setattr(cls, name, fn)
 
 
