@@ -85,7 +85,8 @@ class RingBehaviourConfig(Table):
                                   "period); 2, that process passed through a second stage of the same time (a "
                                   "smooth path of the same SD, which a robot can follow without losing its lure: "
                                   "the Follower's and the Feedback-Initiative's centimetre of wander)")
-    speed_sd: float = value(0.0143, 0.0, 0.3, "rad/s", "beyond 0.3 rad/s the lure would often run backwards",
+    speed_sd: float = value(0.0143, 0.0, 0.8, "rad/s", "beyond 0.8 rad/s the wander exceeds the fastest real "
+                            "bursts (the Follower's p90, 0.71-0.80 rad/s)",
                             doc="SD of the angular speed's wander about `angular_speed` (Ornstein-Uhlenbeck; "
                                 "the speed is kept >= 0; 0: none; fitted on the Despotic lure's tracks)")
     speed_tau: float = value(1.0, 0.0, 600.0, "s", "beyond 10 min the wander outlasts a trial", lo_open=True,
@@ -108,6 +109,11 @@ class RingBehaviourConfig(Table):
                             doc="Feedback-Initiative: seconds without followers before the lure turns to the fish")
     still: float = value(0.05, 0.0, 1.0, "rad/s", "zebrafish in the corridor swim at about 0.3-0.5 rad/s",
                          doc="a fish or a group slower than this about the centre is still")
+    fetch: float = value(0.0, 0.0, 0.1, "m", "10 cm is beyond any magnet's reach in the twin's ranges",
+                         doc="a lure further than this from its robot is fetched: the goal is the lure's own "
+                             "position, at rest, until the robot is within half of it, then the behaviour goes on "
+                             "from where the lure is (0: never; a lure left behind otherwise waits for a goal "
+                             "circle it may lie off)")
     goal_period: float = value(0.12, 0.0, 1.0, "s", "a goal older than 1 s lags the lure by its own length",
                                lo_open=True, doc="seconds between two goals sent to the PID (each resets it)")
     period: float = value(1.0 / 30.0, 0.0, 1.0, "s", "one camera frame", lo_open=True,
@@ -153,7 +159,8 @@ class RingBehaviour:
         self.burst_speed = np.array([c.angular_speed for c in self.configs])
         self._fish_angle: list[np.ndarray | None] = [None] * self.n
         self.counts = {k: np.zeros(self.n, np.int64) for k in ("ring_decisions", "ring_reversals", "ring_stops",
-                                                              "ring_no_lure")}
+                                                              "ring_no_lure", "ring_fetches")}
+        self.fetching = np.zeros(self.n, bool)
 
     def counts_of(self, i: int) -> dict[str, int]:
         return {k: int(v[i]) for k, v in self.counts.items()}
@@ -232,8 +239,10 @@ class RingBehaviour:
 
     # -- one camera frame ---------------------------------------------------------------------
 
-    def update(self, time: float, lure: np.ndarray, fish: np.ndarray, active=None):
+    def update(self, time: float, lure: np.ndarray, fish: np.ndarray, active=None, robot=None):
+        """``robot``: the robots' positions (n, 2), the same frame, for ``fetch`` (None: no lure is fetched)."""
         lure = np.asarray(lure, float).reshape(self.n, 2)
+        robot = None if robot is None else np.asarray(robot, float).reshape(self.n, -1)[:, :2]
         fish = np.asarray(fish, float).reshape(self.n, -1, 2)
         goal = np.full((self.n, 2), math.nan)
         speed = np.zeros(self.n)
@@ -285,6 +294,19 @@ class RingBehaviour:
             goal[i] = self._on_circle(c, radius, g)
             speed[i] = abs(h) * omega * radius
             has[i] = True
+            if c.fetch > 0 and robot is not None and np.isfinite(robot[i]).all():
+                # A lure left behind by its robot is fetched: the goal is the lure, and when the robot is back
+                # under it the goal circle goes on from the lure's angle.
+                d = math.hypot(float(robot[i, 0]) - x, float(robot[i, 1]) - y)
+                if not self.fetching[i] and d > c.fetch:
+                    self.fetching[i] = True
+                    self.counts["ring_fetches"][i] += 1
+                elif self.fetching[i] and d < 0.5 * c.fetch:
+                    self.fetching[i] = False
+                if self.fetching[i]:
+                    self.goal_angle[i] = phi_c
+                    goal[i] = (x, y)
+                    speed[i] = 0.0
             if time + 1e-9 >= self.next_goal[i]:
                 self.sent[i] = True
                 self.next_goal[i] = time + c.goal_period
@@ -330,7 +352,7 @@ class RingPolicy(Policy):
         return d
 
     def act(self, focal, fish, robot, active=None) -> np.ndarray:
-        goal, speed, has = self.behaviour.update(self.time, focal, fish, active)
+        goal, speed, has = self.behaviour.update(self.time, focal, fish, active, robot)
         sent = self.behaviour.sent & has
         mask = sent if active is None else sent & np.asarray(active, bool)
         if mask.any():

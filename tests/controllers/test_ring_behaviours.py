@@ -207,3 +207,24 @@ def test_the_despotic_lure_pauses_at_its_rate_for_its_duration_and_goes_on_its_w
         RingBehaviourConfig(stop_rate=0.5)
     with pytest.raises(TableError, match="stop_duration"):
         RingBehaviourConfig(stop_duration=0.0)
+
+
+def test_a_lure_its_robot_left_behind_is_fetched_and_the_circle_goes_on_from_it():
+    """``fetch``: a lure further than ``fetch`` from its robot is the goal, at rest, until the robot is within half
+    of it; then the goal circle goes on from the lure's angle. Without a robot's position nothing is fetched."""
+    b, c = _behaviour(kind="despotic", angular_speed=0.3, direction=1, fetch=0.03, lead=0.35)
+    no_fish = np.full((1, 5, 2), np.nan)
+    lure = np.array([[0.0, 0.27]])  # left near the outer wall, off the goal circle (0.24 m)
+    goal, speed, _ = b.update(0.0, lure, no_fish, robot=np.array([[0.0, 0.245]]))  # 2.5 cm: not beyond
+    assert math.hypot(*goal[0]) == pytest.approx(c.radius) and speed[0] > 0
+    goal, speed, _ = b.update(T, lure, no_fish, robot=np.array([[0.0, 0.235]]))  # 3.5 cm: fetched
+    np.testing.assert_allclose(goal[0], lure[0])
+    assert speed[0] == 0.0 and b.counts["ring_fetches"][0] == 1
+    goal, _, _ = b.update(2 * T, lure, no_fish, robot=np.array([[0.0, 0.252]]))  # 1.8 cm: still fetching
+    np.testing.assert_allclose(goal[0], lure[0])
+    goal, speed, _ = b.update(3 * T, lure, no_fish, robot=np.array([[0.0, 0.258]]))  # 1.2 cm: under it again
+    assert math.hypot(*goal[0]) == pytest.approx(c.radius)
+    assert math.atan2(goal[0, 1], goal[0, 0]) == pytest.approx(math.pi / 2 + 0.3 * T, abs=1e-9)
+    assert speed[0] > 0 and b.counts["ring_fetches"][0] == 1
+    far = b.update(4 * T, lure, no_fish)[0]  # no robot given: the circle, however far the robot may be
+    assert math.hypot(*far[0]) == pytest.approx(c.radius)
