@@ -261,6 +261,7 @@ def test_the_fit_and_the_matrix_run_each_behaviour_with_its_shipped_file_setting
 
 
 def test_a_changed_file_is_what_the_twin_groups_run(tmp_path, monkeypatch):
+    import re
     import shutil
 
     from lurebot_sim.calibration.ring_lure import experiment, twin_groups
@@ -269,7 +270,9 @@ def test_a_changed_file_is_what_the_twin_groups_run(tmp_path, monkeypatch):
     for f in EXPERIMENTS.glob("plos2019_*.toml"):
         shutil.copy(f, tmp_path / f.name)
     path = tmp_path / "plos2019_follower.toml"
-    path.write_text(path.read_text().replace("angular_speed = 0.6 ", "angular_speed = 0.55 "))
+    text = re.sub(r"^angular_speed = [0-9.]+ ", "angular_speed = 0.55 ", path.read_text(), count=1, flags=re.M)
+    assert "angular_speed = 0.55 " in text  # the file sets its burst speed on a line of its own
+    path.write_text(text)
     monkeypatch.setenv("LUREBOT_SIM_EXPERIMENTS", str(tmp_path))
     assert experiment("follower", episodes=1, duration=10.0, seed=1, fish=5).lure.angular_speed == 0.55
     path.write_text(path.read_text().replace("angular_speed = 0.55 ", "angular_speed = 9.0 "))
