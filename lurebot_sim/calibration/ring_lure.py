@@ -226,9 +226,7 @@ def lure_series(positions: np.ndarray, dt: float, walls) -> dict[str, np.ndarray
     r_w = walls.distance(mid)
     # The series starts when the lure first goes round the ring for START_RUN seconds: the real robot waits
     # still at the start of every trial (26-60 s in the shared Despotic trials) before its behaviour begins.
-    run = max(1, int(round(START_RUN / h)))
-    going = np.convolve((np.abs(omega) > STILL).astype(float), np.ones(run), mode="valid") >= run
-    first = int(np.argmax(going)) if going.any() else len(omega)
+    first = first_run(omega, h)
     for x in (speed, turn, omega, r_w):
         x[:first] = np.nan
     s = np.sign(omega[np.isfinite(omega) & (np.abs(omega) > STILL)])
@@ -237,10 +235,19 @@ def lure_series(positions: np.ndarray, dt: float, walls) -> dict[str, np.ndarray
             "minutes": float(np.isfinite(omega).sum() * h / 60.0)}
 
 
-def histograms(series: Sequence[dict]) -> dict[str, np.ndarray]:
-    """Pooled histograms of several episodes' series (counts; values outside the bins in the end bins)."""
+def first_run(omega: np.ndarray, h: float) -> int:
+    """The first sample of the lure's first :data:`START_RUN` seconds going round the ring (``omega`` its angular
+    velocity every ``h`` s; ``len(omega)`` when it never does)."""
+    run = max(1, int(round(START_RUN / h)))
+    going = np.convolve((np.abs(omega) > STILL).astype(float), np.ones(run), mode="valid") >= run
+    return int(np.argmax(going)) if going.any() else len(omega)
+
+
+def histograms(series: Sequence[dict], bins: dict | None = None) -> dict[str, np.ndarray]:
+    """Pooled histograms of several episodes' series (counts; values outside the bins in the end bins), over
+    ``bins`` (default :data:`BINS`)."""
     out = {}
-    for key, edges in BINS.items():
+    for key, edges in (BINS if bins is None else bins).items():
         vals = np.concatenate([s[key][np.isfinite(s[key])] for s in series]) if series else np.zeros(0)
         vals = np.clip(vals, edges[0], edges[-1] - 1e-12)
         out[key] = np.histogram(vals, bins=edges)[0].astype(float)
