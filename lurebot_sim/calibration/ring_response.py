@@ -152,3 +152,42 @@ def response_matrix(root, *, episodes: int, duration: float, seed: int, values: 
         rows += [{"side": side, "a": a, "b": b, **permutation(units[a], units[b], seed)}
                  for a, b in itertools.combinations(FOLDERS, 2)]
     return rows
+
+
+#: A sign change of the lure's angular velocity (each side faster than this, rad/s) within :data:`REVERSAL_GAP`
+#: seconds is a reversal for :func:`reversal_context`.
+REVERSAL_OMEGA = 0.1
+REVERSAL_GAP = 3.0
+
+
+def reversal_context(trajs) -> dict:
+    """Where the fish are when the lure reverses, over recordings or episodes ``trajs`` (as
+    :func:`response_series` takes them): at the last sample before each reversal, the fish's mean angle from the
+    lure round the ring, positive in the lure's direction before it turns. Returns the reversals' count, that
+    angle's mean over them (rad) and the share of reversals with the fish behind (a negative mean): a lure that
+    turns back to fish it left behind turns with them behind; one whose turns ignore the fish, half the time."""
+    angles = []
+    for traj in trajs:
+        roles = [traj.roles.get(a, "fish") for a in traj.agents]
+        if roles.count("lure") != 1 or "fish" not in roles:
+            raise ValueError(f"a reversal's context needs one lure and fish; the roles are "
+                             f"{dict(zip(traj.agents, roles))}")
+        lure, fish = roles.index("lure"), [i for i, r in enumerate(roles) if r == "fish"]
+        every = max(1, int(round(STEP / float(traj.dt))))
+        h = every * float(traj.dt)
+        q = np.stack([_smooth(np.asarray(traj.positions[:, i], float), every)[::every]
+                      for i in range(len(roles))], axis=1)
+        phi = np.arctan2(q[..., 1], q[..., 0])
+        omega = np.angle(np.exp(1j * (phi[2:, lure] - phi[:-2, lure]))) / (2 * h)
+        with np.errstate(invalid="ignore"):
+            sign = np.where(np.abs(omega) > REVERSAL_OMEGA, np.sign(omega), 0.0)
+        moving = np.flatnonzero(sign != 0)
+        for a, b in zip(moving[:-1], moving[1:]):
+            if sign[a] == -sign[b] and (b - a) * h < REVERSAL_GAP:
+                rel = np.angle(np.exp(1j * (phi[a + 1, fish] - phi[a + 1, lure]))) * sign[a]
+                rel = rel[np.isfinite(rel)]
+                if rel.size:
+                    angles.append(float(rel.mean()))
+    x = np.asarray(angles)
+    return {"reversals": int(x.size), "mean_angle": float(x.mean()) if x.size else math.nan,
+            "behind": float(np.mean(x < 0)) if x.size else math.nan}

@@ -102,3 +102,28 @@ def test_the_real_fish_swim_ahead_of_the_follower_and_not_of_the_feedback_initia
     assert ahead["f"] > 0.1 > 0.0 > ahead["fi"]
     c = permutation(fol, fi)
     assert c["p"] < 0.01 and max(c["h"], key=c["h"].get) == "ahead"
+
+
+def test_where_the_fish_are_when_the_lure_reverses():
+    """A lure going back and forth (10 s each way) with its fish 0.4 rad behind it whichever way it goes: each
+    reversal finds them 0.4 rad behind; the same fish 0.4 rad ahead: ahead at every reversal."""
+    from lurebot_sim.calibration.ring_response import reversal_context
+
+    n, half = 1500, 150  # frames at 15 /s: 100 s, a reversal every 10 s
+    t = np.arange(n) * DT
+    tri = np.abs(((t / 10.0) % 2.0) - 1.0)  # 1 -> 0 -> 1: a triangle wave of 20 s
+    lure_angle = 3.0 * (1.0 - tri)  # 0.3 rad/s one way, then the other
+    going = np.sign(np.gradient(lure_angle))
+    for offset, behind in ((-0.4, 1.0), (0.4, 0.0)):
+        fish_angle = lure_angle + offset * going
+        pos = np.stack([np.stack([0.24 * np.cos(a), 0.24 * np.sin(a)], -1)
+                        for a in (lure_angle, fish_angle, fish_angle + 0.01)], axis=1)
+        ep = Trajectories(positions=pos, dt=DT, agents=("lure0", "fish0", "fish1"),
+                          roles={"lure0": "lure", "fish0": "fish", "fish1": "fish"})
+        c = reversal_context([ep])
+        assert c["reversals"] == round(n / half) - 1
+        assert c["behind"] == behind
+        assert c["mean_angle"] == pytest.approx(offset + 0.005, abs=0.06)
+    with pytest.raises(ValueError, match="one lure and fish"):
+        reversal_context([Trajectories(positions=pos[:, 1:], dt=DT, agents=("fish0", "fish1"),
+                                       roles={"fish0": "fish", "fish1": "fish"})])
