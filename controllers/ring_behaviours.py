@@ -63,7 +63,9 @@ class RingBehaviourConfig(Table):
     direction: int = value(-1, choices=(-1, 1),
                            doc="the Despotic lure's direction and every lure's first: -1 clockwise, +1 counter-clockwise")
     reversal_rate: float = value(0.0, 0.0, 1.0, "1/s", "one reversal a second is the fish's own order",
-                                 doc="the Despotic lure's spontaneous reversals per second")
+                                 doc="spontaneous reversals per second of the Despotic lure and of the "
+                                     "Feedback-Initiative's (a draw at each decision; the Follower's direction is "
+                                     "its group's)")
     stop_rate: float = value(1.4e-4, 0.0, 0.1, "1/s", "a pause every 10 s would be most of the lure's time",
                              doc="the Despotic lure's pauses per second of motion (a draw at each decision while it "
                                  "moves; 0: none; fitted: one pause in the 118 min of the fit trials 1-4)")
@@ -200,9 +202,13 @@ class RingBehaviour:
                 w = float(omega[moving].mean())
                 return 0.0 if abs(w) < c.still else math.copysign(1.0, w)
             return self._towards_fish(phi, fish_phi, h if h != 0 else float(c.direction))
-        # feedback_initiative: lead; turn to the fish after `patience` seconds without followers
+        # feedback_initiative: lead, and turn spontaneously at `reversal_rate`; turn to the fish after `patience`
+        # seconds without followers
         if h == 0:
             h = float(c.direction)
+        if c.reversal_rate > 0 and self.rngs[i].random() < c.reversal_rate * c.step:
+            self.unfollowed[i] = 0.0
+            return -h
         rel = wrap_angle(fish_phi - phi) * h
         behind = np.isfinite(rel) & (rel < 0) & (rel >= -c.window_behind)
         following = behind & np.isfinite(omega) & (omega * h > c.still)

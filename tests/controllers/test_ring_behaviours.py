@@ -88,6 +88,28 @@ def test_feedback_initiative_leads_while_followed_and_turns_to_the_fish_when_not
     assert b.heading[0] == -1.0 and b.counts["ring_reversals"][0] == 1
 
 
+def test_the_feedback_initiative_also_turns_at_its_spontaneous_rate_and_the_follower_does_not():
+    """``reversal_rate`` r: a followed Feedback-Initiative lure (its fish go with it, here 0.2-0.6 rad behind it
+    and then ahead of it after a turn: followers either way) still reverses, as a Bernoulli draw of r step at each
+    decision (the count within 4 SD of its expectation); a Follower's direction stays its group's."""
+    rate, step, n = 0.1, 0.25, 8000
+    for kind in ("feedback_initiative", "follower"):
+        b, c = _behaviour(kind=kind, direction=1, step=step, reversal_rate=rate, patience=60.0)
+        t, phi, fish_phi = 0.0, 0.0, -np.array([0.2, 0.3, 0.4, 0.5, 0.6])
+        for k in range(n):  # the lure goes its way at 0.3 rad/s; five fish follow it, whichever way it goes
+            h = b.heading[0] if b.heading[0] != 0 else 1.0
+            phi += 0.3 * h * step
+            fish_phi = fish_phi + 0.3 * h * step
+            b.update(t, _on_ring(phi), _fish(fish_phi))
+            t += step
+        rev = b.counts["ring_reversals"][0]
+        if kind == "follower":
+            assert rev <= 2
+        else:
+            p = rate * step
+            assert abs(rev - n * p) < 4 * math.sqrt(n * p * (1 - p))
+
+
 def test_bad_settings_are_refused_by_name():
     with pytest.raises(TableError, match="kind"):
         RingBehaviourConfig(kind="leader")
