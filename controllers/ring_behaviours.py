@@ -8,7 +8,8 @@ Papaspyros V, Bonnet F, Collignon B, Mondada F (2019), PLoS ONE 14:e0220559
 - **Despotic**: ignores the fish; goes round the corridor at its own pace in its own direction;
 - **Follower**: takes the direction of the fish around it and stops when they stop;
 - **Feedback-Initiative**: leads in its direction; when the fish do not follow it for a while,
-  it turns back towards them (it adapts its initiative to the fish's response).
+  it turns back towards them (it adapts its initiative to the fish's response); like the Despotic, it may
+  also turn of its own accord (``reversal_rate``).
 
 Each is a rule for the lure's *direction* on the corridor's centre line, decided every
 ``step`` seconds from the fish positions the top camera gives (the controllers see
