@@ -251,13 +251,13 @@ class VirtualFish:
             if cx != nx or cy != ny:
                 self._extra_counts["neighbour_clipped"] += 1
                 nx, ny = cx, cy
+            weight = 1.0
             if nb.peak_speed is not None:
                 peak = nb.peak_speed
-            elif self._speeds[k]:
-                peak = max(sp for _, sp in self._speeds[k])
-            else:
-                peak = math.hypot(vx, vy)
-            out.append(Neighbour(nx, ny, float(nb.heading), float(peak) * _CM))
+            else:  # a neighbour without bursts: a lure
+                weight = self.params.lure_weight
+                peak = max(sp for _, sp in self._speeds[k]) if self._speeds[k] else math.hypot(vx, vy)
+            out.append(Neighbour(nx, ny, float(nb.heading), float(peak) * _CM, weight))
         if len(out) > 1:
             out.sort(key=lambda n: math.hypot(n.x - x, n.y - y))
         return out

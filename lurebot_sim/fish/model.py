@@ -54,6 +54,9 @@ class Neighbour:
     y: float
     heading: float
     peak_speed: float
+    #: The neighbour's attraction and alignment are scaled by this (1: a conspecific; the lure's is the fish's
+    #: ``lure_weight``).
+    weight: float = 1.0
 
 
 class _Pool:
@@ -202,6 +205,8 @@ class KickRule:
         ali = (p.gamma_ali * math.exp(-(d / p.ali_range) ** 2)
                * math.sin(dph) * (1.0 + p.ali_cos2 * math.cos(2.0 * dph))
                * (1.0 + p.ali_psi_cos * cos_psi - p.ali_psi_cos2 * math.cos(2.0 * psi)))
+        if nb.weight != 1.0:
+            att, ali = att * nb.weight, ali * nb.weight
         return att, ali
 
     def influence(self, x: float, y: float, phi: float,

@@ -32,7 +32,7 @@ CALOVI2018: dict[str, float | int] = {
     "gamma_att": 0.3, "att_d0": 3.0, "att_scale": 3.0, "att_range": 20.0, "att_cos": 0.33,
     "gamma_ali": 0.3, "ali_range": 20.0, "ali_cos2": 0.3, "ali_psi_cos": 0.6, "ali_psi_cos2": 0.32,
     "gamma_noise": 0.3, "noise_wall_reduction": 0.0, "n_perceived": 1, "neighbour_selection": "nearest",
-    "inner_radius": 0.0, "body_margin": 0.0, "p_rest": 0.0, "v_rest": 0.5,
+    "inner_radius": 0.0, "body_margin": 0.0, "p_rest": 0.0, "v_rest": 0.5, "lure_weight": 1.0,
     "max_retries": 1000, "reset_jitter": 0.1, "max_resets": 10,
 }
 
@@ -116,6 +116,8 @@ class BurstCoastParams(Table):
         2020, PLoS Comput Biol 16:e1007194). The neighbour whose last peak speed the speed memory copies,
         and the one a U-turn at the wall follows, is the first of them: the nearest, or the most
         influential (at the fish's heading at the kick).
+    lure_weight : the lure's attraction and alignment as a share of a conspecific's (1, the pair model's: the
+        lure is one more fish); a neighbour without bursts of its own is a lure.
 
     Resampling (bounded, every fallback counted)
     ---------------------------------------------
@@ -167,6 +169,9 @@ class BurstCoastParams(Table):
     noise_wall_reduction: float = value(0.0, 0.0, 1.0, "", "a fraction of the noise")
     n_perceived: int = value(1, 1)
     neighbour_selection: str = value("nearest", choices=SELECTIONS, doc="which neighbours a fish reacts to")
+    lure_weight: float = value(1.0, 0.0, 2.0, "", "twice a conspecific's pull is more than any fit has asked",
+                               doc="the lure's attraction and alignment as a share of a conspecific's (1: the lure "
+                                   "is one more fish to the fish; a neighbour without bursts is a lure)")
 
     max_retries: int = value(1000, 1)
     reset_jitter: float = value(0.1, 0.0, unit="rad", lo_open=True)

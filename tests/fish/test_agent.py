@@ -194,3 +194,17 @@ def test_bad_use_is_named():
         VirtualFish(peak_window=-1.0)
     with pytest.raises(TypeError, match="BurstCoastParams"):
         VirtualFish(params={"radius": 25.0})
+
+
+def test_the_lure_weighs_lure_weight_and_a_bursting_fish_weighs_one():
+    """A neighbour without bursts of its own (a lure) is seen with the fish's ``lure_weight``; a fish (its peak
+    speed given) with weight 1, whatever ``lure_weight`` is."""
+    fish = VirtualFish(BurstCoastParams.calovi2018(lure_weight=0.3))
+    lure = AgentState(np.array([0.0, 0.1]), np.array([0.2, 0.0]), 0.0)
+    other = AgentState(np.array([0.05, -0.1]), np.array([0.0, 0.1]), 1.5, peak_speed=0.1)
+    fish.reset(np.random.default_rng(0), [lure, other])
+    seen = fish._seen([lure, other], 0.0, 0.0, 0.0, 0.0)
+    assert sorted(n.weight for n in seen) == [0.3, 1.0]
+    assert [n.weight for n in seen if n.peak_speed == pytest.approx(10.0)] == [1.0]
+    with pytest.raises(ValueError, match="lure_weight"):
+        BurstCoastParams.calovi2018(lure_weight=-0.1)

@@ -203,3 +203,17 @@ def test_uturn_fields_are_probabilities():
             BurstCoastParams(**{name: 1.5})
         with pytest.raises(ValueError, match=name):
             BurstCoastParams(**{name: -0.1})
+
+
+def test_a_neighbours_weight_scales_its_attraction_and_alignment_and_nothing_else():
+    """``Neighbour.weight`` w: the pair term is w times a conspecific's (0: the neighbour is not felt), the wall
+    term unchanged; 1 gives the very same floats."""
+    rule = _rule()
+    x, y, phi = 12.0, -5.0, 0.4
+    att, ali = rule.pair_term(x, y, phi, Neighbour(15.0, -1.0, 1.3, 10.0))
+    for w in (0.0, 0.25, 1.7):
+        a, b = rule.pair_term(x, y, phi, Neighbour(15.0, -1.0, 1.3, 10.0, w))
+        assert a == pytest.approx(w * att, rel=1e-12, abs=1e-15) and b == pytest.approx(w * ali, rel=1e-12, abs=1e-15)
+    wall, _ = rule.wall_term(x, y, phi)
+    assert rule.interaction(x, y, phi, [Neighbour(15.0, -1.0, 1.3, 10.0, 0.0)])[0] == wall
+    assert rule.pair_term(x, y, phi, Neighbour(15.0, -1.0, 1.3, 10.0, 1.0)) == (att, ali)
