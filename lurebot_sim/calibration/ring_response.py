@@ -46,27 +46,34 @@ MOVING = 0.01
 MAX_SPLITS = 2000
 
 
+def _sampled(traj, what: str):
+    """The lure's index, the fish's indices, every agent's positions averaged over :data:`SMOOTH` seconds and
+    sampled every :data:`STEP` seconds (T', N, 2), and that step (s), as the lure's series sees them. Refuses a
+    recording without one lure or without fish, naming ``what`` needed them."""
+    roles = [traj.roles.get(a, "fish") for a in traj.agents]
+    if roles.count("lure") != 1:
+        raise ValueError(f"{what} needs one lure and fish; the agents' roles are {dict(zip(traj.agents, roles))}")
+    fish = [i for i, r in enumerate(roles) if r == "fish"]
+    if not fish:
+        raise ValueError(f"{what} needs fish besides its lure; the agents are {traj.agents}")
+    dt = float(traj.dt)
+    k = max(1, int(round(SMOOTH / dt)))
+    every = max(1, int(round(STEP / dt)))
+    q = np.stack([_smooth(np.asarray(traj.positions[:, i], float), k)[::every] for i in range(len(roles))], axis=1)
+    return roles.index("lure"), fish, q, every * dt
+
+
 def response_series(traj) -> dict[str, np.ndarray]:
     """The fish's response to the lure in one recording or episode (a
     :class:`~lurebot_sim.trajectories.Trajectories` with one agent of role ``lure`` and at least one of role
     ``fish``; others, a robot, are left out). NaN positions stay NaN; samples before the lure first goes round
     the ring (:func:`~lurebot_sim.calibration.ring_lure.first_run`) are left out, as in the lure's series."""
-    roles = [traj.roles.get(a, "fish") for a in traj.agents]
-    if roles.count("lure") != 1:
-        raise ValueError(f"the fish's response needs one lure; the agents' roles are {dict(zip(traj.agents, roles))}")
-    fish = [i for i, r in enumerate(roles) if r == "fish"]
-    if not fish:
-        raise ValueError(f"the fish's response needs fish; the agents are {traj.agents}")
-    dt = float(traj.dt)
-    k = max(1, int(round(SMOOTH / dt)))
-    every = max(1, int(round(STEP / dt)))
-    h = every * dt
+    li, fish, q, h = _sampled(traj, "the fish's response")
 
-    def track(p):
-        q = _smooth(np.asarray(p, float), k)[::every]
-        return q[1:-1], (q[2:] - q[:-2]) / (2 * h)
+    def track(i):  # the sampled positions and their central differences
+        return q[1:-1, i], (q[2:, i] - q[:-2, i]) / (2 * h)
 
-    lure, v_lure = track(traj.positions[:, roles.index("lure")])
+    lure, v_lure = track(li)
     r_lure = np.hypot(lure[:, 0], lure[:, 1])
     phi_lure = np.arctan2(lure[:, 1], lure[:, 0])
     omega = (lure[:, 0] * v_lure[:, 1] - lure[:, 1] * v_lure[:, 0]) / np.where(r_lure > 0, r_lure ** 2, np.nan)
@@ -75,7 +82,7 @@ def response_series(traj) -> dict[str, np.ndarray]:
     s_lure = np.hypot(v_lure[:, 0], v_lure[:, 1])
     out = {key: [] for key in RESPONSE_KEYS}
     for i in fish:
-        p, v = track(traj.positions[:, i])
+        p, v = track(i)
         s = np.hypot(v[:, 0], v[:, 1])
         moving = (s > MOVING) & (s_lure > MOVING)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -96,26 +103,25 @@ def permutation(a: Sequence[dict], b: Sequence[dict], seed: int = 0) -> dict:
         raise ValueError(f"a comparison needs units on both sides; got {len(a)} and {len(b)}")
     units = [histograms([u], RESPONSE_BINS) for u in list(a) + list(b)]
     n, m = len(units), len(a)
+    # Counts are whole numbers: one side's histogram is the total less the other's, exactly.
+    total = {key: np.sum([u[key] for u in units], axis=0) for key in RESPONSE_KEYS}
 
     def mean_h(idx):
-        ia = set(idx)
-        ha = {key: sum(units[j][key] for j in ia) for key in RESPONSE_KEYS}
-        hb = {key: sum(units[j][key] for j in range(n) if j not in ia) for key in RESPONSE_KEYS}
-        h = {key: float(hellinger(ha[key], hb[key])) for key in RESPONSE_KEYS}
+        ha = {key: np.sum([units[j][key] for j in idx], axis=0) for key in RESPONSE_KEYS}
+        h = {key: float(hellinger(ha[key], total[key] - ha[key])) for key in RESPONSE_KEYS}
         return h, float(np.mean(list(h.values())))
 
     h, observed = mean_h(range(m))
-    total = math.comb(n, m)
-    if total <= MAX_SPLITS:
+    exhaustive = math.comb(n, m) <= MAX_SPLITS
+    if exhaustive:  # the observed split is among them
         splits = itertools.combinations(range(n), m)
-    else:
+    else:  # drawn: the observed split counts once more, in the null and in its tail
         rng = np.random.default_rng(seed)
         splits = (tuple(rng.choice(n, m, replace=False)) for _ in range(MAX_SPLITS))
     null = np.array([mean_h(idx)[1] for idx in splits])
+    extra = 0 if exhaustive else 1
     return {"h": h, "H": observed, "floor_p95": float(np.percentile(null, 95)),
-            "p": float((np.sum(null >= observed - 1e-12) + (0 if total <= MAX_SPLITS else 1)) /
-                       (len(null) + (0 if total <= MAX_SPLITS else 1))),
-            "units": (len(a), len(b))}
+            "p": float((np.sum(null >= observed - 1e-12) + extra) / (len(null) + extra)), "units": (len(a), len(b))}
 
 
 def real_response(root, behaviour: str) -> list[dict]:
@@ -168,15 +174,7 @@ def reversal_context(trajs) -> dict:
     turns back to fish it left behind turns with them behind; one whose turns ignore the fish, half the time."""
     angles = []
     for traj in trajs:
-        roles = [traj.roles.get(a, "fish") for a in traj.agents]
-        if roles.count("lure") != 1 or "fish" not in roles:
-            raise ValueError(f"a reversal's context needs one lure and fish; the roles are "
-                             f"{dict(zip(traj.agents, roles))}")
-        lure, fish = roles.index("lure"), [i for i, r in enumerate(roles) if r == "fish"]
-        every = max(1, int(round(STEP / float(traj.dt))))
-        h = every * float(traj.dt)
-        q = np.stack([_smooth(np.asarray(traj.positions[:, i], float), every)[::every]
-                      for i in range(len(roles))], axis=1)
+        lure, fish, q, h = _sampled(traj, "a reversal's context")
         phi = np.arctan2(q[..., 1], q[..., 0])
         omega = np.angle(np.exp(1j * (phi[2:, lure] - phi[:-2, lure]))) / (2 * h)
         with np.errstate(invalid="ignore"):
