@@ -185,6 +185,11 @@ class RingBehaviour:
         d = float(wrap_angle(mean - phi))
         return h if d == 0 else math.copysign(1.0, d)
 
+    def _turns_of_itself(self, i: int, c: RingBehaviourConfig) -> bool:
+        """A spontaneous reversal at this decision: a draw of probability ``reversal_rate`` x ``step`` (none, and
+        no draw, at a rate of 0)."""
+        return c.reversal_rate > 0 and self.rngs[i].random() < c.reversal_rate * c.step
+
     def _decide(self, i: int, phi: float, fish: np.ndarray) -> float:
         c, h = self.configs[i], float(self.heading[i])
         fish_phi = np.arctan2(fish[:, 1], fish[:, 0])
@@ -192,9 +197,7 @@ class RingBehaviour:
         self._fish_angle[i] = fish_phi
         if c.kind == "despotic":
             h = h if h != 0 else float(self.resume[i])  # after a pause
-            if c.reversal_rate > 0 and self.rngs[i].random() < c.reversal_rate * c.step:
-                return -h
-            return h
+            return -h if self._turns_of_itself(i, c) else h
         omega = (wrap_angle(fish_phi - prev) / c.step) if prev is not None else np.full_like(fish_phi, np.nan)
         if c.kind == "follower":
             group = self._group(c, h, phi, fish_phi)
@@ -207,7 +210,7 @@ class RingBehaviour:
         # seconds without followers
         if h == 0:
             h = float(c.direction)
-        if c.reversal_rate > 0 and self.rngs[i].random() < c.reversal_rate * c.step:
+        if self._turns_of_itself(i, c):
             self.unfollowed[i] = 0.0
             return -h
         rel = wrap_angle(fish_phi - phi) * h
