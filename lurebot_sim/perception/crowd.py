@@ -332,15 +332,24 @@ def render_and_score(out, n_fish: int = 8, seconds: float = 60.0, look: str = "z
            "body_length_px": body_px, "overlaps": ov, "individuals": [asdict(i) for i in individuals(n_fish, appearance_seed)]
            if appearance_seed is not None else None, "scores": {}}
     for mode in modes:
+        kept = {}
         traj = track_video(video, out / mode, tracker={"n_targets": n_fish}, video_seconds=0, identities=mode,
                            identity_settings=identity_settings if mode == "appearance" else None,
-                           progress=lambda s: None)
+                           progress=lambda s: None, keep=kept)
         with h5py.File(out / mode / "trajectories.h5", "r") as f:
             px = f["trajectories"][()]
         res["scores"][mode] = s = score_tracks(truth, px, body_px)
         s["identities"] = {k: v for k, v in traj.metadata["identities"].items() if k != "settings"}
         say(f"crowd: identities by {mode}: MOTA {s['mota']:.4f}, IDF1 {s['idf1']:.4f}, {s['id_switches']} switches, "
             f"{s['misses']} misses, {s['false_positives']} false positives")
+        if kept:  # the ceiling of the identity pass: every fragment given its true animal
+            from lurebot_sim.perception.identities import fragment_oracle
+
+            oracle = fragment_oracle(kept["collector"], kept["rows_px"], truth, body_px / 2)
+            o = score_tracks(truth, oracle.apply(kept["rows_px"]), body_px)
+            s["fragment_oracle"] = {k: o[k] for k in ("mota", "idf1", "id_switches", "misses", "false_positives")}
+            say(f"crowd: with every fragment given its true animal: IDF1 {o['idf1']:.4f}, {o['id_switches']} "
+                f"switches (the rest is lost outside fragments: merges and crossings)")
     (out / "scores.json").write_text(json.dumps(res, indent=1, default=float))
     return res
 

@@ -732,6 +732,39 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     return _finish(ident, confidence, measured, prob, frags, label, report, t0)
 
 
+def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.ndarray,
+                    gate_px: float) -> IdentityResult:
+    """The relabelling :func:`assign` would make if it named every fragment's animal right: each fragment
+    given the true animal its row lies within ``gate_px`` of in most of its frames (``truth_px`` (frames,
+    n, 2), NaN where absent, its animal j the output identity j), the frames between fragments filled as
+    :func:`assign` fills them. Scored against the same truth, it is the ceiling the appearance pass has on
+    this tracker's rows (``rows_px`` (frames, n, 2), as relabelled): what it loses comes from the frames
+    outside fragments (merges, crossings), not from the identities."""
+    _, frame, row, clean, pos = collector.arrays()
+    n = collector.n
+    rows_px, truth_px = np.asarray(rows_px, float), np.asarray(truth_px, float)
+    if truth_px.ndim != 3 or truth_px.shape[1:] != (n, 2):
+        raise ValueError(f"the truth must hold (frames, {n}, 2) pixels, one animal per tracker row; "
+                         f"got {truth_px.shape}")
+    t_n = len(rows_px)
+    if len(truth_px) != t_n:
+        raise ValueError(f"the truth has {len(truth_px)} frames, the rows {t_n}")
+    if len(clean) < t_n:
+        clean = np.vstack([clean, np.zeros((t_n - len(clean), n), bool)])
+        pos = np.concatenate([pos, np.full((t_n - len(pos), n, 2), np.nan)])
+    frags = fragments(clean[:t_n], frame, row)
+    label = {}
+    for k, f in enumerate(frags):
+        d = np.linalg.norm(truth_px[f.first:f.last + 1] - rows_px[f.first:f.last + 1, f.row][:, None], axis=-1)
+        near = (np.nan_to_num(d, nan=np.inf) < gate_px).sum(axis=0)
+        if near.max() > 0:
+            label[k] = int(np.argmax(near))
+    perm = _fill(frags, label, list(range(n)), (), n, t_n, pos[:t_n], clean[:t_n])
+    ones = np.ones((t_n, n))
+    return _finish(perm, ones, np.ones((t_n, n), bool), {}, frags, label,
+                   {"fragments": len(frags), "fragments_identified": len(label)}, time.perf_counter())
+
+
 #: An animal that vanishes and reappears within this many body lengths of one animal measured all the
 #: while lay under it (:func:`hidden_under`): a complete overlap, centre on centre.
 HIDDEN_BODY_LENGTHS = 1.0

@@ -141,7 +141,8 @@ def configure_tracker(path, tracker: dict | None, max_frames: int | None = None,
 
 def track_video(path, out, calibration=None, m_per_px: float | None = None, tracker: dict | None = None,
                 video_seconds: float = 60.0, max_frames: int | None = None, tracker_source: str | None = None,
-                identities: str = "appearance", identity_settings: dict | None = None, progress=None):
+                identities: str = "appearance", identity_settings: dict | None = None, progress=None,
+                keep: dict | None = None):
     """Track every decodable frame of a video file; returns the :class:`Trajectories` written to
     ``out/tracked.parquet``: one row per frame index, NaN rows for the frames that could not be read
     (counted in ``metadata['counts']``, see :class:`lurebot_sim.perception.video.VideoFrames`).
@@ -162,7 +163,10 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     another through a complete overlap (:func:`lurebot_sim.perception.identities.hidden_under`)
     is reported at that animal's position, with half its confidence (counted as
     ``hidden_under_samples``). ``progress``: a
-    callable taking a line of text (default: stderr).
+    callable taking a line of text (default: stderr). ``keep``: a dict that receives, with
+    identities by appearance, the identity pass's inputs and result (``collector``, ``rows_px``: the
+    tracker's rows before the relabelling, ``identities``), for diagnostics such as
+    :func:`~lurebot_sim.perception.identities.fragment_oracle`.
     """
     from lurebot_sim.constants import TANK_RADIUS
     from lurebot_sim.perception.calibration import Calibration
@@ -275,6 +279,8 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
         from lurebot_sim.perception.identities import assign
 
         ids = assign(collector, conf, measured, progress=say)
+        if keep is not None:
+            keep.update(collector=collector, rows_px=px.copy(), identities=ids)
         px, metres, yaw = ids.apply(px), ids.apply(metres), ids.apply(yaw)
         conf = ids.probability
         id_report = {"method": "appearance", "settings": collector.config.to_dict(), **ids.report,

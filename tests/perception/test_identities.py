@@ -224,6 +224,33 @@ def test_an_exchange_inside_a_merge_is_placed_at_the_closest_approach():
     assert (perm[:52, 1] == 1).all() and (perm[52:, 1] == 0).all(), perm[:, 1]
 
 
+def test_the_fragment_oracle_names_each_fragment_by_the_truth_and_fills_between_as_assign_does():
+    """The ceiling of the identity pass: every fragment given its true animal. On the exchange inside a
+    merge, the oracle's rows follow the animals on both sides, the change placed at the closest approach
+    (as assign places it), whatever the looks; with the truth's animals in the other order it relabels
+    every frame the other way."""
+    from lurebot_sim.perception.identities import fragment_oracle
+
+    col = _collector_with_exchange()
+    rows = np.array(col.position_rows, float)
+    truth = rows.copy()
+    truth[52:] = rows[52:, ::-1]  # animal j is where row j was before the exchange
+    oracle = fragment_oracle(col, rows, truth, 5.0)
+    perm = oracle.permutation
+    assert (perm[:52, 0] == 0).all() and (perm[52:, 0] == 1).all(), perm[:, 0]
+    assert (perm[:52, 1] == 1).all() and (perm[52:, 1] == 0).all(), perm[:, 1]
+    scores = mot_scores_px(truth, oracle.apply(rows), 5.0)
+    assert scores["idf1"] == pytest.approx(1.0) and scores["id_switches"] == 0
+    # the tracker's rows as they are score two switches against the same truth
+    assert mot_scores_px(truth, rows, 5.0)["id_switches"] == 2
+    flipped = fragment_oracle(col, rows, truth[:, ::-1], 5.0).permutation
+    np.testing.assert_array_equal(flipped, 1 - perm)
+    with pytest.raises(ValueError, match=r"\(frames, 2, 2\)"):
+        fragment_oracle(col, rows, truth[:, :1], 5.0)
+    with pytest.raises(ValueError, match="99 frames, the rows 100"):
+        fragment_oracle(col, rows, truth[:99], 5.0)
+
+
 def test_an_animal_hidden_under_another_is_found_under_it_and_only_there():
     from lurebot_sim.perception.identities import hidden_under
 
