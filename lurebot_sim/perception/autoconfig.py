@@ -42,11 +42,15 @@ import numpy as np
 from lurebot_sim.perception.tracker import TrackerConfig, arena_mask
 
 SETTINGS_FORMAT = "lurebot-sim tracker settings v1"
+#: a blob no track takes within its gate goes to a waiting track this many body lengths from it at most
+#: (``TrackerConfig.relink_reach_px``; docs/perception.md, "Re-linking")
+RELINK_REACH_BODY_LENGTHS = 6.0
 
 #: settings that are derived from the video (the rest keep their defaults unless overridden)
 DERIVED = ("polarity", "threshold", "background_margin", "mask_shape", "mask_centre_px", "mask_radius_px",
            "mask_rect_px", "dilate_px", "min_area_px", "max_area_px", "merged_area_factor", "single_area_px",
-           "body_length_px", "max_match_distance_px", "relink_speed_px", "carry_hidden_px", "max_coast_frames",
+           "body_length_px", "max_match_distance_px", "relink_speed_px", "carry_hidden_px", "relink_reach_px",
+           "max_coast_frames",
            "max_predict_frames", "min_motion_px", "corner_min_distance", "corner_sign_min_px", "split_method",
            "velocity_alpha", "learn_frames")
 
@@ -327,6 +331,8 @@ def autoconfigure(sampled: list[np.ndarray], n_targets: int, consecutive: list[n
         # carried tracks help when appearance decides identities afterwards; by motion alone they hurt
         # (docs/perception.md, "Re-linking")
         "carry_hidden_px": body if carry_hidden else None,
+        # an animal in plain view is never left untracked while an identity waits (docs/perception.md, "Re-linking")
+        "relink_reach_px": RELINK_REACH_BODY_LENGTHS * body,
         "max_coast_frames": int(round(2.0 * fps)),
         "max_predict_frames": 5,
         "min_motion_px": 0.02 * body,

@@ -127,6 +127,12 @@ class TrackerConfig(Table):
     #: hidden under another (a complete overlap) is looked for where it lies, not where its own capped prediction
     #: stopped; the matching and the splits keep its own prediction (``None`` = off)
     carry_hidden_px: float | None = value(None, 0.0, kind=float, unit="px", lo_open=True, optional=True)
+    #: with re-linking on: a blob of an animal's size (at least 0.6 ``single_area_px``) that no track takes
+    #: within its gate goes to the nearest waiting track within this distance (px) of where it is looked for,
+    #: beyond the gate. With ``n_targets`` animals and every identity taken, such a blob is one of the waiting
+    #: tracks' animals, which moved out of its gate while unseen or merged; left unclaimed, an animal in plain
+    #: view goes untracked (``None``: off)
+    relink_reach_px: float | None = value(None, 0.0, kind=float, unit="px", lo_open=True, optional=True)
     #: velocity smoothing factor (0..1, weight of the newest measurement)
     velocity_alpha: float = value(0.5, 0.0, 1.0, lo_open=True)
     #: "kmeans" split: while a track is merged its velocity is held and its next prediction
@@ -292,6 +298,7 @@ class Tracker:
             "heading_from_previous": 0, "heading_unknown": 0, "merged_blob_splits": 0,
             "merge_events": 0, "kmeans_parts": 0,
             "coasted_track_frames": 0, "lost_tracks": 0, "reacquired_tracks": 0, "relinked_tracks": 0,
+            "relinked_beyond_gate": 0,
             "rejected_blobs_area": 0, "unmatched_detections": 0, "lure_hint_ignored": 0,
         }
         #: how often :meth:`update` was given ``regions``: tracked on them, or on the whole frame instead (a
@@ -882,6 +889,34 @@ class Tracker:
             gate = c.max_match_distance_px + c.relink_speed_px * (f - t.last_frame)
             self._conf[t.id] = 0.5 * (1.0 - cost[i, j] / gate)
             used.add(j)
+        free = [d for j, d in enumerate(free) if j not in used]
+        return self._relink_beyond_gate(free, matched, hint) if c.relink_reach_px is not None else free
+
+    def _relink_beyond_gate(self, free: list[Detection], matched: dict[int, Detection], hint) -> list[Detection]:
+        """The blobs of an animal's size left free to the waiting tracks within ``TrackerConfig.relink_reach_px``
+        (one global assignment); the identity confidence of such a link is 0."""
+        c = self.config
+        f = self.frame_index
+        big = [j for j, d in enumerate(free) if d.pixel_area >= 0.6 * c.single_area_px]
+        waiting = [t for t in self.tracks if t.id not in matched and not (hint is not None and t.id == 0)]
+        if not big or not waiting:
+            return free
+        cost = np.array([[float(np.linalg.norm(self._predict(t, f) - free[j].centroid)) for j in big]
+                         for t in waiting])
+        cost = np.where(cost <= c.relink_reach_px, cost, _BIG)
+        used = set()
+        for i, j in zip(*linear_sum_assignment(cost)):
+            if cost[i, j] >= _BIG:
+                continue
+            t = waiting[i]
+            if t.lost:
+                self.counts["reacquired_tracks"] += 1
+            t.lost = False
+            t.velocity = np.zeros(2)
+            self.counts["relinked_beyond_gate"] += 1
+            matched[t.id] = free[big[j]]
+            self._conf[t.id] = 0.0
+            used.add(big[j])
         return [d for j, d in enumerate(free) if j not in used]
 
     def _result(self, matched: dict[int, Detection], n_blobs: int) -> FrameResult:

@@ -425,3 +425,29 @@ def test_a_track_that_vanishes_beside_a_measured_one_is_carried_only_within_reac
         tr.frame_index = 6
         tr._result({0: _det(54.0, 50.0), 1: _det(54.0 + far, 51.0)}, 2)
         assert tr.tracks[1].carrier is None  # measured again: carried no more
+
+
+def test_a_blob_no_track_takes_within_its_gate_goes_to_a_waiting_track_within_reach():
+    """Track 1 went unmeasured one frame ago at (100, 100) while its fish swam on, hidden beside another; it
+    comes out 50 px off, beyond the gate (15 + 3 px). With every identity taken the blob is one of the
+    waiting tracks' animals: within ``relink_reach_px`` it goes to the waiting track (confidence 0,
+    counted), beyond it or off it stays free, as does a blob smaller than an animal."""
+    from lurebot_sim.perception.tracker import Detection, Track
+
+    def blob(x, area):
+        return Detection(np.array([x, 100.0]), area, 0.0, 0.0, False, pixel_area=area)
+
+    for reach, area, linked in ((None, 300.0, False), (60.0, 300.0, True), (40.0, 300.0, False),
+                                (60.0, 150.0, False)):
+        cfg = TrackerConfig(n_targets=2, max_match_distance_px=15.0, relink_speed_px=3.0, single_area_px=300.0,
+                            relink_reach_px=reach)
+        tr = Tracker(cfg)
+        tr.frame_index = 11
+        tr.tracks = [Track(0, np.array([300.0, 300.0]), last_frame=11), Track(1, np.array([100.0, 100.0]), last_frame=10)]
+        matched = {0: blob(300.0, 300.0)}
+        free = [blob(150.0, area)]
+        left = tr._relink(free, matched, None)
+        assert (1 in matched) == linked and len(left) == (0 if linked else 1), (reach, area)
+        assert tr.counts["relinked_beyond_gate"] == int(linked)
+        if linked:
+            assert matched[1] is free[0] and tr._conf[1] == 0.0 and not tr.tracks[1].lost
