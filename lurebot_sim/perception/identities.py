@@ -768,9 +768,13 @@ def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.
 #: An animal that vanishes and reappears within this many body lengths of one animal measured all the
 #: while lay under it (:func:`hidden_under`): a complete overlap, centre on centre.
 HIDDEN_BODY_LENGTHS = 1.0
+#: An animal unseen from beside a measured one, where some measured animal lies within this many body lengths
+#: of where it was the frame before, frame after frame, lay in that animal's blob (:func:`hidden_under`,
+#: ``follow_px``).
+FOLLOW_BODY_LENGTHS = 0.5
 
 
-def hidden_under(positions: np.ndarray, reach_px: float) -> np.ndarray:
+def hidden_under(positions: np.ndarray, reach_px: float, follow_px: float | None = None) -> np.ndarray:
     """Where each unseen row lay under another animal: (frames, n) int, the row it was hidden under
     (its *carrier*), -1 where none.
 
@@ -778,7 +782,12 @@ def hidden_under(positions: np.ndarray, reach_px: float) -> np.ndarray:
     row is measured in every frame, and reappears within ``reach_px`` of it, lay under it all that
     time (a complete overlap: two animals, one blob of one animal's size). ``positions``
     (frames, n, 2) px, NaN where a row is not measured. Rows unseen at the video's start or end,
-    or that reappear elsewhere, have no carrier (they may have left the view or been missed)."""
+    or that reappear elsewhere, have no carrier (they may have left the view or been missed).
+
+    With ``follow_px``, an unseen stretch left without a carrier is followed: from where the row was
+    last measured, each frame's carrier is the measured row nearest where the animal lay the frame
+    before, if within ``follow_px`` (the carrier may change, as when the blob's animals exchange the
+    point the tracker measures); where none is that near, the whole stretch keeps no carrier."""
     pos = np.asarray(positions, float)
     t_n, n = pos.shape[:2]
     seen = np.isfinite(pos[..., 0])
@@ -798,7 +807,27 @@ def hidden_under(positions: np.ndarray, reach_px: float) -> np.ndarray:
                     best, best_d = i, d0
             if best >= 0:
                 out[a:b, r] = best
+            elif follow_px is not None:
+                out[a:b, r] = _followed(pos, seen, r, a, b, follow_px)
     return out
+
+
+def _followed(pos, seen, r, a, b, step_px) -> np.ndarray:
+    """Row ``r``'s carriers over its unseen frames ``a..b-1`` by following the nearest measured row (-1 for all
+    where the chain breaks)."""
+    at = pos[a - 1, r]
+    chain = []
+    for k in range(a, b):
+        others = [i for i in np.flatnonzero(seen[k]) if i != r]
+        if not others:
+            return np.full(b - a, -1)
+        d = np.linalg.norm(pos[k, others] - at, axis=1)
+        j = int(np.argmin(d))
+        if d[j] > step_px:
+            return np.full(b - a, -1)
+        chain.append(others[j])
+        at = pos[k, others[j]]
+    return np.array(chain)
 
 
 def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fixed, n: int, t_n: int,

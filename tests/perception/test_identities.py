@@ -267,6 +267,15 @@ def test_an_animal_hidden_under_another_is_found_under_it_and_only_there():
     carrier = hidden_under(pos, reach_px=10.0)
     assert (carrier[10:20, 1] == 0).all() and (carrier[:10, 1] == -1).all() and (carrier[20:, 1] == -1).all()
     assert (carrier[:, 2] == -1).all() and (carrier[:, 3] == -1).all() and (carrier[:, 0] == -1).all()
+    # followed: row 2 left from beside row 0 and came back elsewhere; frame by frame row 0 lay within reach of
+    # where it was, so it lay in 0's blob; row 3, unseen alone far from every row, is not followed
+    pos[34:37, 3] = np.nan
+    followed = hidden_under(pos, reach_px=10.0, follow_px=5.0)
+    np.testing.assert_array_equal(followed[:, 1], carrier[:, 1])  # the strict rule first, as it was
+    assert (followed[25:30, 2] == 0).all() and (followed[:25, 2] == -1).all() and (followed[30:, 2] == -1).all()
+    assert (followed[:, 3] == -1).all()
+    # the chain breaks where no measured row lies within the step: the whole stretch keeps no carrier
+    assert (hidden_under(pos, reach_px=10.0, follow_px=0.5)[:, 2] == -1).all()
     # the carrier (and the other fish beside it) unseen for a frame of it: nobody to lie under
     pos[15, 0] = pos[15, 2] = np.nan
     assert (hidden_under(pos, reach_px=10.0)[:, 1] == -1).all()
