@@ -108,7 +108,7 @@ class IdentityConfig:
     components: int = 100
     shrinkage: float = 0.1
     side_crops: int = 15
-    isolation_body_lengths: float = 1.0
+    isolation_body_lengths: float = 0.5
     temperature: float = 4.0
     swap_cost: float = 3.0
     crossing_body_lengths: float = 3.0

@@ -126,10 +126,11 @@ def test_zebrafish_identities_agree_with_idtrackerai(zebrafish_run):
     res = compare(out, theirs)
     assert res["max_distance_px"] == pytest.approx(0.5 * 57.43, abs=0.01)  # half the body length idtracker.ai wrote
     s = res["ours_against_theirs"]
-    assert s["idf1"] >= 0.95, s  # measured 0.991
-    assert s["mota"] >= 0.98, s  # measured 0.995
-    assert s["id_switches"] <= 4, s  # measured 2: one exchange at the end (frames 477-500), see docs/perception.md
-    assert res["agreeing_samples"] >= 0.98 * res["matched_samples"], res
+    assert s["idf1"] >= 0.95, s  # measured 0.9985 (0.991 with crops isolated by one body length)
+    assert s["mota"] >= 0.98, s  # measured 0.997
+    assert s["id_switches"] <= 2, s  # measured 0 (2 with crops isolated by one body length: frames 477-500)
+    # measured 3988 of 3997 (3951 with crops isolated by one body length), see docs/perception.md
+    assert res["agreeing_samples"] >= 0.995 * res["matched_samples"], res
 
 
 def _reference_areas(fish: int, first: int, last: int) -> float:
