@@ -880,14 +880,8 @@ class Tracker:
             if cost[i, j] >= _BIG:
                 continue
             t = waiting[i]
-            if t.lost:
-                self.counts["reacquired_tracks"] += 1
-            t.lost = False
-            t.velocity = np.zeros(2)
-            self.counts["relinked_tracks"] += 1
-            matched[t.id] = free[j]
             gate = c.max_match_distance_px + c.relink_speed_px * (f - t.last_frame)
-            self._conf[t.id] = 0.5 * (1.0 - cost[i, j] / gate)
+            self._relinked(t, free[j], matched, 0.5 * (1.0 - cost[i, j] / gate), "relinked_tracks")
             used.add(j)
         free = [d for j, d in enumerate(free) if j not in used]
         return self._relink_beyond_gate(free, matched, hint) if c.relink_reach_px is not None else free
@@ -908,16 +902,19 @@ class Tracker:
         for i, j in zip(*linear_sum_assignment(cost)):
             if cost[i, j] >= _BIG:
                 continue
-            t = waiting[i]
-            if t.lost:
-                self.counts["reacquired_tracks"] += 1
-            t.lost = False
-            t.velocity = np.zeros(2)
-            self.counts["relinked_beyond_gate"] += 1
-            matched[t.id] = free[big[j]]
-            self._conf[t.id] = 0.0
+            self._relinked(waiting[i], free[big[j]], matched, 0.0, "relinked_beyond_gate")
             used.add(big[j])
         return [d for j, d in enumerate(free) if j not in used]
+
+    def _relinked(self, t: Track, d: Detection, matched: dict[int, Detection], confidence: float, count: str):
+        """``t`` re-linked to ``d``: measured again from rest, with ``confidence``, counted under ``count``."""
+        if t.lost:
+            self.counts["reacquired_tracks"] += 1
+        t.lost = False
+        t.velocity = np.zeros(2)
+        self.counts[count] += 1
+        matched[t.id] = d
+        self._conf[t.id] = confidence
 
     def _result(self, matched: dict[int, Detection], n_blobs: int) -> FrameResult:
         c = self.config
