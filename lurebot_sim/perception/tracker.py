@@ -298,9 +298,10 @@ class Tracker:
             "heading_from_previous": 0, "heading_unknown": 0, "merged_blob_splits": 0,
             "merge_events": 0, "kmeans_parts": 0,
             "coasted_track_frames": 0, "lost_tracks": 0, "reacquired_tracks": 0, "relinked_tracks": 0,
-            "relinked_beyond_gate": 0,
             "rejected_blobs_area": 0, "unmatched_detections": 0, "lure_hint_ignored": 0,
         }
+        if self.config.relink_reach_px is not None:  # counted only where it can happen (a twin's counts stay theirs)
+            self.counts["relinked_beyond_gate"] = 0
         #: how often :meth:`update` was given ``regions``: tracked on them, or on the whole frame instead (a
         #: way of computing, not a fallback of the tracking: apart from :attr:`counts`, which it leaves as it was)
         self.region_counts = {"region_frames": 0, "region_fallback_frames": 0}

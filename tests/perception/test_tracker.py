@@ -448,6 +448,7 @@ def test_a_blob_no_track_takes_within_its_gate_goes_to_a_waiting_track_within_re
         free = [blob(150.0, area)]
         left = tr._relink(free, matched, None)
         assert (1 in matched) == linked and len(left) == (0 if linked else 1), (reach, area)
-        assert tr.counts["relinked_beyond_gate"] == int(linked)
+        # counted only where it can happen: a tracker without it keeps the counts it always had
+        assert tr.counts.get("relinked_beyond_gate") == (None if reach is None else int(linked))
         if linked:
             assert matched[1] is free[0] and tr._conf[1] == 0.0 and not tr.tracks[1].lost
