@@ -154,6 +154,9 @@ class TrackerConfig(Table):
                                              f"got {r!r}")
         if self.split_method == "kmeans" and self.single_area_px is None:
             raise TableError("single_area_px", "split_method 'kmeans' needs it > 0; got None")
+        if self.relink_reach_px is not None and self.single_area_px is None:
+            raise TableError("single_area_px", f"relink_reach_px = {self.relink_reach_px} needs it > 0 (a blob of an "
+                                               "animal's size is re-linked beyond the gate); got None")
 
     @classmethod
     def from_dict(cls, d: dict, source: str | None = None) -> "TrackerConfig":

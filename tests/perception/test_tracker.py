@@ -452,3 +452,6 @@ def test_a_blob_no_track_takes_within_its_gate_goes_to_a_waiting_track_within_re
         assert tr.counts.get("relinked_beyond_gate") == (None if reach is None else int(linked))
         if linked:
             assert matched[1] is free[0] and tr._conf[1] == 0.0 and not tr.tracks[1].lost
+    # what an animal's size is must be known
+    with pytest.raises(ValueError, match="relink_reach_px = 60.0 needs it"):
+        TrackerConfig(n_targets=2, relink_speed_px=3.0, relink_reach_px=60.0)
