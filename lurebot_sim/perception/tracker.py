@@ -125,7 +125,8 @@ class TrackerConfig(Table):
     #: a track that stops being measured within this distance (px) of a track measured in that frame is carried
     #: by it: until it is measured again the re-linking looks for it at the carrier's position, so that an animal
     #: hidden under another (a complete overlap) is looked for where it lies, not where its own capped prediction
-    #: stopped; the matching and the splits keep its own prediction (``None`` = off)
+    #: stopped, within ``max_match_distance_px`` of it while the carrier is measured (the gate is not widened with
+    #: the frames missed); the matching and the splits keep its own prediction (``None`` = off)
     carry_hidden_px: float | None = value(None, 0.0, kind=float, unit="px", lo_open=True, optional=True)
     #: with re-linking on: a blob of an animal's size (at least 0.6 ``single_area_px``) that no track takes
     #: within its gate goes to the nearest waiting track within this distance (px) of where it is looked for,
@@ -873,6 +874,9 @@ class Tracker:
         for i, t in enumerate(waiting):
             gap = f - t.last_frame
             gate = c.max_match_distance_px + c.relink_speed_px * gap
+            if t.carrier is not None and t.carrier in matched:
+                # carried by a track measured now, it lies under it: it comes out beside it, the gate not widened
+                gate = c.max_match_distance_px
             p = self._predict(t, f)
             for j, d in enumerate(free):
                 dist = float(np.linalg.norm(p - d.centroid))

@@ -455,3 +455,31 @@ def test_a_blob_no_track_takes_within_its_gate_goes_to_a_waiting_track_within_re
     # what an animal's size is must be known
     with pytest.raises(ValueError, match="relink_reach_px = 60.0 needs it"):
         TrackerConfig(n_targets=2, relink_speed_px=3.0, relink_reach_px=60.0)
+
+
+def test_a_carried_track_is_looked_for_beside_its_carrier_only_while_the_carrier_is_measured():
+    """Track 1 lies under track 0 (carried, 40 frames unseen: a gate widened to 15 + 3 x 40 px); track 2 was lost
+    alone 60 px off. A blob appears 40 px from the carrier: another animal, not the hidden one, which comes out
+    beside its carrier. Carried, track 1 does not take it (its gate stays 15 px while 0 is measured); track 2 does.
+    With the carrier unmeasured, track 1's gate widens again and it takes the nearer blob."""
+    from lurebot_sim.perception.tracker import Track
+
+    def tracker():
+        cfg = TrackerConfig(n_targets=3, max_match_distance_px=15.0, relink_speed_px=3.0, max_predict_frames=5,
+                            carry_hidden_px=20.0)
+        tr = Tracker(cfg)
+        tr.frame_index = 60
+        a = Track(0, np.array([200.0, 100.0]), np.zeros(2), last_frame=60)
+        b = Track(1, np.array([200.0, 100.0]), np.zeros(2), last_frame=20, coasting=40, max_predict=5)
+        c = Track(2, np.array([300.0, 100.0]), np.zeros(2), last_frame=20, coasting=40, max_predict=5)
+        b.carrier = 0
+        tr.tracks = [a, b, c]
+        return tr
+
+    other = _det(240.0, 100.0)
+    tr = tracker()
+    matched = {0: _det(200.0, 100.0)}
+    assert not tr._relink([other], matched, None) and matched[2] is other and 1 not in matched
+    tr = tracker()
+    matched = {}  # the carrier unmeasured this frame: nobody to lie under
+    assert not tr._relink([other], matched, None) and matched[1] is other and 2 not in matched
