@@ -424,7 +424,10 @@ def run(args: argparse.Namespace) -> int:
     c = traj.metadata["counts"]
     print(f"{cr['merge_events']} merged-blob episodes ({cr['ambiguous']} left an identity under 0.5 confidence); "
           f"{c['merged_blob_splits']} splits, {c['coasted_track_frames']} coasted track-frames, "
-          f"{c['relinked_tracks']} re-links")
+          f"{c['relinked_tracks']} re-links"
+          + (f" ({c['relinked_beyond_gate']} more beyond the gate)" if c.get("relinked_beyond_gate") else "")
+          + (f"; {c['hidden_under_samples']} samples of animals hidden under another reported at its position"
+             if c.get("hidden_under_samples") else ""))
     c = traj.metadata["counts"]
     lost, span = c["frames_lost"], max(c["frames_declared"], traj.n_samples)
     if lost or c["frame_index_uncertain"]:
