@@ -225,12 +225,16 @@ class CropCollector:
         self.position_rows.append(pos)
         self.seconds += time.perf_counter() - t0
 
-    def arrays(self):
-        """``(crops (K, h, w) uint8, frame (K,), row (K,), clean (frames, n), positions (frames, n, 2))``."""
+    def arrays(self, n_frames: int = 0):
+        """``(crops (K, h, w) uint8, frame (K,), row (K,), clean (frames, n), positions (frames, n, 2))``; ``clean``
+        and ``positions`` padded to at least ``n_frames`` frames with frames in which nothing was measured."""
         c = self.config
         crops = np.stack(self.crops) if self.crops else np.zeros((0, c.crop_height, c.crop_width), np.uint8)
         clean = np.array(self.clean_rows, bool).reshape(-1, self.n)
         pos = np.array(self.position_rows, float).reshape(-1, self.n, 2)
+        if len(clean) < n_frames:
+            clean = np.vstack([clean, np.zeros((n_frames - len(clean), self.n), bool)])
+            pos = np.concatenate([pos, np.full((n_frames - len(pos), self.n, 2), np.nan)])
         return crops, np.array(self.frame, int), np.array(self.row, int), clean, pos
 
 
@@ -604,12 +608,9 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
     cfg = collector.config
-    crops, frame, row, clean, pos = collector.arrays()
+    crops, frame, row, clean, pos = collector.arrays(len(confidence))
     n = collector.n
-    t_n = max(len(clean), len(confidence))
-    if len(clean) < t_n:
-        clean = np.vstack([clean, np.zeros((t_n - len(clean), n), bool)])
-        pos = np.concatenate([pos, np.full((t_n - len(pos), n, 2), np.nan)])
+    t_n = len(clean)
     free_rows = [r for r in range(n) if r not in set(fixed)]
     frags = [f for f in fragments(clean, frame, row) if f.row in free_rows]
     identity = np.tile(np.arange(n), (t_n, 1))  # the tracker's rows as they are
@@ -740,7 +741,6 @@ def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.
     :func:`assign` fills them. Scored against the same truth, it is the ceiling the appearance pass has on
     this tracker's rows (``rows_px`` (frames, n, 2), as relabelled): what it loses comes from the frames
     outside fragments (merges, crossings), not from the identities."""
-    _, frame, row, clean, pos = collector.arrays()
     n = collector.n
     rows_px, truth_px = np.asarray(rows_px, float), np.asarray(truth_px, float)
     if truth_px.ndim != 3 or truth_px.shape[1:] != (n, 2):
@@ -749,9 +749,7 @@ def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.
     t_n = len(rows_px)
     if len(truth_px) != t_n:
         raise ValueError(f"the truth has {len(truth_px)} frames, the rows {t_n}")
-    if len(clean) < t_n:
-        clean = np.vstack([clean, np.zeros((t_n - len(clean), n), bool)])
-        pos = np.concatenate([pos, np.full((t_n - len(pos), n, 2), np.nan)])
+    _, frame, row, clean, pos = collector.arrays(t_n)
     frags = fragments(clean[:t_n], frame, row)
     label = {}
     for k, f in enumerate(frags):
