@@ -186,6 +186,14 @@ def observed(positions: np.ndarray, dt: float, noise, rng: np.random.Generator) 
     return p, every * dt
 
 
+def resampled(p: np.ndarray, dt: float) -> tuple[np.ndarray, float, int]:
+    """Positions ``p`` (T, 2) sampled every ``dt`` s, averaged over :data:`SMOOTH` seconds and taken every
+    :data:`STEP` seconds, as every series of the lure sees them: ``(q, its step in s, the samples averaged)``."""
+    k = max(1, int(round(SMOOTH / dt)))
+    every = max(1, int(round(STEP / dt)))
+    return _smooth(p, k)[::every], every * dt, k
+
+
 def _smooth(p: np.ndarray, k: int) -> np.ndarray:
     if k <= 1:
         return p
@@ -209,10 +217,7 @@ def lure_series(positions: np.ndarray, dt: float, walls) -> dict[str, np.ndarray
         raise ValueError(f"positions must be (T, 2) metres; got shape {p.shape}")
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds; got {dt!r}")
-    k = max(1, int(round(SMOOTH / dt)))
-    every = max(1, int(round(STEP / dt)))
-    q = _smooth(p, k)[::every]
-    h = every * dt
+    q, h, _ = resampled(p, dt)
     v = (q[2:] - q[:-2]) / (2 * h)
     speed = np.hypot(v[:, 0], v[:, 1])
     mid = q[1:-1]
@@ -356,9 +361,8 @@ def path_wander(series: Sequence[dict], sigma: float = 0.0) -> dict[str, Any]:
         p = np.asarray(s["positions"], float)
         (cx, cy), radius, _ = fit_circle(p)
         dt = float(s.get("dt", 1.0 / FRAME_RATE))
-        k, every = max(1, int(round(SMOOTH / dt))), max(1, int(round(STEP / dt)))
-        q = _smooth(p, k)[::every] - (cx, cy)
-        h = every * dt
+        q, h, k = resampled(p, dt)
+        q = q - (cx, cy)
         r = np.hypot(q[:, 0], q[:, 1])
         v = (q[2:] - q[:-2]) / (2 * h)
         mid = q[1:-1]

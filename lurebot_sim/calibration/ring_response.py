@@ -29,8 +29,7 @@ from typing import Sequence
 import numpy as np
 
 from lurebot_sim.analysis.compare import hellinger
-from lurebot_sim.calibration.ring_lure import (FOLDERS, SMOOTH, STEP, STILL, _smooth, experiment, first_run,
-                                              histograms)
+from lurebot_sim.calibration.ring_lure import FOLDERS, STILL, experiment, first_run, histograms, resampled
 
 #: The observables and their bins (SI).
 RESPONSE_BINS = {
@@ -47,8 +46,8 @@ MAX_SPLITS = 2000
 
 
 def _sampled(traj, what: str):
-    """The lure's index, the fish's indices, every agent's positions averaged over :data:`SMOOTH` seconds and
-    sampled every :data:`STEP` seconds (T', N, 2), and that step (s), as the lure's series sees them. Refuses a
+    """The lure's index, the fish's indices, every agent's positions as the lure's series sees them
+    (:func:`~lurebot_sim.calibration.ring_lure.resampled`; (T', N, 2)), and their step (s). Refuses a
     recording without one lure or without fish, naming ``what`` needed them."""
     roles = [traj.roles.get(a, "fish") for a in traj.agents]
     if roles.count("lure") != 1:
@@ -56,11 +55,8 @@ def _sampled(traj, what: str):
     fish = [i for i, r in enumerate(roles) if r == "fish"]
     if not fish:
         raise ValueError(f"{what} needs fish besides its lure; the agents are {traj.agents}")
-    dt = float(traj.dt)
-    k = max(1, int(round(SMOOTH / dt)))
-    every = max(1, int(round(STEP / dt)))
-    q = np.stack([_smooth(np.asarray(traj.positions[:, i], float), k)[::every] for i in range(len(roles))], axis=1)
-    return roles.index("lure"), fish, q, every * dt
+    each = [resampled(np.asarray(traj.positions[:, i], float), float(traj.dt)) for i in range(len(roles))]
+    return roles.index("lure"), fish, np.stack([q for q, _, _ in each], axis=1), each[0][1]
 
 
 def response_series(traj) -> dict[str, np.ndarray]:
