@@ -194,6 +194,13 @@ def resampled(p: np.ndarray, dt: float) -> tuple[np.ndarray, float, int]:
     return _smooth(p, k)[::every], every * dt, k
 
 
+def angular_velocity(p: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Angular velocity about the ring's centre (rad/s) at positions ``p`` (T, 2) moving at ``v`` (T, 2); NaN at the
+    centre."""
+    r = np.hypot(p[:, 0], p[:, 1])
+    return (p[:, 0] * v[:, 1] - p[:, 1] * v[:, 0]) / np.where(r > 0, r * r, np.nan)
+
+
 def _smooth(p: np.ndarray, k: int) -> np.ndarray:
     if k <= 1:
         return p
@@ -226,8 +233,7 @@ def lure_series(positions: np.ndarray, dt: float, walls) -> dict[str, np.ndarray
     dh = np.angle(np.exp(1j * (heading[2:] - heading[:-2])))
     moving = (speed[2:] > 0.01) & (speed[:-2] > 0.01)
     turn[1:-1] = np.where(moving, dh / (2 * h), np.nan)
-    r = np.hypot(mid[:, 0], mid[:, 1])
-    omega = (mid[:, 0] * v[:, 1] - mid[:, 1] * v[:, 0]) / np.where(r > 0, r * r, np.nan)
+    omega = angular_velocity(mid, v)
     r_w = walls.distance(mid)
     # The series starts when the lure first goes round the ring for START_RUN seconds: the real robot waits
     # still at the start of every trial (26-60 s in the shared Despotic trials) before its behaviour begins.
@@ -366,7 +372,7 @@ def path_wander(series: Sequence[dict], sigma: float = 0.0) -> dict[str, Any]:
         r = np.hypot(q[:, 0], q[:, 1])
         v = (q[2:] - q[:-2]) / (2 * h)
         mid = q[1:-1]
-        omega = (mid[:, 0] * v[:, 1] - mid[:, 1] * v[:, 0]) / np.where(r[1:-1] > 0, r[1:-1] ** 2, np.nan)
+        omega = angular_velocity(mid, v)
         noise = sigma ** 2 / k
         rows.append({"trial": s.get("trial"), "centre_x": cx, "centre_y": cy, "radius": radius,
                      "radius_sd": math.sqrt(max(0.0, robust_sd(r) ** 2 - noise)),

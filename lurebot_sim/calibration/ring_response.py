@@ -29,7 +29,8 @@ from typing import Sequence
 import numpy as np
 
 from lurebot_sim.analysis.compare import hellinger
-from lurebot_sim.calibration.ring_lure import FOLDERS, STILL, experiment, first_run, histograms, resampled
+from lurebot_sim.calibration.ring_lure import (FOLDERS, STILL, angular_velocity, experiment, first_run, histograms,
+                                              resampled)
 
 #: The observables and their bins (SI).
 RESPONSE_BINS = {
@@ -72,7 +73,7 @@ def response_series(traj) -> dict[str, np.ndarray]:
     lure, v_lure = track(li)
     r_lure = np.hypot(lure[:, 0], lure[:, 1])
     phi_lure = np.arctan2(lure[:, 1], lure[:, 0])
-    omega = (lure[:, 0] * v_lure[:, 1] - lure[:, 1] * v_lure[:, 0]) / np.where(r_lure > 0, r_lure ** 2, np.nan)
+    omega = angular_velocity(lure, v_lure)
     keep = np.arange(len(lure)) >= first_run(omega, h)
     direction = np.where(np.abs(omega) > STILL, np.sign(omega), np.nan)
     s_lure = np.hypot(v_lure[:, 0], v_lure[:, 1])
