@@ -585,7 +585,7 @@ def _identify_inner(evs, frags, label, prob, z, evidence, means, class_of, confi
 
 
 def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarray,
-           fixed: tuple[int, ...] = (), progress=None) -> IdentityResult:
+           fixed: tuple[int, ...] = (), progress=None, positions: np.ndarray | None = None) -> IdentityResult:
     """Identities by appearance for a tracked video (see the module docstring).
 
     Parameters
@@ -600,6 +600,10 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
         Rows whose identity is known otherwise (the lure): kept as the tracker had them.
     progress : callable, optional
         Called with a line of text at each stage.
+    positions : ndarray, optional
+        (frames, n, 2) the rows' positions as they will be reported (an animal hidden under another at
+        its carrier's, :func:`hidden_under`), where the stretches between fragments place their
+        exchanges; default: the positions the collector saw measured.
 
     Returns
     -------
@@ -609,6 +613,7 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     say = progress or (lambda s: None)
     cfg = collector.config
     crops, frame, row, clean, pos = collector.arrays(len(confidence))
+    fill_pos = pos if positions is None else _rows_positions(positions, len(clean), collector.n)
     n = collector.n
     t_n = len(clean)
     free_rows = [r for r in range(n) if r not in set(fixed)]
@@ -715,7 +720,7 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
             anchor = gfs[0]
             to_ids = [label.get(k) for k in anchor]
             if None in to_ids or len(set(to_ids)) < len(to_ids):
-                perm0 = _fill(frags, label, free_rows, fixed, n, t_n, pos, clean)
+                perm0 = _fill(frags, label, free_rows, fixed, n, t_n, fill_pos, clean)
                 t_a = max(frags[k].first for k in anchor)
                 to_ids = [col[int(perm0[t_a, frags[k].row])] for k in anchor]
             label, prob, changed = decide({k: to_ids[j] for k, j in glabel.items()}, gprob)
@@ -726,7 +731,7 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     report.update({"crossings": len(evs), "identities_changed_at_crossings": changed,
                    "fragments_identified": len(label),
                    "fragments_relabelled": int(sum(1 for k, j in label.items() if free_rows[j] != frags[k].row))})
-    ident = _fill(frags, label, free_rows, fixed, n, t_n, pos, clean)
+    ident = _fill(frags, label, free_rows, fixed, n, t_n, fill_pos, clean)
     report["frames_relabelled"] = int((ident != identity).any(axis=1).sum())
     say(f"identities: {len(evs)} crossings decided by appearance and motion; {changed} identities changed from the "
         f"motion's")
@@ -749,7 +754,7 @@ def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.
     t_n = len(rows_px)
     if len(truth_px) != t_n:
         raise ValueError(f"the truth has {len(truth_px)} frames, the rows {t_n}")
-    _, frame, row, clean, pos = collector.arrays(t_n)
+    _, frame, row, clean, _ = collector.arrays(t_n)
     frags = fragments(clean[:t_n], frame, row)
     label = {}
     for k, f in enumerate(frags):
@@ -757,7 +762,7 @@ def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.
         near = (np.nan_to_num(d, nan=np.inf) < gate_px).sum(axis=0)
         if near.max() > 0:
             label[k] = int(np.argmax(near))
-    perm = _fill(frags, label, list(range(n)), (), n, t_n, pos[:t_n], clean[:t_n])
+    perm = _fill(frags, label, list(range(n)), (), n, t_n, rows_px, clean[:t_n])
     ones = np.ones((t_n, n))
     return _finish(perm, ones, np.ones((t_n, n), bool), {}, frags, label,
                    {"fragments": len(frags), "fragments_identified": len(label)}, time.perf_counter())
@@ -828,6 +833,17 @@ def _followed(pos, seen, r, a, b, step_px) -> np.ndarray:
     return np.array(chain)
 
 
+def _rows_positions(positions, t_n: int, n: int) -> np.ndarray:
+    """``positions`` checked as the rows' (frames, n, 2) pixels and cut or padded (NaN) to ``t_n`` frames."""
+    p = np.asarray(positions, float)
+    if p.ndim != 3 or p.shape[1:] != (n, 2):
+        raise ValueError(f"identities: positions must be (frames, {n}, 2) pixels, one row per tracker row; "
+                         f"got shape {p.shape}")
+    if len(p) < t_n:
+        p = np.concatenate([p, np.full((t_n - len(p), n, 2), np.nan)])
+    return p[:t_n]
+
+
 def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fixed, n: int, t_n: int,
           positions: np.ndarray | None = None, clean: np.ndarray | None = None) -> np.ndarray:
     """Per frame, the output identity of each row: fragments as given, the stretches between a row's
@@ -837,17 +853,21 @@ def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fi
     somewhere inside: the change is placed where the row came closest to another row whose identity
     changes in an overlapping stretch (its partner in the exchange; any row if none), counting only
     frames in which neither is measured alone (``clean``: two animals measured apart were not being
-    exchanged); at the middle without positions. Fragments left without a label (the short ones inside
+    exchanged); at the middle without positions. It is looked for only after the last frame in which
+    another row's fragment holds the identity the row takes and up to the first in which another's
+    holds the one it leaves (an identity is in one place at a time), where that leaves any frame. Fragments left without a label (the short ones inside
     a crossing) are part of the stretch: they take the side of the change they lie on."""
     from scipy.optimize import linear_sum_assignment
 
     want = np.full((t_n, n), -1, int)
+    holder = np.full((t_n, n), -1, int)  # per frame and identity: the row whose labelled fragment holds it
     for r in fixed:
         want[:, r] = r
     by_row: dict[int, list[tuple[int, int, int]]] = {r: [] for r in free_rows}
     for k, j in given.items():
         f = frags[k]
         by_row[f.row].append((f.first, f.last, free_rows[j]))
+        holder[f.first:f.last + 1, free_rows[j]] = f.row
     gaps = []  # (row, first, end (exclusive), identity before, identity after)
     for r, segs in by_row.items():
         segs.sort()
@@ -864,6 +884,17 @@ def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fi
     changing = [g for g in gaps if g[3] != g[4]]
     for r, g0, g1, ja, jb in gaps:
         mid = (g0 + g1) // 2
+        if ja != jb:
+            # the exchange lies after the last frame in which another row's fragment holds the identity
+            # taken, and no later than the first in which another's holds the one left (where both hold)
+            lo, hi = 0, g1 - g0
+            for j, first in ((jb, False), (ja, True)):
+                held = np.flatnonzero((holder[g0:g1, j] >= 0) & (holder[g0:g1, j] != r))
+                if len(held):
+                    lo, hi = (lo, int(held.min())) if first else (int(held.max()) + 1, hi)
+            if lo > hi:
+                lo, hi = 0, g1 - g0
+            mid = g0 + (lo + hi) // 2
         if ja != jb and positions is not None:
             partners = [s for s, h0, h1, _, _ in changing if s != r and h0 < g1 and h1 > g0]
             partners = partners or [s for s in range(n) if s != r]
@@ -873,6 +904,8 @@ def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fi
                 apart = clean[g0:g1, partners] | clean[g0:g1, r:r + 1]
                 d = np.where(apart, np.inf, d)
             d = np.where(np.isfinite(d), d, np.inf).min(axis=1)
+            inside = (np.arange(g1 - g0) >= lo) & (np.arange(g1 - g0) <= hi)
+            d = np.where(inside, d, np.inf)
             if np.isfinite(d).any():
                 mid = g0 + int(np.argmin(d))
         want[g0:mid, r] = ja

@@ -280,7 +280,7 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     if collector is not None:
         from lurebot_sim.perception.identities import assign
 
-        ids = assign(collector, conf, measured, progress=say)
+        ids = assign(collector, conf, measured, progress=say, positions=px)
         if keep is not None:
             keep.update(collector=collector, rows_px=px.copy(), identities=ids)
         px, metres, yaw = ids.apply(px), ids.apply(metres), ids.apply(yaw)

@@ -251,6 +251,36 @@ def test_the_fragment_oracle_names_each_fragment_by_the_truth_and_fills_between_
         fragment_oracle(col, rows, truth[:99], 5.0)
 
 
+def test_an_exchange_is_placed_where_no_other_fragment_holds_the_identities_it_moves():
+    """Row 0 holds identity 0 until frame 9 and identity 1 from 30; row 1 holds 1 until 9 and, in a
+    fragment from frame 12, identity 0. Row 0's change cannot come after 12 (identity 0 is then row 1's,
+    seen) nor, with positions, at its closest approach to row 1 late in its stretch: the fragment of row 1
+    keeps its identity in every frame, and each frame is a permutation."""
+    from lurebot_sim.perception.identities import Fragment, _fill
+
+    frags = [Fragment(0, 0, 9), Fragment(0, 30, 39), Fragment(1, 0, 9), Fragment(1, 12, 39)]
+    given = {0: 0, 1: 1, 2: 1, 3: 0}
+    for positions in (None, np.zeros((40, 2, 2))):
+        if positions is not None:
+            positions[:, 1, 0] = 100.0
+            positions[25, 1, 0] = 1.0  # the rows closest at frame 25, after row 1's fragment began
+        perm = _fill(frags, given, [0, 1], (), 2, 40, positions, np.zeros((40, 2), bool))
+        assert (perm[12:, 1] == 0).all() and (perm[:10, 1] == 1).all(), perm[:, 1]
+        assert (perm[30:, 0] == 1).all() and (perm[:10, 0] == 0).all(), perm[:, 0]
+        assert (np.sort(perm, axis=1) == [0, 1]).all()
+        assert (perm[10:, 0] == 1).sum() >= 28, perm[:, 0]  # changed by frame 12, not at the middle (20)
+
+
+def test_assign_takes_the_reported_positions_and_checks_their_shape():
+    col = _collector_with_exchange()
+    rows = np.array(col.position_rows, float)
+    same = assign(col, np.ones((100, 2)), np.ones((100, 2), bool), positions=rows)
+    np.testing.assert_array_equal(same.permutation,
+                                  assign(col, np.ones((100, 2)), np.ones((100, 2), bool)).permutation)
+    with pytest.raises(ValueError, match=r"positions must be \(frames, 2, 2\).*\(100, 3, 2\)"):
+        assign(col, np.ones((100, 2)), np.ones((100, 2), bool), positions=np.zeros((100, 3, 2)))
+
+
 def test_an_animal_hidden_under_another_is_found_under_it_and_only_there():
     from lurebot_sim.perception.identities import hidden_under
 
