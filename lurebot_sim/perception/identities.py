@@ -787,10 +787,12 @@ def hidden_under(positions: np.ndarray, reach_px: float, follow_px: float | None
     (frames, n, 2) px, NaN where a row is not measured. Rows unseen at the video's start or end,
     or that reappear elsewhere, have no carrier (they may have left the view or been missed).
 
-    With ``follow_px``, an unseen stretch left without a carrier is followed: from where the row was
-    last measured, each frame's carrier is the measured row nearest where the animal lay the frame
-    before, if within ``follow_px`` (the carrier may change, as when the blob's animals exchange the
-    point the tracker measures); where none is that near, the whole stretch keeps no carrier."""
+    With ``follow_px``, an unseen stretch left without a carrier is followed from both of its ends:
+    each frame's carrier is the measured row nearest where the animal lay the frame before (from where
+    the row was last measured) or after (from where it is measured again), if within ``follow_px`` (the
+    carrier may change, as when the blob's animals exchange the point the tracker measures); the two
+    chains meet where they lie closest. Where they leave a frame between them, the whole stretch keeps
+    no carrier."""
     pos = np.asarray(positions, float)
     t_n, n = pos.shape[:2]
     seen = np.isfinite(pos[..., 0])
@@ -816,21 +818,43 @@ def hidden_under(positions: np.ndarray, reach_px: float, follow_px: float | None
 
 
 def _followed(pos, seen, r, a, b, step_px) -> np.ndarray:
-    """Row ``r``'s carriers over its unseen frames ``a..b-1`` by following the nearest measured row (-1 for all
-    where the chain breaks)."""
-    at = pos[a - 1, r]
-    chain = []
-    for k in range(a, b):
+    """Row ``r``'s carriers over its unseen frames ``a..b-1`` (-1 for all where they cannot be followed).
+
+    Followed from both ends: forward from where the row was last measured and backward from where it is
+    measured again, each frame's carrier the measured row nearest where the animal lay the frame before
+    (after), as long as one lies within ``step_px``. Where the two chains overlap, the animal passes from
+    the one to the other at the frame where they lie closest (in a pile of animals the forward chain may
+    go on with a neighbour the animal has left; the backward one starts beside it); where they leave a
+    frame between them, none."""
+    fwd = _chain(pos, seen, r, range(a, b), pos[a - 1, r], step_px)
+    bwd = _chain(pos, seen, r, range(b - 1, a - 1, -1), pos[b, r], step_px)[::-1]
+    f_end, b_start = a + len(fwd), b - len(bwd)  # forward covers a..f_end-1, backward b_start..b-1
+    if f_end < b_start:
+        return np.full(b - a, -1)
+    if f_end > b_start:
+        ks = np.arange(b_start, f_end)
+        apart = np.linalg.norm(pos[ks, [fwd[k - a] for k in ks]] - pos[ks, [bwd[k - b_start] for k in ks]], axis=1)
+        switch = int(ks[int(np.argmin(apart))])
+    else:
+        switch = f_end
+    return np.array(fwd[:switch - a] + bwd[switch - b_start:], int)
+
+
+def _chain(pos, seen, r, frames, start, step_px) -> list[int]:
+    """The measured rows (not ``r``) followed from ``start`` over ``frames`` in their order, each the nearest
+    to the one before if within ``step_px``; it stops where none is."""
+    at, out = start, []
+    for k in frames:
         others = [i for i in np.flatnonzero(seen[k]) if i != r]
         if not others:
-            return np.full(b - a, -1)
+            break
         d = np.linalg.norm(pos[k, others] - at, axis=1)
         j = int(np.argmin(d))
         if d[j] > step_px:
-            return np.full(b - a, -1)
-        chain.append(others[j])
+            break
+        out.append(others[j])
         at = pos[k, others[j]]
-    return np.array(chain)
+    return out
 
 
 def _rows_positions(positions, t_n: int, n: int) -> np.ndarray:

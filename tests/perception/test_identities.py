@@ -311,6 +311,30 @@ def test_an_animal_hidden_under_another_is_found_under_it_and_only_there():
     assert (hidden_under(pos, reach_px=10.0)[:, 1] == -1).all()
 
 
+def test_an_unseen_stretch_is_followed_from_both_ends_and_meets_where_the_chains_lie_closest():
+    """Row 2 goes unseen beside row 0 at frame 10 and is seen again at frame 30 beside row 1, which passed
+    over row 0 at frame 14 (2 px from it). Followed forward alone, the chain stays with row 0 to the end;
+    from the end it goes back with row 1 to frame 14 and on with row 0: the animal left with row 1."""
+    from lurebot_sim.perception.identities import hidden_under
+
+    t_n = 40
+    k = np.arange(t_n)
+    pos = np.zeros((t_n, 3, 2))
+    pos[:, 0] = np.stack([k * 2.0, np.zeros(t_n)], axis=1)
+    pos[:, 1] = np.stack([k * 2.0, 2.0 + 4.5 * np.abs(k - 14)], axis=1)  # 20 px from row 0 at frame 10
+    pos[:, 2] = pos[:, 0] + [1.0, 1.0]
+    pos[10:30, 2] = np.nan
+    pos[30:, 2] = pos[30:, 1] + [3.0, 1.0]
+    carrier = hidden_under(pos, reach_px=10.0, follow_px=8.0)
+    assert (carrier[:10, 2] == -1).all() and (carrier[30:, 2] == -1).all()
+    assert (carrier[10:14, 2] == 0).all() and (carrier[14:30, 2] == 1).all(), carrier[10:30, 2]
+    # a step too short for the way back (row 1 moves 4.9 px a frame): the forward chain alone, as far as it goes
+    assert (hidden_under(pos, reach_px=10.0, follow_px=4.5)[10:30, 2] == 0).all()
+    # and where it breaks before the end (row 0 unseen at frame 20), nothing joins the two: no carrier at all
+    pos[20, 0] = np.nan
+    assert (hidden_under(pos, reach_px=10.0, follow_px=4.5)[:, 2] == -1).all()
+
+
 def _collector_with_lost_evidence(n_frames=300, seed=1):
     """Three animals of different looks tracked by rows 0-2. Rows 0 and 1 merge at frames 80-99 and the
     tracker exchanges them there (at 90); at 100-119 they swim side by side, measured apart but
