@@ -345,7 +345,7 @@ def render_and_score(out, n_fish: int = 8, seconds: float = 60.0, look: str = "z
         if kept:  # the ceiling of the identity pass: every fragment given its true animal
             from lurebot_sim.perception.identities import fragment_oracle
 
-            oracle = fragment_oracle(kept["collector"], kept["rows_px"], truth, body_px / 2)
+            oracle = fragment_oracle(kept["collector"], kept["rows_px"], truth, body_px / 2, kept.get("carriers"))
             o = score_tracks(truth, oracle.apply(kept["rows_px"]), body_px)
             s["fragment_oracle"] = {k: o[k] for k in ("mota", "idf1", "id_switches", "misses", "false_positives")}
             say(f"crowd: with every fragment given its true animal: IDF1 {o['idf1']:.4f}, {o['id_switches']} "

@@ -585,7 +585,8 @@ def _identify_inner(evs, frags, label, prob, z, evidence, means, class_of, confi
 
 
 def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarray,
-           fixed: tuple[int, ...] = (), progress=None, positions: np.ndarray | None = None) -> IdentityResult:
+           fixed: tuple[int, ...] = (), progress=None, positions: np.ndarray | None = None,
+           carriers: np.ndarray | None = None) -> IdentityResult:
     """Identities by appearance for a tracked video (see the module docstring).
 
     Parameters
@@ -604,6 +605,9 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
         (frames, n, 2) the rows' positions as they will be reported (an animal hidden under another at
         its carrier's, :func:`hidden_under`), where the stretches between fragments place their
         exchanges; default: the positions the collector saw measured.
+    carriers : ndarray, optional
+        (frames, n) int, :func:`hidden_under`'s carriers: a fragment whose row carries a hidden animal in
+        at least half of its frames is left without a label (:func:`_carrying_fragments`).
 
     Returns
     -------
@@ -616,6 +620,7 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     fill_pos = pos if positions is None else _rows_positions(positions, len(clean), collector.n)
     n = collector.n
     t_n = len(clean)
+    carrying = _carrying(carriers, t_n, n)
     free_rows = [r for r in range(n) if r not in set(fixed)]
     frags = [f for f in fragments(clean, frame, row) if f.row in free_rows]
     identity = np.tile(np.arange(n), (t_n, 1))  # the tracker's rows as they are
@@ -731,7 +736,10 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     report.update({"crossings": len(evs), "identities_changed_at_crossings": changed,
                    "fragments_identified": len(label),
                    "fragments_relabelled": int(sum(1 for k, j in label.items() if free_rows[j] != frags[k].row))})
-    ident = _fill(frags, label, free_rows, fixed, n, t_n, fill_pos, clean)
+    unsure = _carrying_fragments(frags, carrying)
+    report["fragments_carrying"] = len(unsure)
+    ident = _fill(frags, {k: j for k, j in label.items() if k not in unsure}, free_rows, fixed, n, t_n,
+                  fill_pos, clean)
     report["frames_relabelled"] = int((ident != identity).any(axis=1).sum())
     say(f"identities: {len(evs)} crossings decided by appearance and motion; {changed} identities changed from the "
         f"motion's")
@@ -739,13 +747,14 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
 
 
 def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.ndarray,
-                    gate_px: float) -> IdentityResult:
+                    gate_px: float, carriers: np.ndarray | None = None) -> IdentityResult:
     """The relabelling :func:`assign` would make if it named every fragment's animal right: each fragment
     given the true animal its row lies within ``gate_px`` of in most of its frames (``truth_px`` (frames,
     n, 2), NaN where absent, its animal j the output identity j), the frames between fragments filled as
     :func:`assign` fills them. Scored against the same truth, it is the ceiling the appearance pass has on
     this tracker's rows (``rows_px`` (frames, n, 2), as relabelled): what it loses comes from the frames
-    outside fragments (merges, crossings), not from the identities."""
+    outside fragments (merges, crossings), not from the identities. ``carriers``: as :func:`assign` takes
+    them (the fragments that carry a hidden animal are left to the stretches' filling, as there)."""
     n = collector.n
     rows_px, truth_px = np.asarray(rows_px, float), np.asarray(truth_px, float)
     if truth_px.ndim != 3 or truth_px.shape[1:] != (n, 2):
@@ -762,6 +771,9 @@ def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.
         near = (np.nan_to_num(d, nan=np.inf) < gate_px).sum(axis=0)
         if near.max() > 0:
             label[k] = int(np.argmax(near))
+    carrying = _carrying(carriers, t_n, n)
+    unsure = _carrying_fragments(frags, carrying)
+    label = {k: j for k, j in label.items() if k not in unsure}
     perm = _fill(frags, label, list(range(n)), (), n, t_n, rows_px, clean[:t_n])
     ones = np.ones((t_n, n))
     return _finish(perm, ones, np.ones((t_n, n), bool), {}, frags, label,
@@ -855,6 +867,28 @@ def _chain(pos, seen, r, frames, start, step_px) -> list[int]:
         out.append(others[j])
         at = pos[k, others[j]]
     return out
+
+
+def _carrying(carriers, t_n: int, n: int) -> np.ndarray:
+    """(t_n, n) bool: the rows carrying an animal hidden under them (``carriers``: :func:`hidden_under`'s,
+    None for none): each measures one blob of two animals."""
+    carrying = np.zeros((t_n, n), bool)
+    if carriers is None:
+        return carrying
+    c = np.asarray(carriers)
+    if c.ndim != 2 or c.shape[1] != n:
+        raise ValueError(f"identities: carriers must be (frames, {n}) rows (-1 for none); got shape {c.shape}")
+    t, r = np.nonzero(c[:t_n] >= 0)
+    carrying[t, c[t, r]] = True
+    return carrying
+
+
+def _carrying_fragments(frags: list[Fragment], carrying: np.ndarray) -> set[int]:
+    """The fragments whose row carries a hidden animal (``carrying``, :func:`_carrying`) in at least half of
+    their frames. Their crops show two animals in one blob, either of which the row may be measuring: their
+    label says which two, not which is this row's, so the stretches' filling names them from the row's own
+    neighbours, as a merge."""
+    return {k for k, f in enumerate(frags) if carrying[f.first:f.last + 1, f.row].mean() >= 0.5}
 
 
 def _rows_positions(positions, t_n: int, n: int) -> np.ndarray:

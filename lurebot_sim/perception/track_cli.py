@@ -165,7 +165,8 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     ``hidden_under_samples``). ``progress``: a
     callable taking a line of text (default: stderr). ``keep``: a dict that receives, with
     identities by appearance, the identity pass's inputs and result (``collector``, ``rows_px``: the
-    tracker's rows before the relabelling, ``identities``), for diagnostics such as
+    tracker's rows before the relabelling, ``carriers``: :func:`~lurebot_sim.perception.identities.hidden_under`'s,
+    ``identities``), for diagnostics such as
     :func:`~lurebot_sim.perception.identities.fragment_oracle`.
     """
     from lurebot_sim.constants import TANK_RADIUS
@@ -264,6 +265,7 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     caldict["derived"]["scale_source"] = scale_source
     px, metres, conf, yaw = np.array(px_rows), np.array(rows), np.array(conf_rows, float), np.array(heads)
     measured = np.array(meas_rows)
+    carrier = None
     if cfg.body_length_px:  # an animal hidden under another (a complete overlap) is reported where it lies
         from lurebot_sim.perception.identities import FOLLOW_BODY_LENGTHS, HIDDEN_BODY_LENGTHS, hidden_under
 
@@ -280,9 +282,9 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     if collector is not None:
         from lurebot_sim.perception.identities import assign
 
-        ids = assign(collector, conf, measured, progress=say, positions=px)
+        ids = assign(collector, conf, measured, progress=say, positions=px, carriers=carrier)
         if keep is not None:
-            keep.update(collector=collector, rows_px=px.copy(), identities=ids)
+            keep.update(collector=collector, rows_px=px.copy(), carriers=carrier, identities=ids)
         px, metres, yaw = ids.apply(px), ids.apply(metres), ids.apply(yaw)
         conf = ids.probability
         id_report = {"method": "appearance", "settings": collector.config.to_dict(), **ids.report,

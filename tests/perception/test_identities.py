@@ -335,6 +335,52 @@ def test_an_unseen_stretch_is_followed_from_both_ends_and_meets_where_the_chains
     assert (hidden_under(pos, reach_px=10.0, follow_px=4.5)[:, 2] == -1).all()
 
 
+def test_a_fragment_carrying_a_hidden_animal_does_not_hold_its_rows_exchange_after_it():
+    """Rows 0 and 1 swim apart, come together (merged, frames 30-39), lie one on the other (40-69: one blob,
+    measured by row 0 alone, row 1 hidden under it; the crops show the animal on top, 0) and part (merged
+    70-79, apart from 80), the tracker's rows exchanged: row 0 leaves on animal 1. By its look row 0's
+    fragment of 40-69 is animal 0, and the exchange must come after it, at the closest approach of the two
+    rows as they part (frame 70, 2 px); told that row 0 carries row 1 there, the fragment says which two
+    animals lie in the blob, not which is row 0's: the exchange may come before it, at the closest approach
+    as they come together (frame 39, 2 px; the first of the two)."""
+    from lurebot_sim.perception.identities import _carrying, _carrying_fragments, fragments
+
+    rng = np.random.default_rng(3)
+    col = CropCollector(2, 30.0)
+    h, w = col.config.crop_height, col.config.crop_width
+    looks = [rng.uniform(40, 200, (h, w)), rng.uniform(40, 200, (h, w))]
+    n_frames = 120
+    px = np.zeros((n_frames, 2, 2))
+    for t in range(n_frames):
+        overlap, merged = 40 <= t < 70, 30 <= t < 40 or 70 <= t < 80
+        gap = 0.0 if overlap else (2.0 + 2.0 * min(abs(t - 39), abs(t - 70)) if merged else 60.0)
+        px[t] = [[100.0 + t, 100.0], [100.0 + t, 100.0 + gap]]
+        clean = np.array([not merged, not (merged or overlap)])
+        col.clean_rows.append(clean)
+        col.position_rows.append(np.where([[True], [not overlap]], px[t], np.nan))
+        animal = (0, 1) if t < 70 else (1, 0)
+        for r in np.flatnonzero(clean):
+            col.crops.append(np.clip(looks[animal[r]] + rng.normal(0, 10, (h, w)), 0, 255).astype(np.uint8))
+            col.frame.append(t)
+            col.row.append(int(r))
+            col.nearest.append(np.inf if overlap else gap)
+    px[40:70, 1] = px[40:70, 0]  # reported at its carrier's position
+    carriers = np.full((n_frames, 2), -1)
+    carriers[40:70, 1] = 0
+    ones, measured = np.ones((n_frames, 2)), np.ones((n_frames, 2), bool)
+    by_look = assign(col, ones, measured, positions=px).permutation
+    told = assign(col, ones, measured, positions=px, carriers=carriers)
+    for perm, at in ((by_look, 70), (told.permutation, 39)):
+        np.testing.assert_array_equal(perm[:at], np.tile([0, 1], (at, 1)))
+        np.testing.assert_array_equal(perm[at:], np.tile([1, 0], (n_frames - at, 1)))
+    assert told.report["fragments_carrying"] == 1
+    _, frame, row, clean, _ = col.arrays(n_frames)
+    frags = fragments(clean, frame, row)
+    assert [(frags[k].row, frags[k].first) for k in _carrying_fragments(frags, _carrying(carriers, n_frames, 2))] == [(0, 40)]
+    with pytest.raises(ValueError, match=r"carriers must be \(frames, 2\).*\(120, 3\)"):
+        assign(col, ones, measured, carriers=np.full((n_frames, 3), -1))
+
+
 def _collector_with_lost_evidence(n_frames=300, seed=1):
     """Three animals of different looks tracked by rows 0-2. Rows 0 and 1 merge at frames 80-99 and the
     tracker exchanges them there (at 90); at 100-119 they swim side by side, measured apart but
