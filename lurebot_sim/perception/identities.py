@@ -738,12 +738,12 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
                    "fragments_relabelled": int(sum(1 for k, j in label.items() if free_rows[j] != frags[k].row))})
     unsure = _carrying_fragments(frags, carrying)
     report["fragments_carrying"] = len(unsure)
-    ident = _fill(frags, {k: j for k, j in label.items() if k not in unsure}, free_rows, fixed, n, t_n,
-                  fill_pos, clean)
+    named = {k: j for k, j in label.items() if k not in unsure}
+    ident = _fill(frags, named, free_rows, fixed, n, t_n, fill_pos, clean)
     report["frames_relabelled"] = int((ident != identity).any(axis=1).sum())
     say(f"identities: {len(evs)} crossings decided by appearance and motion; {changed} identities changed from the "
         f"motion's")
-    return _finish(ident, confidence, measured, prob, frags, label, report, t0)
+    return _finish(ident, confidence, measured, prob, frags, named, report, t0)
 
 
 def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.ndarray,
