@@ -913,8 +913,9 @@ def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fi
     frames in which neither is measured alone (``clean``: two animals measured apart were not being
     exchanged); at the middle without positions. It is looked for only after the last frame in which
     another row's fragment holds the identity the row takes and up to the first in which another's
-    holds the one it leaves (an identity is in one place at a time), where that leaves any frame. Fragments left without a label (the short ones inside
-    a crossing) are part of the stretch: they take the side of the change they lie on."""
+    holds the one it leaves (an identity is in one place at a time), where that leaves any frame.
+    Fragments left without a label (the short ones inside a crossing, those carrying a hidden animal)
+    are part of the stretch: they take the side of the change they lie on."""
     from scipy.optimize import linear_sum_assignment
 
     want = np.full((t_n, n), -1, int)
