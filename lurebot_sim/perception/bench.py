@@ -346,11 +346,13 @@ def real_footage_rows(quick: bool = False) -> list[Row]:
 
 
 def _identity_rows(path, name, ac, n, target, quick) -> list[Row]:
-    """The tracker with identities by appearance (crops every frame, then the crossings re-decided),
-    against the tracker alone on the same frames of the whole video, alternating, in one process."""
+    """The tracker with identities by appearance (crops every frame, the animals hidden under another found,
+    then the crossings re-decided: what ``lurebot-sim track`` does), against the tracker alone on the same
+    frames of the whole video, alternating, in one process."""
     import cv2
 
-    from lurebot_sim.perception.identities import CropCollector, assign
+    from lurebot_sim.perception.identities import (FOLLOW_BODY_LENGTHS, HIDDEN_BODY_LENGTHS, CropCollector, assign,
+                                                   hidden_under)
     from lurebot_sim.perception.tracker import Tracker
 
     cap = cv2.VideoCapture(str(path))
@@ -372,14 +374,21 @@ def _identity_rows(path, name, ac, n, target, quick) -> list[Row]:
     def with_identities():
         tr = Tracker(ac.config, (h, w), mask=ac.mask)
         tr.set_background(ac.background)
-        col = CropCollector(n, ac.config.body_length_px)
-        conf, meas = [], []
+        body = ac.config.body_length_px
+        col = CropCollector(n, body)
+        conf, meas, px = [], [], []
         for k, f in enumerate(frames):
             res = tr.update(f)
             col.add(k, tr.last_gray, tr.background, res)
             conf.append(res.identity_confidence)
             meas.append(res.measured)
-        assign(col, np.array(conf), np.array(meas))
+            px.append(np.where(np.asarray(res.measured)[:, None], res.positions, np.nan))
+        # as `lurebot-sim track` does: the animals hidden under another found and placed, then the identities
+        px = np.array(px, float)
+        carrier = hidden_under(px, HIDDEN_BODY_LENGTHS * body, FOLLOW_BODY_LENGTHS * body)
+        t_h, r_h = np.nonzero(carrier >= 0)
+        px[t_h, r_h] = px[t_h, carrier[t_h, r_h]]
+        assign(col, np.array(conf), np.array(meas) | (carrier >= 0), positions=px, carriers=carrier)
 
     walls = {"plain": [], "ids": []}
     cpus = {"plain": [], "ids": []}
