@@ -829,6 +829,13 @@ def hidden_under(positions: np.ndarray, reach_px: float, follow_px: float | None
     return out
 
 
+def hidden_carriers(positions: np.ndarray, body_length_px: float, follow: bool = True) -> np.ndarray:
+    """:func:`hidden_under` at the reaches ``lurebot-sim track`` uses: :data:`HIDDEN_BODY_LENGTHS` and, with
+    ``follow`` (identities by appearance decide the animals after), :data:`FOLLOW_BODY_LENGTHS` body lengths."""
+    return hidden_under(positions, HIDDEN_BODY_LENGTHS * body_length_px,
+                        FOLLOW_BODY_LENGTHS * body_length_px if follow else None)
+
+
 def _followed(pos, seen, r, a, b, step_px) -> np.ndarray:
     """Row ``r``'s carriers over its unseen frames ``a..b-1`` (-1 for all where they cannot be followed).
 

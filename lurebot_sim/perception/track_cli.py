@@ -267,11 +267,10 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     measured = np.array(meas_rows)
     carrier = None
     if cfg.body_length_px:  # an animal hidden under another (a complete overlap) is reported where it lies
-        from lurebot_sim.perception.identities import FOLLOW_BODY_LENGTHS, HIDDEN_BODY_LENGTHS, hidden_under
+        from lurebot_sim.perception.identities import hidden_carriers
 
         # the followed stretches only where appearance decides the identities after (as carried tracks)
-        follow = FOLLOW_BODY_LENGTHS * cfg.body_length_px if collector is not None else None
-        carrier = hidden_under(px, HIDDEN_BODY_LENGTHS * cfg.body_length_px, follow)
+        carrier = hidden_carriers(px, cfg.body_length_px, follow=collector is not None)
         t_h, r_h = np.nonzero(carrier >= 0)
         c_h = carrier[t_h, r_h]
         px[t_h, r_h], metres[t_h, r_h], yaw[t_h, r_h] = px[t_h, c_h], metres[t_h, c_h], yaw[t_h, c_h]
