@@ -756,7 +756,7 @@ def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.
     outside fragments (merges, crossings), not from the identities. ``carriers``: as :func:`assign` takes
     them (the fragments that carry a hidden animal are left to the stretches' filling, as there)."""
     n = collector.n
-    rows_px, truth_px = np.asarray(rows_px, float), np.asarray(truth_px, float)
+    rows_px, truth_px = _rows_positions(rows_px, len(rows_px), n), np.asarray(truth_px, float)
     if truth_px.ndim != 3 or truth_px.shape[1:] != (n, 2):
         raise ValueError(f"the truth must hold (frames, {n}, 2) pixels, one animal per tracker row; "
                          f"got {truth_px.shape}")

@@ -249,6 +249,8 @@ def test_the_fragment_oracle_names_each_fragment_by_the_truth_and_fills_between_
         fragment_oracle(col, rows, truth[:, :1], 5.0)
     with pytest.raises(ValueError, match="99 frames, the rows 100"):
         fragment_oracle(col, rows, truth[:99], 5.0)
+    with pytest.raises(ValueError, match=r"positions must be \(frames, 2, 2\).*\(100, 1, 2\)"):
+        fragment_oracle(col, rows[:, :1], truth, 5.0)
 
 
 def test_an_exchange_is_placed_where_no_other_fragment_holds_the_identities_it_moves():
