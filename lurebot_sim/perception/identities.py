@@ -548,7 +548,10 @@ def _identify_alone(ks, frags, label, prob, z, evidence, means, ids, classes, co
     """The fragments of ``ks`` not yet in ``label``, each identified alone: among the identities
     ``ids`` (described by the class means ``means[classes]``) not held by a fragment of ``label``
     overlapping it in time, most certain first, when its posterior is at least
-    ``config.global_threshold``. ``label`` and ``prob`` are updated in place; returns how many."""
+    ``config.global_threshold``. A fragment whose nearest identity is held by an overlapping fragment
+    this pass named is left unnamed: the two look like one animal, one of them is wrong, and the less
+    certain would otherwise be named by what it is not. ``label`` and ``prob`` are updated in place;
+    returns how many."""
     cand = []
     for k in ks:
         c = evidence(k)
@@ -556,10 +559,14 @@ def _identify_alone(ks, frags, label, prob, z, evidence, means, ids, classes, co
             continue
         ll = -((z[c].mean(axis=0) - means[classes]) ** 2).sum(axis=1) * len(c) / (2.0 * config.temperature)
         cand.append((1.0 / float(np.exp(ll - ll.max()).sum()), k, ll))
-    done = 0
+    named = set()
     for _, k, ll in sorted(cand, key=lambda x: -x[0]):
         f = frags[k]
-        taken = {label[m] for m in label if frags[m].first <= f.last and frags[m].last >= f.first}
+        over = [m for m in label if frags[m].first <= f.last and frags[m].last >= f.first]
+        nearest = ids[int(np.argmax(ll))]
+        if any(label[m] == nearest and m in named for m in over):
+            continue
+        taken = {label[m] for m in over}
         ll = np.where([j in taken for j in ids], -np.inf, ll)
         if not np.isfinite(ll).any():
             continue
@@ -567,8 +574,8 @@ def _identify_alone(ks, frags, label, prob, z, evidence, means, ids, classes, co
         p /= p.sum()
         if p.max() >= config.global_threshold:
             label[k], prob[k] = ids[int(p.argmax())], float(p.max())
-            done += 1
-    return done
+            named.add(k)
+    return len(named)
 
 
 def _identify_inner(evs, frags, label, prob, z, evidence, means, class_of, config) -> int:

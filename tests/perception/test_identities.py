@@ -442,3 +442,26 @@ def test_global_fragments_identify_the_animals_the_crossings_lose():
     off = assign(col, conf, meas)
     assert off.report["global_fragments_identified"] == 0
     assert animal_of_identity(off, range(0, 80)) != animal_of_identity(off, range(125, 300))
+
+
+def test_two_fragments_that_look_like_one_animal_do_not_name_the_less_certain_by_elimination():
+    """Fragments 0 and 1 overlap in time and both lie nearest identity 0 (fragment 0 the closer);
+    fragment 2 is elsewhere in time. Fragment 0 is named 0; fragment 1, whose nearest identity a
+    fragment of this pass already holds, is left unnamed (excluding 0 would make it 1 with certainty);
+    fragment 2, alone in its time, is named its nearest (1)."""
+    from lurebot_sim.perception.identities import Fragment, _identify_alone
+
+    means = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    z = np.array([[0.5, 0.0]] * 5 + [[2.0, 0.0]] * 5 + [[9.0, 0.0]] * 5)
+    frags = [Fragment(0, 0, 4, np.arange(0, 5)), Fragment(1, 2, 6, np.arange(5, 10)),
+             Fragment(2, 20, 24, np.arange(10, 15))]
+    label, prob = {}, {}
+    cfg = IdentityConfig()
+    done = _identify_alone(range(3), frags, label, prob, z, lambda k: frags[k].crops, means, [0, 1, 2],
+                           [0, 1, 2], cfg)
+    assert label == {0: 0, 2: 1} and done == 2, label
+    assert prob[0] >= cfg.global_threshold
+    # without the conflict (fragment 0 held by an earlier pass), the exclusion names fragment 1 as before
+    label, prob = {0: 0}, {0: 1.0}
+    _identify_alone([1], frags, label, prob, z, lambda k: frags[k].crops, means, [0, 1, 2], [0, 1, 2], cfg)
+    assert label.get(1) == 1, label
