@@ -614,7 +614,8 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
         exchanges; default: the positions the collector saw measured.
     carriers : ndarray, optional
         (frames, n) int, :func:`hidden_under`'s carriers: a fragment whose row carries a hidden animal in
-        at least half of its frames is left without a label (:func:`_carrying_fragments`).
+        at least half of its frames is left without a label (:func:`_carrying_fragments`), and its crops (a
+        blob of two animals) are no evidence of either: it is identified neither alone nor at crossings.
 
     Returns
     -------
@@ -661,7 +662,11 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     nearest = np.asarray(collector.nearest, float)
     far = nearest >= cfg.isolation_body_lengths * collector.body_length_px
 
+    unsure = _carrying_fragments(frags, carrying)
+
     def alone(k):  # the crops of fragment k's animal alone in its surroundings: those that describe it
+        if k in unsure:  # a blob of two animals describes neither
+            return frags[k].crops[:0]
         return frags[k].crops[far[frags[k].crops]]
 
     def side(k, end: bool):
@@ -743,7 +748,6 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     report.update({"crossings": len(evs), "identities_changed_at_crossings": changed,
                    "fragments_identified": len(label),
                    "fragments_relabelled": int(sum(1 for k, j in label.items() if free_rows[j] != frags[k].row))})
-    unsure = _carrying_fragments(frags, carrying)
     report["fragments_carrying"] = len(unsure)
     named = {k: j for k, j in label.items() if k not in unsure}
     ident = _fill(frags, named, free_rows, fixed, n, t_n, fill_pos, clean)

@@ -465,3 +465,40 @@ def test_two_fragments_that_look_like_one_animal_do_not_name_the_less_certain_by
     label, prob = {0: 0}, {0: 1.0}
     _identify_alone([1], frags, label, prob, z, lambda k: frags[k].crops, means, [0, 1, 2], [0, 1, 2], cfg)
     assert label.get(1) == 1, label
+
+
+def test_a_blob_of_two_animals_takes_no_identity_from_a_third():
+    """Animals 0 and 2 come together (frames 30-39), lie in one blob measured by row 0 (40-69, row 2 hidden
+    under it) and part (70-79); animal 1 swims alone beside them (70 px, in their crossing), its row unclean
+    at 30-39 and 70-79. The blob's crops
+    resemble animal 1 more closely than animal 1's own noisier crops do. Told that row 0 carries row 2, the
+    blob is no evidence of any animal: row 1's fragment of 40-69 is named 1 by its look, not by being what
+    the blob is not."""
+    rng = np.random.default_rng(5)
+    col = CropCollector(3, 30.0)
+    h, w = col.config.crop_height, col.config.crop_width
+    looks = [rng.uniform(40, 200, (h, w)) for _ in range(3)]
+    n_frames = 120
+    px = np.zeros((n_frames, 3, 2))
+    for t in range(n_frames):
+        overlap, merged = 40 <= t < 70, 30 <= t < 40 or 70 <= t < 80
+        gap = 0.0 if overlap else (2.0 + 2.0 * min(abs(t - 39), abs(t - 70)) if merged else 60.0)
+        px[t] = [[100.0 + t, 100.0], [100.0 + t, 170.0], [100.0 + t, 100.0 - gap]]
+        clean = np.array([not merged, not merged, not (merged or overlap)])
+        col.clean_rows.append(clean)
+        col.position_rows.append(np.where([[True], [True], [not overlap]], px[t], np.nan))
+        for r in np.flatnonzero(clean):
+            look, noise = (looks[1], 2.0) if (r == 0 and overlap) else (looks[r], 25.0 if r == 1 else 10.0)
+            col.crops.append(np.clip(look + rng.normal(0, noise, (h, w)), 0, 255).astype(np.uint8))
+            col.frame.append(t)
+            col.row.append(int(r))
+            col.nearest.append(70.0 if r == 1 else (70.0 if overlap else gap))
+    px[40:70, 2] = px[40:70, 0]
+    carriers = np.full((n_frames, 3), -1)
+    carriers[40:70, 2] = 0
+    ids = assign(col, np.ones((n_frames, 3)), np.ones((n_frames, 3), bool), positions=px, carriers=carriers)
+    np.testing.assert_array_equal(ids.permutation[:, 1], np.ones(n_frames, int))
+    assert ids.report["fragments_carrying"] == 1
+    # no fragment named another row's animal: row 1's of 40-69 not named 0 or 2 by elimination (the filling
+    # would mend it here, not in a crowd, where a stretch's neighbours are themselves unsure)
+    assert ids.report["fragments_relabelled"] == 0 and ids.report["inner_fragments_identified"] == 0, ids.report
