@@ -100,6 +100,17 @@ class IdentityConfig:
         A global fragment's animals are identified against those of the longest one
         (:func:`accumulate`) when the assignment's probability among all assignments is at
         least this; 1 turns the accumulation off (every identity then follows the crossings).
+    merge_body_lengths : float
+        Rows measured in merged blobs (not alone) within this many body lengths of each other form
+        one merge; through each stretch of frames in which the same rows form one, their identities
+        are given to their points frame by frame along the smoothest paths (:func:`untangle_merges`).
+        0 turns this off.
+    merge_switch_body_lengths : float
+        What an exchange of identities inside a merge costs, as a displacement (body lengths): two
+        points that lie on each other do not exchange their animals for nothing.
+    merge_max_rows : int
+        Merges of more rows are left as the stretches' filling has them (their orderings grow as the
+        factorial).
     """
 
     crop_height: int = 16
@@ -114,9 +125,13 @@ class IdentityConfig:
     crossing_body_lengths: float = 3.0
     min_fragment_frames: int = 3
     global_threshold: float = 0.99
+    merge_body_lengths: float = 1.5
+    merge_switch_body_lengths: float = 0.05
+    merge_max_rows: int = 4
 
     def __post_init__(self):
-        for name in ("crop_height", "crop_width", "components", "side_crops", "min_fragment_frames"):
+        for name in ("crop_height", "crop_width", "components", "side_crops", "min_fragment_frames",
+                     "merge_max_rows"):
             if isinstance(getattr(self, name), bool) or int(getattr(self, name)) < 1:
                 raise ValueError(f"identities: {name} must be an integer >= 1; got {getattr(self, name)!r}")
         for name in ("crop_body_lengths", "crossing_body_lengths", "isolation_body_lengths"):
@@ -130,6 +145,9 @@ class IdentityConfig:
             raise ValueError(f"identities: global_threshold must be in (0, 1]; got {self.global_threshold!r}")
         if not self.temperature >= 1:
             raise ValueError(f"identities: temperature must be >= 1; got {self.temperature!r}")
+        for name in ("merge_body_lengths", "merge_switch_body_lengths"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"identities: {name} must be >= 0; got {getattr(self, name)!r}")
 
     @classmethod
     def from_dict(cls, d: dict | None, source: str | None = None) -> "IdentityConfig":
@@ -751,6 +769,8 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     report["fragments_carrying"] = len(unsure)
     named = {k: j for k, j in label.items() if k not in unsure}
     ident = _fill(frags, named, free_rows, fixed, n, t_n, fill_pos, clean)
+    ident, report["merge_samples_reassigned"] = untangle_merges(ident, fill_pos, clean, collector.body_length_px,
+                                                                cfg, fixed)
     report["frames_relabelled"] = int((ident != identity).any(axis=1).sum())
     say(f"identities: {len(evs)} crossings decided by appearance and motion; {changed} identities changed from the "
         f"motion's")
@@ -786,9 +806,98 @@ def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.
     unsure = _carrying_fragments(frags, carrying)
     label = {k: j for k, j in label.items() if k not in unsure}
     perm = _fill(frags, label, list(range(n)), (), n, t_n, rows_px, clean[:t_n])
+    perm, _ = untangle_merges(perm, rows_px, clean[:t_n], collector.body_length_px, collector.config)
     ones = np.ones((t_n, n))
     return _finish(perm, ones, np.ones((t_n, n), bool), {}, frags, label,
                    {"fragments": len(frags), "fragments_identified": len(label)}, time.perf_counter())
+
+
+def untangle_merges(perm: np.ndarray, positions: np.ndarray, clean: np.ndarray, body_length_px: float,
+                    config: IdentityConfig, fixed: tuple[int, ...] = ()) -> tuple[np.ndarray, int]:
+    """The identities inside merges given to their points frame by frame along the smoothest paths.
+
+    In a merged blob the tracker's points are parts of one blob, and which row's point lies on which
+    animal may change from frame to frame; the stretches' filling gives each row one identity through
+    it (one exchange at most). Here, every maximal stretch of frames in which the same rows (2 to
+    ``config.merge_max_rows``, not ``fixed``) are measured not alone and lie within
+    ``config.merge_body_lengths`` of each other (transitively) has the identities those rows carry (the
+    same set throughout, else it is left) ordered anew in each frame: the ordering over the stretch
+    that minimises the sum of the identities' squared displacements from frame to frame, from where
+    each was the frame before the stretch to where it is the frame after, each change of ordering
+    costing ``config.merge_switch_body_lengths`` squared (Viterbi over the orderings).
+
+    ``perm`` (frames, n): output identity of each row; ``positions`` (frames, n, 2) px, NaN where not
+    measured; ``clean`` (frames, n): rows measured alone. Returns the new permutation and the number
+    of samples whose identity changed.
+    """
+    perm = np.array(perm, copy=True)
+    t_n, n = perm.shape
+    reach = config.merge_body_lengths * body_length_px
+    if reach <= 0 or t_n == 0:
+        return perm, 0
+    pos = np.asarray(positions, float)[:t_n]
+    merged = np.isfinite(pos[..., 0]) & ~np.asarray(clean, bool)[:t_n]
+    merged[:, list(fixed)] = False
+    runs: dict[frozenset, int] = {}
+    stretches = []
+    for t in range(t_n + 1):
+        groups = set()
+        if t < t_n:
+            rows = np.flatnonzero(merged[t])
+            if len(rows) >= 2:
+                d = np.linalg.norm(pos[t, rows][:, None] - pos[t, rows][None], axis=-1) <= reach
+                label = np.arange(len(rows))
+                for _ in range(len(rows)):  # connected components: the smallest index reachable
+                    label = np.array([label[d[i]].min() for i in range(len(rows))])
+                for g in np.unique(label):
+                    members = rows[label == g]
+                    if 2 <= len(members) <= config.merge_max_rows:
+                        groups.add(frozenset(int(r) for r in members))
+        for rows_set in [r for r in runs if r not in groups]:
+            stretches.append((sorted(rows_set), runs.pop(rows_set), t))
+        for rows_set in groups:
+            runs.setdefault(rows_set, t)
+    switch = (config.merge_switch_body_lengths * body_length_px) ** 2
+    changed = 0
+    for rows, a, b in stretches:
+        ids = perm[a:b][:, rows]
+        if not (np.sort(ids, axis=1) == np.sort(ids[0])).all():
+            continue
+        ids = np.sort(ids[0])
+        orders = np.array(list(itertools.permutations(range(len(rows)))))  # order o: rows[k] carries ids[o[k]]
+        # x[t, o, i]: where identity ids[i] lies in frame t under order o
+        x = np.empty((b - a, len(orders), len(rows), 2))
+        for oi, o in enumerate(orders):
+            x[:, oi, o] = pos[a:b][:, rows]
+
+        def outside(t):
+            if not 0 <= t < t_n:
+                return None
+            row_of = np.argsort(perm[t])
+            return pos[t, row_of[ids]]
+
+        def dist(p, q):
+            return np.nansum(((p - q) ** 2).sum(axis=-1), axis=-1)
+
+        before, after = outside(a - 1), outside(b)
+        cost = dist(x[0], before[None]) if before is not None else np.zeros(len(orders))
+        change = switch * (orders[:, None] != orders[None]).any(axis=-1)
+        back = []
+        for t in range(1, b - a):
+            total = cost[None, :] + dist(x[t][:, None], x[t - 1][None]) + change  # [new, old]
+            back.append(np.argmin(total, axis=1))
+            cost = total[np.arange(len(orders)), back[-1]]
+        if after is not None:
+            cost = cost + dist(x[-1], after[None])
+        o = int(np.argmin(cost))
+        path = [o]
+        for bp in reversed(back):
+            o = int(bp[o])
+            path.append(o)
+        new = ids[orders[path[::-1]]]  # (frames, rows)
+        changed += int((new != perm[a:b][:, rows]).sum())
+        perm[a:b, rows] = new
+    return perm, changed
 
 
 #: An animal that vanishes and reappears within this many body lengths of one animal measured all the

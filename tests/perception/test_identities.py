@@ -372,7 +372,11 @@ def test_a_fragment_carrying_a_hidden_animal_does_not_hold_its_rows_exchange_aft
     ones, measured = np.ones((n_frames, 2)), np.ones((n_frames, 2), bool)
     by_look = assign(col, ones, measured, positions=px).permutation
     told = assign(col, ones, measured, positions=px, carriers=carriers)
-    for perm, at in ((by_look, 70), (told.permutation, 39)):
+    # told: at frame 39, or 40 where the two lie on one point and the merge's points are given along their
+    # smoothest paths (untangle_merges): the same place, before the fragment
+    for perm, ats in ((by_look, (70,)), (told.permutation, (39, 40))):
+        at = int(np.flatnonzero((perm != [0, 1]).any(axis=1))[0])
+        assert at in ats, at
         np.testing.assert_array_equal(perm[:at], np.tile([0, 1], (at, 1)))
         np.testing.assert_array_equal(perm[at:], np.tile([1, 0], (n_frames - at, 1)))
     assert told.report["fragments_carrying"] == 1
@@ -502,3 +506,38 @@ def test_a_blob_of_two_animals_takes_no_identity_from_a_third():
     # no fragment named another row's animal: row 1's of 40-69 not named 0 or 2 by elimination (the filling
     # would mend it here, not in a crowd, where a stretch's neighbours are themselves unsure)
     assert ids.report["fragments_relabelled"] == 0 and ids.report["inner_fragments_identified"] == 0, ids.report
+
+
+def test_the_points_of_a_merge_are_given_to_the_identities_along_their_smoothest_paths():
+    """Two animals swim side by side 10 px apart (a merge from frame 10 to 19: their rows not measured
+    alone); inside it the tracker's two points change rows at frame 14. Each identity keeps its animal
+    through the merge, with the one exchange of rows where the points changed; turned off, or with a row
+    fixed (the lure), the rows are left as they were. Alone (clean) frames are never touched."""
+    from lurebot_sim.perception.identities import untangle_merges
+
+    t_n = 30
+    animal = np.stack([np.stack([np.arange(t_n) * 3.0, np.full(t_n, 100.0)], axis=1),
+                       np.stack([np.arange(t_n) * 3.0, np.full(t_n, 110.0)], axis=1)], axis=1)
+    rows = animal.copy()
+    rows[14:20] = animal[14:20, ::-1]  # the points change rows inside the merge
+    clean = np.ones((t_n, 2), bool)
+    clean[10:20] = False
+    perm = np.tile([0, 1], (t_n, 1))
+    cfg = IdentityConfig()
+    out, changed = untangle_merges(perm, rows, clean, 30.0, cfg)
+    assert changed == 12
+    np.testing.assert_array_equal(out[14:20], np.tile([1, 0], (6, 1)))
+    np.testing.assert_array_equal(np.delete(out, np.s_[14:20], axis=0), np.tile([0, 1], (t_n - 6, 1)))
+    placed = np.empty_like(rows)
+    placed[np.arange(t_n)[:, None], out] = rows
+    np.testing.assert_allclose(placed, animal)
+    for off in ({"cfg": IdentityConfig(merge_body_lengths=0)}, {"fixed": (0,)}):
+        same, n_changed = untangle_merges(perm, rows, clean, 30.0, off.get("cfg", cfg), off.get("fixed", ()))
+        np.testing.assert_array_equal(same, perm)
+        assert n_changed == 0
+    # rows farther apart than the merge's reach are two merges of one row each: left alone
+    far = rows.copy()
+    far[:, 1, 1] += 100.0
+    assert untangle_merges(perm, far, clean, 30.0, cfg)[1] == 0
+    with pytest.raises(ValueError, match="merge_body_lengths must be >= 0; got -1"):
+        IdentityConfig(merge_body_lengths=-1)

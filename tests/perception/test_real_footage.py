@@ -199,10 +199,17 @@ def test_fasttrack_identities_by_appearance(fasttrack_run):
     assert traj.metadata["identities"]["global_fragments_identified"] >= 1
     assert raw["mota"] >= 0.8577, raw  # motion alone: 0.8578 (9 misses, 331 false positives, 12 switches)
     assert s["idf1"] >= 0.97, s  # measured 0.993 (motion alone 0.925; 0.962 against the reference as published)
-    # measured 4 switches, each where the reference keeps one point for two touching fish and gives it
-    # one identity, then the other (docs/perception.md): with those points ambiguous, none is left
-    assert s["id_switches"] <= 4, s
+    # measured 6 switches: 4 where the reference keeps one point for two touching fish and gives it one
+    # identity, then the other, and 2 at frames 24-30, where it follows one of two fish lying along each
+    # other (its fish 4 unannotated) on the wrong one (docs/perception.md, "The points of a merge"): with
+    # the touching fish's points ambiguous, none is left
+    assert s["id_switches"] <= 6, s
     amb = mot_scores_px(ref, px, body / 2, ignore_unannotated=True, n_present=14, ambiguous_px=body)
     assert amb["id_switches"] == 0, amb
+    # hand-checked on the frames: the fish ahead, its head at the wall in frames 26-28, is the one that parts
+    # along the wall, the reference's fish 8 at frame 31 (the lower); the other parts upwards (its fish 4)
+    ours8 = int(np.nanargmin(np.linalg.norm(px[31] - ref[31, 8], axis=1)))
+    ours4 = int(np.nanargmin(np.linalg.norm(px[31] - ref[31, 4], axis=1)))
+    assert ours8 != ours4 and (px[26:29, ours8, 0] > px[26:29, ours4, 0]).all(), (px[26:29, [ours8, ours4]], ref[26:29])
     measured = np.isfinite(px[..., 0])
     assert np.isfinite(prob[measured]).all()
