@@ -372,6 +372,12 @@ def configure(p) -> None:
 def run(a) -> int:
     with cliflags.naming("--identities"):
         settings = json.loads(a.identities) if a.identities else None
+        if settings is not None:  # refused before the render, not after it
+            from lurebot_sim.perception.identities import IdentityConfig
+
+            if not isinstance(settings, dict):
+                raise ValueError(f"a JSON object of IdentityConfig fields is needed; got {a.identities!r}")
+            IdentityConfig.from_dict(settings)
     res = render_and_score(a.out, a.fish, a.seconds, a.look, a.seed,
                            None if a.appearance_seed < 0 else a.appearance_seed, settings,
                            bar=cliflags.progress(a))

@@ -89,3 +89,16 @@ def test_a_short_crowd_renders_with_its_truth_inside_the_image():
         u, v = np.rint(truth[k, j]).astype(int)
         assert frames[k, v - 2:v + 3, u - 2:u + 3].mean() < np.median(frames[k]) - 20
     assert 30 < body_px < 80
+
+
+def test_bad_identity_settings_are_refused_before_anything_is_rendered(tmp_path, capsys):
+    from lurebot_sim.cli import main
+
+    out = tmp_path / "crowd"
+    for bad, said in (('{"merge_max_rows": 0}', "merge_max_rows must be an integer >= 1; got 0"),
+                      ('{"no_such": 1}', "unknown identity setting(s) ['no_such']"),
+                      ('[1]', "a JSON object of IdentityConfig fields")):
+        assert main(["crowd", "--out", str(out), "--seconds", "1", "--identities", bad]) == 2
+        err = capsys.readouterr().err
+        assert "--identities" in err and said in err, err
+        assert not out.exists()
