@@ -646,9 +646,9 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
     fill_pos = pos if positions is None else _rows_positions(positions, len(clean), collector.n)
     n = collector.n
     t_n = len(clean)
-    carrying = _carrying(carriers, t_n, n)
     free_rows = [r for r in range(n) if r not in set(fixed)]
     frags = [f for f in fragments(clean, frame, row) if f.row in free_rows]
+    unsure = _carrying_fragments(frags, carriers, t_n, n)
     identity = np.tile(np.arange(n), (t_n, 1))  # the tracker's rows as they are
     report = {"fragments": len(frags), "crops": int(len(crops)), "identities_learnt": len(free_rows),
               "crop_seconds": collector.seconds}
@@ -679,8 +679,6 @@ def assign(collector: CropCollector, confidence: np.ndarray, measured: np.ndarra
 
     nearest = np.asarray(collector.nearest, float)
     far = nearest >= cfg.isolation_body_lengths * collector.body_length_px
-
-    unsure = _carrying_fragments(frags, carrying)
 
     def alone(k):  # the crops of fragment k's animal alone in its surroundings: those that describe it
         if k in unsure:  # a blob of two animals describes neither
@@ -802,8 +800,7 @@ def fragment_oracle(collector: CropCollector, rows_px: np.ndarray, truth_px: np.
         near = (np.nan_to_num(d, nan=np.inf) < gate_px).sum(axis=0)
         if near.max() > 0:
             label[k] = int(np.argmax(near))
-    carrying = _carrying(carriers, t_n, n)
-    unsure = _carrying_fragments(frags, carrying)
+    unsure = _carrying_fragments(frags, carriers, t_n, n)
     label = {k: j for k, j in label.items() if k not in unsure}
     perm = _fill(frags, label, list(range(n)), (), n, t_n, rows_px, clean[:t_n])
     perm, _ = untangle_merges(perm, rows_px, clean[:t_n], collector.body_length_px, collector.config)
@@ -1010,11 +1007,12 @@ def _carrying(carriers, t_n: int, n: int) -> np.ndarray:
     return carrying
 
 
-def _carrying_fragments(frags: list[Fragment], carrying: np.ndarray) -> set[int]:
-    """The fragments whose row carries a hidden animal (``carrying``, :func:`_carrying`) in at least half of
-    their frames. Their crops show two animals in one blob, either of which the row may be measuring: their
-    label says which two, not which is this row's, so the stretches' filling names them from the row's own
-    neighbours, as a merge."""
+def _carrying_fragments(frags: list[Fragment], carriers, t_n: int, n: int) -> set[int]:
+    """The fragments whose row carries a hidden animal (``carriers``: :func:`hidden_under`'s, None for none;
+    :func:`_carrying`) in at least half of their frames. Their crops show two animals in one blob, either of
+    which the row may be measuring: their label says which two, not which is this row's, so the stretches'
+    filling names them from the row's own neighbours, as a merge."""
+    carrying = _carrying(carriers, t_n, n)
     return {k for k, f in enumerate(frags) if carrying[f.first:f.last + 1, f.row].mean() >= 0.5}
 
 

@@ -345,7 +345,7 @@ def test_a_fragment_carrying_a_hidden_animal_does_not_hold_its_rows_exchange_aft
     rows as they part (frame 70, 2 px); told that row 0 carries row 1 there, the fragment says which two
     animals lie in the blob, not which is row 0's: the exchange may come before it, at the closest approach
     as they come together (frame 39, 2 px; the first of the two)."""
-    from lurebot_sim.perception.identities import _carrying, _carrying_fragments, fragments
+    from lurebot_sim.perception.identities import _carrying_fragments, fragments
 
     rng = np.random.default_rng(3)
     col = CropCollector(2, 30.0)
@@ -382,7 +382,7 @@ def test_a_fragment_carrying_a_hidden_animal_does_not_hold_its_rows_exchange_aft
     assert told.report["fragments_carrying"] == 1
     _, frame, row, clean, _ = col.arrays(n_frames)
     frags = fragments(clean, frame, row)
-    assert [(frags[k].row, frags[k].first) for k in _carrying_fragments(frags, _carrying(carriers, n_frames, 2))] == [(0, 40)]
+    assert [(frags[k].row, frags[k].first) for k in _carrying_fragments(frags, carriers, n_frames, 2)] == [(0, 40)]
     with pytest.raises(ValueError, match=r"carriers must be \(frames, 2\).*\(120, 3\)"):
         assign(col, ones, measured, carriers=np.full((n_frames, 3), -1))
 
