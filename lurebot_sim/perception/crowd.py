@@ -375,8 +375,6 @@ def run(a) -> int:
         if settings is not None:  # refused before the render, not after it
             from lurebot_sim.perception.identities import IdentityConfig
 
-            if not isinstance(settings, dict):
-                raise ValueError(f"a JSON object of IdentityConfig fields is needed; got {a.identities!r}")
             IdentityConfig.from_dict(settings)
     res = render_and_score(a.out, a.fish, a.seconds, a.look, a.seed,
                            None if a.appearance_seed < 0 else a.appearance_seed, settings,

@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 
 import cv2
@@ -153,6 +154,8 @@ class IdentityConfig:
     def from_dict(cls, d: dict | None, source: str | None = None) -> "IdentityConfig":
         """Settings from a dict; unknown keys and bad values raise ``ValueError`` naming ``source`` and the key."""
         where = f"{source}: " if source else ""
+        if d is not None and not isinstance(d, Mapping):
+            raise ValueError(f"{where}identity settings must be a JSON object of IdentityConfig fields; got {d!r}")
         d = dict(d or {})
         known = set(cls.__dataclass_fields__)
         bad = sorted(set(d) - known)
