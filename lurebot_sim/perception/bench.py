@@ -351,7 +351,7 @@ def _identity_rows(path, name, ac, n, target, quick) -> list[Row]:
     frames of the whole video, alternating, in one process."""
     import cv2
 
-    from lurebot_sim.perception.identities import CropCollector, assign, hidden_carriers
+    from lurebot_sim.perception.identities import CropCollector, assign, hidden_carriers, place_hidden
     from lurebot_sim.perception.tracker import Tracker
 
     cap = cv2.VideoCapture(str(path))
@@ -385,8 +385,7 @@ def _identity_rows(path, name, ac, n, target, quick) -> list[Row]:
         # as `lurebot-sim track` does: the animals hidden under another found and placed, then the identities
         px = np.array(px, float)
         carrier = hidden_carriers(px, body)
-        t_h, r_h = np.nonzero(carrier >= 0)
-        px[t_h, r_h] = px[t_h, carrier[t_h, r_h]]
+        place_hidden(carrier, px)
         assign(col, np.array(conf), np.array(meas) | (carrier >= 0), positions=px, carriers=carrier)
 
     walls = {"plain": [], "ids": []}

@@ -956,6 +956,18 @@ def hidden_carriers(positions: np.ndarray, body_length_px: float, follow: bool =
                         FOLLOW_BODY_LENGTHS * body_length_px if follow else None)
 
 
+def place_hidden(carriers: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each of ``arrays`` ((frames, n, ...): positions, headings) given, in place, its carrier's values where a
+    row lies hidden under another (``carriers``: :func:`hidden_under`'s). Returns the hidden samples' frames,
+    rows and carriers."""
+    carriers = np.asarray(carriers)
+    t_h, r_h = np.nonzero(carriers >= 0)
+    c_h = carriers[t_h, r_h]
+    for arr in arrays:
+        arr[t_h, r_h] = arr[t_h, c_h]
+    return t_h, r_h, c_h
+
+
 def _followed(pos, seen, r, a, b, step_px) -> np.ndarray:
     """Row ``r``'s carriers over its unseen frames ``a..b-1`` (-1 for all where they cannot be followed).
 

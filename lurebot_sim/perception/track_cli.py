@@ -267,13 +267,11 @@ def track_video(path, out, calibration=None, m_per_px: float | None = None, trac
     measured = np.array(meas_rows)
     carrier = None
     if cfg.body_length_px:  # an animal hidden under another (a complete overlap) is reported where it lies
-        from lurebot_sim.perception.identities import hidden_carriers
+        from lurebot_sim.perception.identities import hidden_carriers, place_hidden
 
         # the followed stretches only where appearance decides the identities after (as carried tracks)
         carrier = hidden_carriers(px, cfg.body_length_px, follow=collector is not None)
-        t_h, r_h = np.nonzero(carrier >= 0)
-        c_h = carrier[t_h, r_h]
-        px[t_h, r_h], metres[t_h, r_h], yaw[t_h, r_h] = px[t_h, c_h], metres[t_h, c_h], yaw[t_h, c_h]
+        t_h, r_h, c_h = place_hidden(carrier, px, metres, yaw)
         conf[t_h, r_h] = 0.5 * np.nan_to_num(conf[t_h, c_h], nan=0.0)  # one blob, two animals: either may be which
         measured = measured | (carrier >= 0)
         counts["hidden_under_samples"] = int(len(t_h))
