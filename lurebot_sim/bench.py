@@ -35,10 +35,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
     cliflags.add_progress(parser)
 
 
+def chosen_sections(words) -> list[str]:
+    """The sections whose module name contains one of ``words`` (every section for none); a word that names no
+    section is refused (ValueError) with the sections' names, before any benchmark runs."""
+    if not words:
+        return list(SECTIONS)
+    unknown = [w for w in words if not any(w in m for m in SECTIONS)]
+    if unknown:
+        names = ", ".join(m.split(".")[1] for m in SECTIONS)
+        raise ValueError(f"--only {' '.join(unknown)}: no section by that name; the sections are {names}")
+    return [m for m in SECTIONS if any(w in m for w in words)]
+
+
 def run(args: argparse.Namespace) -> int:
+    chosen = chosen_sections(args.only)
     out = cliflags.writable_dir(args.out)
     all_rows = {}
-    chosen = [m for m in SECTIONS if not args.only or any(w in m for w in args.only)]
     bar = cliflags.bar(len(chosen), "bench", cliflags.progress(args), "sections")
     for mod_name in chosen:
         try:

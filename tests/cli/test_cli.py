@@ -261,3 +261,15 @@ def test_absurd_sizes_are_refused_by_the_parser(argv, words, capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert all(w in err for w in words), err
+
+
+def test_bench_only_refuses_a_word_that_names_no_section_before_any_work(tmp_path):
+    out = tmp_path / "b"
+    res = subprocess.run([sys.executable, "-m", "lurebot_sim.cli", "bench", "--only", "runner", "batch", "--out", str(out)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stderr
+    assert "batch" in res.stderr and "runner" in res.stderr and "perception" in res.stderr  # the sections are named
+    assert not out.exists()  # refused before --out was made or any section ran
+    from lurebot_sim import bench
+    assert bench.chosen_sections(["runner"]) == ["lurebot_sim.runner.bench"]
+    assert bench.chosen_sections(None) == bench.SECTIONS
