@@ -1055,7 +1055,9 @@ def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fi
     another row's fragment holds the identity the row takes and up to the first in which another's
     holds the one it leaves (an identity is in one place at a time), where that leaves any frame.
     Fragments left without a label (the short ones inside a crossing, those carrying a hidden animal)
-    are part of the stretch: they take the side of the change they lie on."""
+    are part of the stretch: they take the side of the change they lie on. Where two rows' stretches
+    want one identity in a frame, a labelled fragment's row keeps its label, and the others keep their
+    previous frame's identities where they can."""
     from scipy.optimize import linear_sum_assignment
 
     want = np.full((t_n, n), -1, int)
@@ -1124,6 +1126,8 @@ def _fill(frags: list[Fragment], given: dict[int, int], free_rows: list[int], fi
                     cost[r, w[r]] = 0.0
                 if prev is not None:
                     cost[r, prev[r]] -= 0.5
+                if w[r] >= 0 and holder[t, w[r]] == r:
+                    cost[r, w[r]] = -float(n)  # a labelled fragment's row keeps its label in every frame of it
             rr, cc = linear_sum_assignment(cost)
             perm[t, rr] = cc
         prev = perm[t]

@@ -273,6 +273,27 @@ def test_an_exchange_is_placed_where_no_other_fragment_holds_the_identities_it_m
         assert (perm[10:, 0] == 1).sum() >= 28, perm[:, 0]  # changed by frame 12, not at the middle (20)
 
 
+def test_where_two_filled_stretches_want_one_identity_a_labelled_fragment_keeps_its_own():
+    """Rows A and B both want identity a from frame 12 (B's stretch has changed to it, A's not yet left
+    it) while row C, whose stretch changed from c at frame 12, holds b in a labelled fragment from frame 15.
+    The conflict is the two filled stretches': whichever keeps a, C keeps its fragment's b in every frame
+    of it (the previous frames' choice, b for B and c for C, must not take it away), for every order of
+    the rows and identities, and each frame is a permutation."""
+    import itertools
+
+    from lurebot_sim.perception.identities import Fragment, _fill
+
+    for (a, b, c), (ra, rb, rc) in itertools.product(itertools.permutations(range(3)), repeat=2):
+        frags = [Fragment(ra, 0, 9), Fragment(ra, 50, 59), Fragment(rb, 0, 9), Fragment(rb, 50, 59),
+                 Fragment(rc, 0, 9), Fragment(rc, 15, 59)]
+        given = {0: a, 1: c, 2: b, 3: a, 4: c, 5: b}
+        perm = _fill(frags, given, [0, 1, 2], (), 3, 60)
+        assert (np.sort(perm, axis=1) == [0, 1, 2]).all()
+        for k, j in given.items():
+            f = frags[k]
+            assert (perm[f.first:f.last + 1, f.row] == j).all(), ((a, b, c), (ra, rb, rc), k)
+
+
 def test_assign_takes_the_reported_positions_and_checks_their_shape():
     col = _collector_with_exchange()
     rows = np.array(col.position_rows, float)
