@@ -341,7 +341,10 @@ def interrupted(args) -> str:
     if spec is None or out is None:
         return "interrupted: nothing was written; run the command again"
     if spec.resumable:
-        return (f"interrupted: the finished results are kept in {out}; the same command continues from them "
+        kept = Path(getattr(args, "_kept", None) or out)  # where a verb keeps its finished work (a study, a checkpoint)
+        if not kept.exists():
+            return "interrupted before any result was kept; the same command starts again"
+        return (f"interrupted: the finished results are kept in {kept}; the same command continues from them "
                 "(--fresh starts over)")
     return f"interrupted: {out} holds a partial run; the same command starts it again"
 

@@ -223,6 +223,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--step is CMA-ES's initial step, in (0, 1], with --sampler cmaes; got {args.step} with "
                          f"--sampler {args.sampler}")
     work = Path(args.work) if args.work else out.with_suffix(".study")
+    args._kept = work  # what an interrupted run keeps (cliflags.interrupted)
     if args.fresh and work.is_dir():
         for f in [*work.glob("*.journal"), *work.glob(".progress/*")]:
             f.unlink()

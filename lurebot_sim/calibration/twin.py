@@ -309,13 +309,13 @@ def weights_digest() -> str:
 
 def logs_target(paths: Sequence[str]) -> tuple[Target, Stats]:
     """The target of recorded DLI-BP pose logs: the twin's ratios to their means -> 1, H to them -> 0."""
-    from lurebot_sim.trajectories import read_trajectories
+    from lurebot_sim.trajectories import folder_files, read_trajectories
 
     files = []
     for p in paths:
         p = Path(p)
         if p.is_dir():
-            files += sorted(x for x in p.iterdir() if x.is_file() and not x.name.startswith("."))
+            files += folder_files(p)
         elif p.is_file():
             files.append(p)
         else:

@@ -295,6 +295,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     ckpt = Path(args.checkpoint) if args.checkpoint else out.with_suffix(".ckpt")
+    args._kept = ckpt  # what an interrupted run keeps (cliflags.interrupted)
     cliflags.writable_file(out.with_suffix(".json"))  # the weights' log and the checkpoint: checked before any data is made
     cliflags.writable_file(ckpt, "--checkpoint")
     if args.monitor_rollout and args.select != "val-loss":

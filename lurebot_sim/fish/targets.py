@@ -242,7 +242,7 @@ def load_experiments(paths: Sequence[str | Path], log: Callable[[str], None] | N
     A damaged or truncated file found in a folder is left out with a warning naming it (one named on its own
     raises :class:`~lurebot_sim.trajectories.text_table.DamagedFileError`).
     """
-    from lurebot_sim.trajectories import detect_format, read_trajectories
+    from lurebot_sim.trajectories import TRAJECTORY_SUFFIXES, detect_format, folder_files, read_trajectories
 
     from lurebot_sim.trajectories.text_table import DamagedFileError
 
@@ -252,9 +252,9 @@ def load_experiments(paths: Sequence[str | Path], log: Callable[[str], None] | N
         if is_trial_folder(p):
             groups += load_group_trials(p, log)
         elif p.is_dir():
-            found = sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith("."))
+            found = folder_files(p)
             if not found:
-                raise FileNotFoundError(f"no files in {p}")
+                raise FileNotFoundError(f"no trajectory files in {p} (none ending in {', '.join(TRAJECTORY_SUFFIXES)})")
             files += [(f, True) for f in found]
         elif p.is_file():
             files.append((p, False))

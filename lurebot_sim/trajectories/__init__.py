@@ -58,6 +58,7 @@ __all__ = [
     "read_episode",
     "read_trajectories",
     "read_folder",
+    "folder_files",
     "read_paths",
     "options_taken",
     "detect_format",
@@ -128,7 +129,11 @@ def read_trajectories(path, format: str | None = None, **options) -> Trajectorie
     return reader(path, **options)
 
 
-def _scan(path: Path, pattern: str | None) -> list[Path]:
+def folder_files(path, pattern: str | None = None) -> list[Path]:
+    """The files of folder ``path`` a reader could take, sorted: those matching ``pattern`` (a glob), or else
+    those with a trajectory suffix (:data:`TRAJECTORY_SUFFIXES`); hidden files are left out, and so is what
+    else a run writes beside its episodes (``manifest.json``, notes)."""
+    path = Path(path)
     files = sorted(path.glob(pattern)) if pattern else sorted(
         p for p in path.iterdir() if p.suffix.lower() in TRAJECTORY_SUFFIXES)
     return [f for f in files if f.is_file() and not f.name.startswith(".")]
@@ -160,7 +165,7 @@ def read_folder(path, pattern: str | None = None, format: str | None = None, *, 
     path = Path(path)
     if not path.is_dir():
         raise NotADirectoryError(f"{path} is not a folder")
-    files = _scan(path, pattern)
+    files = folder_files(path, pattern)
     if not files:
         raise FileNotFoundError(f"no trajectory files in {path}" + (f" matching {pattern!r}" if pattern else ""))
     plan: list[tuple[Path, str]] = []
@@ -208,7 +213,7 @@ def options_taken(paths, options: dict) -> dict:
         if is_trial_folder(p):
             accepted |= {"fps", "scale"}  # read_trials: the frame rate and scale of every trial
             continue
-        for f in (_scan(p, None) if p.is_dir() else [p]):
+        for f in (folder_files(p, None) if p.is_dir() else [p]):
             try:
                 fmts.add(detect_format(f))
             except (ValueError, OSError):
@@ -237,7 +242,7 @@ def read_paths(paths, *, left_out: list | None = None, **options) -> list[Trajec
             mine = {k: v for k, v in options.items() if k in ("fps", "scale")}
             out.extend(read_trials(p, **mine))
         elif p.is_dir():
-            files = _scan(p, None)
+            files = folder_files(p, None)
             fmts = set()
             for f in files:
                 fmts.add(detect_format(f))

@@ -183,10 +183,36 @@ def test_a_finished_run_is_recorded_and_an_interrupted_one_can_start_again(tmp_p
 def test_a_resuming_verb_says_what_is_kept_on_ctrl_c(tmp_path, capsys, monkeypatch):
     from lurebot_sim.calibration import twin
 
-    monkeypatch.setattr(twin, "run", lambda args: (_ for _ in ()).throw(KeyboardInterrupt))
+    def interrupted_after_a_trial(args):
+        Path(args.out).mkdir()
+        (Path(args.out) / "study.journal").write_text("a trial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(twin, "run", interrupted_after_a_trial)
     assert cli.main(["calibrate-twin", "--out", str(tmp_path / "t")]) == 130
     err = capsys.readouterr().err
-    assert "kept in" in err and "same command continues" in err and "--fresh" in err
+    assert f"kept in {tmp_path / 't'}" in err and "same command continues" in err and "--fresh" in err
+
+
+def test_an_interrupted_verb_does_not_claim_results_it_has_not_kept(tmp_path, capsys, monkeypatch):
+    from lurebot_sim.dli import train_cli
+
+    out = tmp_path / "w" / "dli.safetensors"
+    monkeypatch.setattr(train_cli, "run", lambda args: (_ for _ in ()).throw(KeyboardInterrupt))
+    assert cli.main(["train-dli", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "before any result was kept" in err and "kept in" not in err, err
+
+    def after_an_epoch(args):
+        args._kept = tmp_path / "w" / "dli.ckpt"
+        args._kept.parent.mkdir(exist_ok=True)
+        args._kept.write_text("an epoch")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_cli, "run", after_an_epoch)
+    assert cli.main(["train-dli", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert f"kept in {tmp_path / 'w' / 'dli.ckpt'}" in err and "same command continues" in err, err
 
 
 def test_old_spellings_still_run_recorded_commands(capsys):

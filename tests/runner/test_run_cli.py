@@ -84,3 +84,26 @@ def test_run_summary_pools_the_workers_totals_and_reads_earlier_episodes(tmp_pat
     assert first[4] > 0  # the DLI rejected draws: the counts are read, not defaulted
     (out / "dli_bp_0001.parquet").unlink()  # one episode to run again, two read from disk
     assert summary() == first
+
+
+def test_a_folder_that_run_wrote_is_read_by_the_verbs_that_take_recordings(tmp_path):
+    """``run`` writes manifest.json beside its episodes; the readers of calibrate-fish, train-dli, dli-axes
+    and calibrate-twin --target take the folder as it is (they refused the manifest as an unknown format)."""
+    from lurebot_sim import cli
+    from lurebot_sim.calibration.twin import logs_target
+    from lurebot_sim.fish.targets import load_experiments
+    from lurebot_sim.trajectories import folder_files
+
+    from pathlib import Path
+
+    exps = Path(__file__).resolve().parents[2] / "experiments"
+    fish, bp = tmp_path / "fp", tmp_path / "bp"
+    assert cli.main(["run", str(exps / "fish_pairs.toml"), "--episodes", "2", "--duration", "2", "--out", str(fish),
+                     "--no-progress"]) == 0
+    assert cli.main(["run", str(exps / "dli_bp.toml"), "--episodes", "1", "--duration", "2", "--out", str(bp),
+                     "--no-progress"]) == 0
+    assert (fish / "manifest.json").is_file() and (bp / "manifest.json").is_file()
+    assert [f.name for f in folder_files(fish)] == ["fish_pairs_0000.parquet", "fish_pairs_0001.parquet"]
+    assert [x.name for x in load_experiments([fish])] == ["fish_pairs_0000", "fish_pairs_0001"]
+    target, _ = logs_target([str(bp)])
+    assert target is not None
