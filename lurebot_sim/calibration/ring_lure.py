@@ -475,6 +475,8 @@ def run(args) -> int:
 
     if getattr(args, "rig", "lurebot") != "plos2019":
         return twin.run(args)
+    if args.write_preset is not None:
+        twin.preset_path(args.write_preset)
     if args.target == ["paper"]:
         raise ValueError("--rig plos2019 needs --target the folder of the 2019 group trials (../shared/data/groups)")
     if set(args.fit_trials) & set(args.holdout_trials):
@@ -639,7 +641,6 @@ def write_preset(name: str, report: dict, args) -> Path:
     """The fitted physics as the rig's preset (its ring arena, its provenance)."""
     from lurebot_sim import cliflags
     from lurebot_sim.calibration.fish_cli import dumps_toml
-    from lurebot_sim.physics.twin_presets import PRESET_DIR
     from lurebot_sim.provenance import code_version
 
     ident = report["identifiability"]["parameters"]
@@ -666,7 +667,9 @@ def write_preset(name: str, report: dict, args) -> Path:
         f"Twin preset {name!r}: the 2019 ring-corridor rig (docs/facts.md, \"The 2019 ring-corridor rig\"), its\n"
         "physics fitted by `lurebot-sim calibrate-twin --rig plos2019` to the real Despotic lure's tracks\n"
         f"(docs/twin_calibration.md, \"The 2019 rig\"). Use it with [twin] preset = \"{name}\"."))
-    path = PRESET_DIR / f"{name}.toml"
+    from lurebot_sim.calibration.twin import preset_path
+
+    path = preset_path(name)
     path.write_text(text)
     return path
 

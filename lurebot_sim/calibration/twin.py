@@ -530,7 +530,6 @@ def table_markdown(report: dict, target: Target) -> str:
 def write_preset(name: str, report: dict, args) -> Path:
     """The fitted values as a named twin preset with its provenance (lurebot_sim/physics/presets/<name>.toml)."""
     from lurebot_sim.calibration.fish_cli import dumps_toml
-    from lurebot_sim.physics.twin_presets import PRESET_DIR
     from lurebot_sim.provenance import code_version
 
     values = report["best_values"]
@@ -563,7 +562,7 @@ def write_preset(name: str, report: dict, args) -> Path:
     text = dumps_toml({**doc, "provenance": prov}, comment=(
         f"Twin preset {name!r}: the twin's unknowns fitted by `lurebot-sim calibrate-twin` so that its\nDLI-BP "
         f"reproduces the target below (docs/twin_calibration.md). Use it with [twin] preset = \"{name}\"."))
-    path = PRESET_DIR / f"{name}.toml"
+    path = preset_path(name)
     path.write_text(text)
     return path
 
@@ -668,7 +667,26 @@ def parse_settings(items) -> dict[str, Any]:
     return fixed
 
 
+def preset_path(name: str) -> Path:
+    """Where ``--write-preset NAME`` writes (``lurebot_sim/physics/presets/NAME.toml``), checked before any work: a
+    plain name (letters, digits, ``_``, ``-``) and a presets folder this user may write into (ValueError)."""
+    import os
+    import re
+
+    from lurebot_sim.physics.twin_presets import PRESET_DIR
+
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", name or ""):
+        raise ValueError(f"--write-preset {name!r}: a preset's name is letters, digits, '_' and '-' (it becomes "
+                         f"{PRESET_DIR}/NAME.toml)")
+    if not os.access(PRESET_DIR, os.W_OK):
+        raise ValueError(f"--write-preset {name}: the presets folder {PRESET_DIR} is not writable here (an installed "
+                         f"package?); run without --write-preset and copy the fit from --out's report")
+    return PRESET_DIR / f"{name}.toml"
+
+
 def run(args) -> int:
+    if args.write_preset is not None:
+        preset_path(args.write_preset)
     if args.holdout_seed is not None and args.holdout_seed < 0:
         args.holdout_seed = None
     if args.holdout_seed is not None and args.holdout_seed == args.fit_seed:

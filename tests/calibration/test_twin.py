@@ -109,7 +109,7 @@ def test_presets_load_by_name_and_bad_ones_are_named(tmp_path):
         load_preset(str(bad))
 
 
-def test_the_command_refuses_bad_arguments(capsys):
+def test_the_command_refuses_bad_arguments(capsys, tmp_path):
     from lurebot_sim.cli import main
 
     assert main(["calibrate-twin", "--episodes", "1"]) == 2
@@ -120,6 +120,12 @@ def test_the_command_refuses_bad_arguments(capsys):
     assert main(["calibrate-twin", "--duration", "-3"]) == 2
     err = capsys.readouterr().err
     assert "--duration" in err and "must be positive" in err
+    for rig in (["--rig", "plos2019", "--target", "groups"], []):  # a preset's name is checked before any work
+        for name in ("../../etc/x", "a b", ""):
+            assert main(["calibrate-twin", *rig, "--write-preset", name, "--out", str(tmp_path / "t")]) == 2
+            err = capsys.readouterr().err
+            assert "--write-preset" in err and "letters, digits" in err, err
+            assert not (tmp_path / "t").exists()
 
 
 def test_recorded_logs_become_a_target_of_their_own_statistics(tmp_path):
