@@ -61,6 +61,11 @@ def run(args) -> int:
     from lurebot_sim.fish.targets import named, simulate
     from lurebot_sim.fish.params import BurstCoastParams
 
+    # every model named is found before the recordings are read and anything is simulated
+    with cliflags.naming("--weights"):
+        models = {w: load_weights(w) for w in args.weights}
+    with cliflags.naming("--fish"):
+        fish = {p: BurstCoastParams.preset(p) for p in args.fish}
     experiments = read_experiments(args.data, args.fps, args.arena)
     test = [e for x in named(experiments, args.test, "--test") for e in x.episodes]
     rest = [e for x in experiments if x.name not in args.test for e in x.episodes]
@@ -94,8 +99,7 @@ def run(args) -> int:
               f"{c['observed_short_segment_removed']} short-segment removed", flush=True)
         return sim
 
-    for w in args.weights:
-        model = load_weights(w)
+    for w, model in models.items():
         rules = args.selection if n_agents > 2 and model.arch.neighbours == "pair" else [None]
         for rule in rules:
             t = time.perf_counter()
@@ -107,8 +111,8 @@ def run(args) -> int:
                                   seed=args.seed, **obs)
             print(f"  simulated {label} ({time.perf_counter() - t:.0f} s)", flush=True)
         bar.update(1)
-    for preset in args.fish:
-        sim = simulate(BurstCoastParams.preset(preset), hours=args.episodes * args.minutes / 60.0,
+    for preset, params in fish.items():
+        sim = simulate(params, hours=args.episodes * args.minutes / 60.0,
                        seed=args.seed + 7919, episode_minutes=args.minutes)
         rows[f"fish {preset}"] = compare(test_set, observe(sim, f"fish {preset}"), n_boot=args.n_boot,
                                           n_perm=args.n_perm, seed=args.seed, **obs)

@@ -114,3 +114,18 @@ def test_held_out_scores_print_every_model_beside_the_real_floor(experiments, tm
     assert rows["real floor (other experiments)"]["mean"] == pytest.approx(compare(eps[3:], eps[:3], n_boot=2).mean)
     assert main(["dli-heldout", str(experiments), "--test", "x7", "--out", str(tmp_path / "h7")]) == 2
     assert "x7" in capsys.readouterr().err
+    # an unknown model is refused before the recordings are read or anything is simulated
+    from lurebot_sim.dli import train_cli
+
+    def not_read(*a, **k):
+        raise AssertionError("the recordings were read before the models were checked")
+
+    for flag, bad, words in (("--fish", "nosuch", ("--fish", "nosuch", "calovi2018")),
+                             ("--weights", "nosuch", ("--weights", "nosuch"))):
+        saved, train_cli.read_experiments = train_cli.read_experiments, not_read
+        try:
+            assert main(["dli-heldout", str(experiments), "--test", "x3", flag, bad, "--out", str(tmp_path / "h8")]) == 2
+        finally:
+            train_cli.read_experiments = saved
+        err = capsys.readouterr().err
+        assert all(w in err for w in words), err
