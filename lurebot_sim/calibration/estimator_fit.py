@@ -193,10 +193,10 @@ def run(args) -> int:
     out = Path(args.out)
     if out.exists() and not args.fresh:
         raise OutputError(f"--out {out}: holds an earlier fit; --fresh replaces it, or give another --out")
-    from lurebot_sim.runner.config import load_experiment
+    from lurebot_sim.runner.config import load_dli_bp
 
     t0 = time.perf_counter()
-    exp = load_experiment(args.experiment)  # read once: the fit's start and the recorded episodes
+    exp = load_dli_bp(args.experiment, "fit-estimator")  # read once: the fit's start and the recorded episodes
     start = start_config(exp)
     eps = record(exp, args.episodes, args.duration, args.seed)
     t1 = time.perf_counter()

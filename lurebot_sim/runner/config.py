@@ -412,7 +412,29 @@ def load_experiment(path: str | Path) -> Experiment:
             raw = tomllib.load(f)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a text (UTF-8) TOML file: byte {exc.start} is {exc.object[exc.start:exc.start + 1]!r}") from None
     return validate(raw, source=str(path), default_name=path.stem)
+
+
+#: The conditions of a DLI-BP experiment file (what compare-controllers and fit-estimator take).
+DLI_BP_CONDITIONS = ("dli_bp", "dli_bp_tracked")
+
+
+def load_dli_bp(path: str | Path, what: str) -> Experiment:
+    """:func:`load_experiment` of a file that must run DLI-BP episodes (``[condition] name`` one of
+    :data:`DLI_BP_CONDITIONS`, not a sweep); another kind is refused (ConfigError) naming the file, ``what`` takes it and
+    what the file is, before any work."""
+    exp = load_experiment(path)
+    name = exp.condition.name if exp.condition is not None else None
+    if exp.experiment.kind == "sweep" and name in DLI_BP_CONDITIONS:
+        raise ConfigError(f"{path}: {what} takes a DLI-BP experiment file of kind \"episodes\"; this one is a sweep "
+                          f"(its points would be ignored): write the point you want as an episodes file")
+    if name not in DLI_BP_CONDITIONS:
+        is_ = f"[condition] name = {name!r}" if name else f"[experiment] kind = {exp.experiment.kind!r}, no [condition]"
+        raise ConfigError(f"{path}: {what} takes a DLI-BP experiment file ([condition] name = \"dli_bp\", e.g. "
+                          f"experiments/dli_bp.toml); this one has {is_}")
+    return exp
 
 
 def apply_settings(exp: Experiment, settings: Iterable[str]) -> Experiment:

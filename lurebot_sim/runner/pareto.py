@@ -313,7 +313,7 @@ def compare_designs(designs: Sequence[tuple[str, str, dict[str, Any]]], out: str
     overrides) apply to every design, under its own; the reference uses the first design's settings.
     """
     from lurebot_sim.analysis import compare
-    from lurebot_sim.runner.config import load_experiment
+    from lurebot_sim.runner.config import load_dli_bp
     from lurebot_sim.runner.episodes import check_size, run_condition
     from lurebot_sim.runner.scores import point_scores
     from lurebot_sim.trajectories import read_trajectories
@@ -324,7 +324,7 @@ def compare_designs(designs: Sequence[tuple[str, str, dict[str, Any]]], out: str
         common["experiment.seed"] = int(seed)
     exps = []
     for name, path, overrides in designs:
-        e = load_experiment(path)
+        e = load_dli_bp(path, f"compare-controllers (design {name!r})")
         exps.append((name, e.with_overrides({**common, **overrides})))
     first = exps[0][1]
     ref_exp = first.with_overrides({"condition.name": "dli_ideal"})

@@ -107,3 +107,34 @@ def test_a_folder_that_run_wrote_is_read_by_the_verbs_that_take_recordings(tmp_p
     assert [x.name for x in load_experiments([fish])] == ["fish_pairs_0000", "fish_pairs_0001"]
     target, _ = logs_target([str(bp)])
     assert target is not None
+
+
+def test_the_verbs_that_take_a_dli_bp_file_refuse_another_kind_before_any_work(tmp_path, capsys):
+    """compare-controllers and fit-estimator run DLI-BP episodes: a file of another condition, a gap or a sweep
+    is refused by name before anything is simulated (they ran it, then failed with a KeyError, an
+    AttributeError, or fitted the sweep's base point in silence)."""
+    from pathlib import Path
+
+    from lurebot_sim import cli
+
+    exps = Path(__file__).resolve().parents[2] / "experiments"
+    for f, words in (("fish_pairs.toml", ("'fish_pairs'",)), ("gap.toml", ("kind = 'gap'",)),
+                     ("pid_sweep.toml", ("sweep",))):
+        for argv in (["compare-controllers", f"a={exps / f}", "--episodes", "2", "--duration", "2",
+                      "--out", str(tmp_path / "cc")],
+                     ["fit-estimator", str(exps / f), "--episodes", "1", "--duration", "2",
+                      "--out", str(tmp_path / "fe" / "x.json")]):
+            assert cli.main(argv) == 2, argv
+            err = capsys.readouterr().err
+            assert f in err and "DLI-BP experiment file" in err and all(w in err for w in words), err
+            assert not (tmp_path / "cc").exists() and not (tmp_path / "fe").exists()
+
+
+def test_a_binary_file_given_as_an_experiment_is_named(tmp_path, capsys):
+    from lurebot_sim import cli
+
+    bad = tmp_path / "bin.toml"
+    bad.write_bytes(b"[experiment]\nname = \"x\"\n\xf0\x9f\x00\x01")
+    assert cli.main(["run", str(bad), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "not a text (UTF-8) TOML file" in err, err
