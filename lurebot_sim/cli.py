@@ -90,6 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:  # what the user gave, named (OutputError, ConfigError, ...)
         print(f"error: {exc}", file=sys.stderr)
         rc = 2
+    except (IsADirectoryError, NotADirectoryError) as exc:  # a folder where a file is read, or the other way
+        what = "a folder, where a file was expected" if isinstance(exc, IsADirectoryError) else \
+            "not a folder, where a folder was expected"
+        print(f"error: {exc.filename}: {what}" if exc.filename else f"error: {exc}", file=sys.stderr)
+        rc = 2
     except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: the verb has stopped its workers and removed partial files
         print(cliflags.interrupted(args), file=sys.stderr)
         rc = 128 + getattr(exc, "signum", signal.SIGINT)

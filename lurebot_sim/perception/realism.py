@@ -988,6 +988,11 @@ def comparison_markdown(res: dict) -> str:
 
 
 # ------------------------------------------------------------------------------ the verb
+#: Where the two real recordings lie in the shared data (its README says where they are published).
+REAL_VIDEOS = {"zebrafish_8": "../shared/data/zebrafish_8/video.avi",
+               "fasttrack_14": "../shared/data/fasttrack_14/frames.mkv"}
+
+
 def configure(p) -> None:
     sub = p.add_subparsers(dest="what", required=True, metavar="WHAT")
     m = sub.add_parser("measure", prog=f"{p.prog} measure", help="background, texture, vignetting, noise, animal "
@@ -999,23 +1004,44 @@ def configure(p) -> None:
     c = sub.add_parser("compare", prog=f"{p.prog} compare", help="tracker error statistics on real footage and on "
                        "the twin with its look", description="tracker error statistics on real footage and on the "
                        "twin with its look (compare.json in --out)")
-    c.add_argument("--zebrafish-8", default="../shared/data/zebrafish_8/video.avi")
-    c.add_argument("--fasttrack-14", default="../shared/data/fasttrack_14/frames.mkv")
+    c.add_argument("--zebrafish-8", default=None, metavar="VIDEO",
+                   help=f"the zebrafish_8 recording (default: {REAL_VIDEOS['zebrafish_8']}, left out if absent)")
+    c.add_argument("--fasttrack-14", default=None, metavar="VIDEO",
+                   help=f"the fasttrack_14 recording (default: {REAL_VIDEOS['fasttrack_14']}, left out if absent)")
     c.add_argument("--seconds", type=cliflags.positive, default=40.0, help="length of each twin render")
     c.add_argument("--profiles", default="static,full",
                    help="realism profiles of the twin, comma-separated: static (the look alone), full")
     cliflags.add_out(c, default="runs/realism/compare", what="folder for compare.json")
 
 
+def real_videos(given: dict[str, str | None]) -> dict[str, str]:
+    """The recordings ``compare`` measures: each one given (its path must be a file: FileNotFoundError naming the
+    flag) or else its default in the shared data, left out with a note when it is not there."""
+    real = {}
+    for name, path in given.items():
+        flag = "--" + name.replace("_", "-")
+        if path is not None:
+            if not Path(path).is_file():
+                raise FileNotFoundError(f"{flag} {path}: no such video file")
+            real[name] = path
+        elif Path(REAL_VIDEOS[name]).is_file():
+            real[name] = REAL_VIDEOS[name]
+        else:
+            print(f"note: {name} left out: {REAL_VIDEOS[name]} is not there (give it with {flag})", flush=True)
+    if not real:
+        raise FileNotFoundError("neither recording was found (see ../shared/data/README.md)")
+    return real
+
+
 def run(a) -> int:
     out = {}
     if a.what == "compare":
-        real = {k: v for k, v in (("fasttrack_14", a.fasttrack_14), ("zebrafish_8", a.zebrafish_8))
-                if Path(v).is_file()}
-        if not real:
-            raise FileNotFoundError("neither recording was found (see ../shared/data/README.md)")
+        real = real_videos({"fasttrack_14": a.fasttrack_14, "zebrafish_8": a.zebrafish_8})
+        profiles = tuple(p for p in a.profiles.split(",") if p)
+        if not profiles:
+            raise ValueError(f"--profiles {a.profiles!r}: name at least one of static, full")
         folder = cliflags.writable_dir(a.out)
-        out = compare(real, a.seconds, profiles=tuple(p for p in a.profiles.split(",") if p))
+        out = compare(real, a.seconds, profiles=profiles)
         print(comparison_markdown(out))
     else:
         folder = cliflags.writable_dir(a.out)

@@ -299,3 +299,18 @@ def test_bench_only_refuses_a_word_that_names_no_section_before_any_work(tmp_pat
     from lurebot_sim import bench
     assert bench.chosen_sections(["runner"]) == ["lurebot_sim.runner.bench"]
     assert bench.chosen_sections(None) == bench.SECTIONS
+
+
+def test_a_folder_given_for_a_file_is_named_not_a_traceback(tmp_path, capsys, monkeypatch):
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    assert cli.main(["track", str(folder), "--out", str(tmp_path / "t")]) == 2
+    assert f"{folder}: a folder, where a file was expected" in capsys.readouterr().err
+    from lurebot_sim.calibration import ring_lure
+
+    def reads_a_folder(args):
+        raise NotADirectoryError(f"{folder}/Despotic_model is not a folder of trials")
+
+    monkeypatch.setattr(ring_lure, "run", reads_a_folder)
+    assert cli.main(["calibrate-twin", "--rig", "plos2019", "--target", str(folder), "--out", str(tmp_path / "c")]) == 2
+    assert "Despotic_model is not a folder of trials" in capsys.readouterr().err

@@ -125,3 +125,18 @@ def test_measured_noise_on_real_footage_agrees_with_consecutive_frame_difference
     d = (frames[1:].astype(np.float32) - frames[:-1].astype(np.float32))[:, arena]
     assert s.noise_sd == pytest.approx(R.robust_sd(d) / math.sqrt(2), rel=0.15)
     assert s.frame_size == (524, 338)
+
+
+def test_compare_refuses_a_named_recording_that_is_not_there_and_an_empty_profile_list(tmp_path, capsys):
+    from lurebot_sim.cli import main
+    from lurebot_sim.perception.realism import real_videos
+
+    missing = tmp_path / "nonexist.avi"
+    assert main(["realism", "compare", "--zebrafish-8", str(missing), "--out", str(tmp_path / "c")]) == 2
+    assert f"--zebrafish-8 {missing}: no such video file" in capsys.readouterr().err
+    assert main(["realism", "compare", "--profiles", "", "--out", str(tmp_path / "c")]) == 2
+    assert "--profiles ''" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+    video = tmp_path / "v.avi"
+    video.write_bytes(b"x")
+    assert real_videos({"zebrafish_8": str(video), "fasttrack_14": None})["zebrafish_8"] == str(video)
