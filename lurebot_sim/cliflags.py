@@ -65,6 +65,38 @@ nonneg = at_least(0)
 positive = _number(float, lambda v: v > 0, "positive")
 fraction = _number(float, lambda v: 0 <= v <= 1, "a fraction in [0, 1]")
 
+#: The most simulated time one flag (or one verb's episodes together) asks for: far beyond any study here (the
+#: 11 h campaign, 2 h per calibration trial), so that a typo (``--hours 1e9``) is refused before any work instead
+#: of a run that allocates terabytes or goes on for centuries. The runner's own verbs estimate their needs
+#: instead (:mod:`lurebot_sim.runner.budget`).
+MAX_SIMULATED_HOURS = 1000.0
+#: The most footage one render asks for (the renders keep every frame's tracks in memory).
+MAX_RENDERED_HOURS = 1.0
+_UNIT_SECONDS = {"s": 1.0, "min": 60.0, "h": 3600.0}
+
+
+def _upto(hours: float, unit: str, what: str):
+    limit = hours * 3600.0 / _UNIT_SECONDS[unit]
+    return _number(float, lambda v: 0 < v <= limit, f"positive and at most {limit:g} {unit} ({what})")
+
+
+def simulated(unit: str):
+    """A positive duration in ``unit`` (``s``, ``min``, ``h``) of at most :data:`MAX_SIMULATED_HOURS`."""
+    return _upto(MAX_SIMULATED_HOURS, unit, "of simulated time")
+
+
+def rendered(unit: str):
+    """A positive duration in ``unit`` of at most :data:`MAX_RENDERED_HOURS` of rendered footage."""
+    return _upto(MAX_RENDERED_HOURS, unit, "of rendered footage")
+
+
+def check_simulated(what: str, seconds: float) -> None:
+    """Refuse (FlagError naming ``what``, e.g. ``--episodes 20 x --minutes 30``) a run of more simulated
+    time in all than :data:`MAX_SIMULATED_HOURS`."""
+    if not seconds <= MAX_SIMULATED_HOURS * 3600.0:
+        raise FlagError(f"{what}: {seconds / 3600.0:.4g} h of simulated time in all; at most "
+                        f"{MAX_SIMULATED_HOURS:g} h per run (a typo?)")
+
 
 # --------------------------------------------------------------------------- the shared flags
 

@@ -178,7 +178,7 @@ def configure(parser) -> None:
                                            "episodes)")
     parser.add_argument("--episodes", type=cliflags.count, default=2, metavar="N",
                         help="tracked episodes to record (default 2)")
-    parser.add_argument("--duration", type=cliflags.positive, default=60.0, metavar="S",
+    parser.add_argument("--duration", type=cliflags.rendered("s"), default=60.0, metavar="S",
                         help="seconds per episode (default 60)")
     cliflags.add_seed(parser, None, "root seed of the episodes")
     cliflags.add_out(parser, suffix=".json", name="estimator_fit.json", what="the fit, as JSON")

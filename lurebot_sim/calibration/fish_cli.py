@@ -35,8 +35,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"BurstCoastParams fields to fit (default: {' '.join(cal.DEFAULT_FIT)}; "
                              f"fittable: {' '.join(sorted(cal.FIT_RANGES))})")
     parser.add_argument("--trials", type=cliflags.count, default=300, help="completed trials per fit")
-    parser.add_argument("--sim-hours", type=cliflags.positive, default=cal.SIM_HOURS, help="hours of simulated pairs per trial")
-    parser.add_argument("--eval-hours", type=cliflags.positive, default=4.0,
+    parser.add_argument("--sim-hours", type=cliflags.simulated("h"), default=cal.SIM_HOURS, help="hours of simulated pairs per trial")
+    parser.add_argument("--eval-hours", type=cliflags.simulated("h"), default=4.0,
                         help="hours of simulated pairs (fresh seed) that score each fit on its held-out experiments")
     parser.add_argument("--folds", type=int, default=None,
                         help="cross-validation folds over experiments (default: one per experiment, leave-one-out)")

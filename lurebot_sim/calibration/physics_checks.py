@@ -216,7 +216,7 @@ def configure(parser) -> None:
     parser.add_argument("what", choices=("figures", "water", "endurance"),
                         help="figures: kinematics, steady lag, breakaway, following speed; water: the lure's added "
                              "mass and the water drag on the robot; endurance: hours of varying commands")
-    parser.add_argument("--hours", type=cliflags.positive, default=1.0, help="endurance: simulated hours (default 1)")
+    parser.add_argument("--hours", type=cliflags.simulated("h"), default=1.0, help="endurance: simulated hours (default 1)")
     cliflags.add_seed(parser, 0, "endurance: seed of the commands")
     cliflags.add_progress(parser)
 

@@ -477,6 +477,9 @@ def run(args) -> int:
         return twin.run(args)
     if args.write_preset is not None:
         twin.preset_path(args.write_preset)
+    from lurebot_sim import cliflags
+
+    cliflags.check_simulated(f"--episodes {args.episodes} x --duration {args.duration:g}", args.episodes * args.duration)
     if args.target == ["paper"]:
         raise ValueError("--rig plos2019 needs --target the folder of the 2019 group trials (../shared/data/groups)")
     if set(args.fit_trials) & set(args.holdout_trials):

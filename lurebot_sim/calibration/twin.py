@@ -619,12 +619,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--startup", type=cliflags.nonneg, default=12, help="random trials before TPE models the objective")
     parser.add_argument("--episodes", type=cliflags.at_least(2), default=8,
                         help="DLI-BP episodes per trial (at least 2: an H needs both halves)")
-    parser.add_argument("--duration", type=cliflags.positive, default=300.0, help="seconds per DLI-BP episode")
+    parser.add_argument("--duration", type=cliflags.simulated("s"), default=300.0, help="seconds per DLI-BP episode")
     parser.add_argument("--fit-seed", type=cliflags.nonneg, default=101, help="experiment seed of the fitting episodes")
     parser.add_argument("--holdout-seed", type=int, default=202,
                         help="experiment seed of the held-out episodes scoring before and after (-1: skip)")
     parser.add_argument("--sp-episodes", type=cliflags.count, default=16, help="DLI-SP reference episodes (simulated once)")
-    parser.add_argument("--sp-duration", type=cliflags.positive, default=600.0, help="seconds per DLI-SP episode")
+    parser.add_argument("--sp-duration", type=cliflags.simulated("s"), default=600.0, help="seconds per DLI-SP episode")
     parser.add_argument("--sp-seed", type=cliflags.nonneg, default=303, help="seed of the DLI-SP reference")
     parser.add_argument("--sampler-seed", type=cliflags.nonneg, default=0, help="seed of Optuna's sampler")
     parser.add_argument("--top", type=cliflags.count, default=6, help="best trials whose spread measures identifiability")
@@ -687,6 +687,9 @@ def preset_path(name: str) -> Path:
 def run(args) -> int:
     if args.write_preset is not None:
         preset_path(args.write_preset)
+    cliflags.check_simulated(f"--episodes {args.episodes} x --duration {args.duration:g}", args.episodes * args.duration)
+    cliflags.check_simulated(f"--sp-episodes {args.sp_episodes} x --sp-duration {args.sp_duration:g}",
+                             args.sp_episodes * args.sp_duration)
     if args.holdout_seed is not None and args.holdout_seed < 0:
         args.holdout_seed = None
     if args.holdout_seed is not None and args.holdout_seed == args.fit_seed:

@@ -25,7 +25,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weights", default=None, help="DLI weights (default: the shipped ones)")
     parser.add_argument("--episodes", type=cliflags.at_least(2), default=20,
                         help="episodes per condition (at least 2: the bootstrap resamples episodes)")
-    parser.add_argument("--minutes", type=cliflags.positive, default=30.0, help="minutes per episode")
+    parser.add_argument("--minutes", type=cliflags.simulated("min"), default=30.0, help="minutes per episode")
     parser.add_argument("--var-coef", type=cliflags.fraction, default=1.0, help="sampling scale of the DLI's sigma")
     cliflags.add_seed(parser, 0, "seed of the DLI rollouts and the bootstrap")
     parser.add_argument("--reference-seed", type=cliflags.nonneg, default=REFERENCE_SEED,
@@ -54,6 +54,7 @@ def fidelity(model, n_episodes: int = 20, minutes: float = 30.0, var_coef: float
 
 
 def run(args: argparse.Namespace) -> int:
+    cliflags.check_simulated(f"--episodes {args.episodes} x --minutes {args.minutes:g}", args.episodes * args.minutes * 60.0)
     import torch
 
     from lurebot_sim.analysis import OBS_KEYS

@@ -34,7 +34,7 @@ def configure(ap) -> None:
     ap.add_argument("--weights", nargs="*", default=["dli_default"], help="weights files or shipped names")
     ap.add_argument("--fish", nargs="*", default=[], metavar="PRESET", help="virtual fish presets to score too")
     ap.add_argument("--episodes", type=cliflags.count, default=10, help="simulated episodes per model")
-    ap.add_argument("--minutes", type=cliflags.positive, default=30.0, help="minutes per simulated episode")
+    ap.add_argument("--minutes", type=cliflags.simulated("min"), default=30.0, help="minutes per simulated episode")
     cliflags.add_seed(ap, 0, "seed of the simulations and the bootstrap")
     cliflags.add_n_boot(ap)
     ap.add_argument("--n-perm", type=cliflags.nonneg, default=0,
@@ -51,6 +51,7 @@ def configure(ap) -> None:
 
 
 def run(args) -> int:
+    cliflags.check_simulated(f"--episodes {args.episodes} x --minutes {args.minutes:g}", args.episodes * args.minutes * 60.0)
     from lurebot_sim.analysis import OBS_KEYS, as_set, compare, split_half
     from lurebot_sim.analysis.observables import GROUP_KEYS
     from lurebot_sim.dli.model import load_weights

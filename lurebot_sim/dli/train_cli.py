@@ -20,7 +20,7 @@ from lurebot_sim.provenance import code_version
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="fish", nargs="+", metavar="SOURCE",
                         help="'fish' (simulate virtual fish pairs) or episode files / folders to read")
-    parser.add_argument("--hours", type=cliflags.positive, default=10.0, help="hours of virtual fish pairs (source fish)")
+    parser.add_argument("--hours", type=cliflags.simulated("h"), default=10.0, help="hours of virtual fish pairs (source fish)")
     parser.add_argument("--episode-minutes", type=cliflags.positive, default=30.0,
                         help="length of each simulated fish episode (source fish)")
     parser.add_argument("--epochs", type=cliflags.count, default=20)

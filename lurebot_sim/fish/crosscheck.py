@@ -53,7 +53,7 @@ def pair_statistics(ep: Trajectories, radius: float = constants.TANK_RADIUS) -> 
 def configure(ap) -> None:
     from lurebot_sim.fish.params import PRESETS
 
-    ap.add_argument("--hours", type=cliflags.positive, default=11.0, help="simulated duration (default 11 h)")
+    ap.add_argument("--hours", type=cliflags.simulated("h"), default=11.0, help="simulated duration (default 11 h)")
     cliflags.add_seed(ap, 0)
     ap.add_argument("--preset", default="calovi2018", choices=PRESETS,
                     help="parameters to simulate (default: the published ones, which the references describe)")

@@ -129,7 +129,7 @@ def configure(ap) -> None:
                     help="frame rate of raw tracker files that do not record it")
     ap.add_argument("--calibration", required=True, help="a calibrate-fish TOML file with cross-validation folds")
     ap.add_argument("--fold", type=cliflags.nonneg, default=0, help="which of its folds (default 0)")
-    ap.add_argument("--hours", type=cliflags.positive, default=2.0, help="simulated hours (default 2)")
+    ap.add_argument("--hours", type=cliflags.simulated("h"), default=2.0, help="simulated hours (default 2)")
     cliflags.add_seed(ap, 0)
 
 

@@ -32,7 +32,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                      "--bobi-units, derivative_kick, ...) and the twin ([physics]: physical and firmware parameters)")
     parser.add_argument("--bobi-units", action="store_true",
                         help="the [pid] gains given are BOBI's numbers at 30 Hz (converted x30 to SI)")
-    parser.add_argument("--duration", type=cliflags.positive, default=8.0, help="seconds per step run (default 8)")
+    parser.add_argument("--duration", type=cliflags.simulated("s"), default=8.0, help="seconds per step run (default 8)")
     parser.add_argument("--quick", action="store_true", help="a few step sizes only")
     parser.add_argument("--no-twin", action="store_true", help="linear figures only")
     cliflags.add_out(parser, what="folder for loop.json and loop.png")

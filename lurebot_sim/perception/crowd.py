@@ -359,7 +359,7 @@ def configure(p) -> None:
     from lurebot_sim.perception.realism import look_names
 
     p.add_argument("--fish", type=cliflags.at_least(2), default=8, help="number of fish")
-    p.add_argument("--seconds", type=cliflags.positive, default=60.0, help="length of the footage")
+    p.add_argument("--seconds", type=cliflags.rendered("s"), default=60.0, help="length of the footage")
     p.add_argument("--look", default="zebrafish_8", choices=look_names(), help="the measured look and realism profile")
     cliflags.add_seed(p, 0, "the motion's seed (and the look's noise)")
     p.add_argument("--appearance-seed", type=cliflags.at_least(-1), default=0, metavar="N",

@@ -1008,7 +1008,7 @@ def configure(p) -> None:
                    help=f"the zebrafish_8 recording (default: {REAL_VIDEOS['zebrafish_8']}, left out if absent)")
     c.add_argument("--fasttrack-14", default=None, metavar="VIDEO",
                    help=f"the fasttrack_14 recording (default: {REAL_VIDEOS['fasttrack_14']}, left out if absent)")
-    c.add_argument("--seconds", type=cliflags.positive, default=40.0, help="length of each twin render")
+    c.add_argument("--seconds", type=cliflags.rendered("s"), default=40.0, help="length of each twin render")
     c.add_argument("--profiles", default="static,full",
                    help="realism profiles of the twin, comma-separated: static (the look alone), full")
     cliflags.add_out(c, default="runs/realism/compare", what="folder for compare.json")

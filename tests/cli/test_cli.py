@@ -314,3 +314,24 @@ def test_a_folder_given_for_a_file_is_named_not_a_traceback(tmp_path, capsys, mo
     monkeypatch.setattr(ring_lure, "run", reads_a_folder)
     assert cli.main(["calibrate-twin", "--rig", "plos2019", "--target", str(folder), "--out", str(tmp_path / "c")]) == 2
     assert "Despotic_model is not a folder of trials" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["check-fish", "--hours", "1e9"], ("--hours", "at most 1000 h")),
+    (["train-dli", "--hours", "1e9"], ("--hours", "at most 1000 h")),
+    (["calibrate-fish", "data", "--sim-hours", "1e9"], ("--sim-hours", "at most 1000 h")),
+    (["loop", "--duration", "1e12"], ("--duration", "of simulated time")),
+    (["crowd", "--seconds", "1e12"], ("--seconds", "at most 3600 s", "rendered")),
+    (["realism", "compare", "--seconds", "1e12"], ("--seconds", "rendered")),
+    (["fit-estimator", "experiments/dli_bp_best.toml", "--duration", "1e12"], ("--duration", "rendered")),
+    (["check-physics", "endurance", "--hours", "1e12"], ("--hours", "at most 1000 h")),
+    (["fidelity", "--episodes", "1000000000", "--minutes", "0.01"], ("--episodes 1000000000 x --minutes 0.01",)),
+    (["calibrate-twin", "--episodes", "100000", "--duration", "600"], ("--episodes 100000 x --duration 600",)),
+])
+def test_an_absurd_simulated_time_is_refused_before_any_work(argv, words, tmp_path, capsys):
+    out = ["--out", str(tmp_path / ("o.safetensors" if argv[0] == "train-dli" else "o.toml" if argv[0] == "calibrate-fish"
+                                    else "o.json" if argv[0] == "fit-estimator" else "o"))]
+    assert cli.main(argv + ([] if argv[0] in PRINTING_VERBS else out)) == 2
+    err = capsys.readouterr().err
+    assert all(w in err for w in words), err
+    assert not any(tmp_path.iterdir())

@@ -55,7 +55,9 @@ def flag_table() -> str:
              "and a path that cannot be written are refused; a verb that resumes continues its own results there "
              "(their settings checked) and `--fresh` starts over; another verb refuses an earlier run's results "
              "unless `--fresh`, which replaces them. Ctrl-C exits with status 130 saying what is kept and how to "
-             "continue. A cell gives the default (`file`: the experiment file's value; `✓`: the flag is there).",
+             "continue. A simulated time beyond 1000 h (a flag, or a verb's episodes together) and a render beyond 1 h "
+             "are refused before any work (`cliflags.MAX_SIMULATED_HOURS`, `MAX_RENDERED_HOURS`; `run` and `gap` "
+             "estimate their runs' needs instead, docs/runner.md). A cell gives the default (`file`: the experiment file's value; `✓`: the flag is there).",
              "", "| verb | " + " | ".join(f"`{s}`" for s in SHARED) + " |", "|---" * (len(SHARED) + 1) + "|"]
     rows = {verb: list(_walk(cli.verb_parser(verb))) for verb in cli.VERBS}
     for verb, walked in rows.items():
