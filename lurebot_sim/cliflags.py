@@ -64,6 +64,9 @@ count = at_least(1)
 nonneg = at_least(0)
 positive = _number(float, lambda v: v > 0, "positive")
 fraction = _number(float, lambda v: 0 <= v <= 1, "a fraction in [0, 1]")
+#: A number >= 0 (a duration where 0 means none); a fraction strictly inside (0, 1).
+nonneg_number = _number(float, lambda v: v >= 0, ">= 0")
+open_fraction = _number(float, lambda v: 0 < v < 1, "a fraction in (0, 1)")
 
 #: The most simulated time one flag (or one verb's episodes together) asks for: far beyond any study here (the
 #: 11 h campaign, 2 h per calibration trial), so that a typo (``--hours 1e9``) is refused before any work instead

@@ -42,7 +42,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                            "formats only (default), on = every episode, off = none")
     real.add_argument("--body-length", type=cliflags.positive, default=None, metavar="M",
                       help="body length of the preprocessing's jump and swap thresholds (default 0.035 m)")
-    real.add_argument("--max-gap", type=float, default=None, metavar="SECONDS",
+    real.add_argument("--max-gap", type=cliflags.nonneg_number, default=None, metavar="SECONDS",
                       help="longest gap the preprocessing interpolates (default 0.5 s)")
     real.add_argument("--window", type=cliflags.positive, default=None, metavar="SECONDS",
                       help="window of the preprocessing's positional average (default 0.12 s)")

@@ -27,7 +27,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=cliflags.count, default=512)
     parser.add_argument("--lr", type=cliflags.positive, default=1e-4, help="Adam learning rate (published: 1e-4)")
     parser.add_argument("--patience", type=cliflags.count, default=4, help="early stopping: epochs without improvement")
-    parser.add_argument("--val-fraction", type=cliflags.fraction, default=0.2,
+    parser.add_argument("--val-fraction", type=cliflags.open_fraction, default=0.2,
                         help="last fraction of each episode kept for validation")
     cliflags.add_seed(parser, 0, "seeds the fish data, the initial weights and the batches")
     cliflags.add_workers(parser, 1, "torch threads (the weights are bit-identical for equal seeds and workers)")

@@ -48,7 +48,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "JSON object; its values override the self-configuration; {\"preset\": \"bobi\"} = BOBI's "
                              "512 px settings")
     parser.add_argument("--camera", default="ideal", help="episodes: camera model, 'ideal', 'realistic' or a JSON object")
-    parser.add_argument("--video-seconds", type=float, default=60.0, help="length of the overlay video (0 = none)")
+    parser.add_argument("--video-seconds", type=cliflags.nonneg_number, default=60.0, help="length of the overlay video (0 = none)")
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
     parser.add_argument("--identities", choices=("appearance", "motion"), default="appearance",
                         help="videos: 'appearance' (default) learns each animal's look from the video and keeps "
@@ -61,12 +61,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def _json_arg(text, what):
     if text is None:
         return {}
+    takes = "'ideal', 'realistic' or a JSON object" if what == "camera" else "a JSON object of settings"
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise SystemExit(f"error: --{what} is not valid JSON ({exc}): {text!r}")
+        raise ValueError(f"--{what} {text!r}: takes {takes}; this is not valid JSON ({exc})") from None
     if not isinstance(value, dict):
-        raise SystemExit(f"error: --{what} must be a JSON object; got {text!r}")
+        raise ValueError(f"--{what} {text!r}: takes {takes}")
     return value
 
 
@@ -383,6 +384,9 @@ def run(args: argparse.Namespace) -> int:
         tracker_source = "--tracker" if args.tracker is not None else None
     if args.n_targets is not None:
         tracker["n_targets"] = args.n_targets
+    camera = {"ideal": {}, "realistic": {"preset": "realistic"}}.get(args.camera)
+    if camera is None:
+        camera = _json_arg(args.camera, "camera")
     cliflags.writable_dir(args.out)
     problem = episode_problem(src)
     if problem is None:
@@ -398,12 +402,6 @@ def run(args: argparse.Namespace) -> int:
         if tracker.pop("preset", "bobi") != "bobi":
             print(f"error: {tracker_source}: key 'preset' must be 'bobi'", file=sys.stderr)
             return 2
-        if args.camera == "ideal":
-            camera = {}
-        elif args.camera == "realistic":
-            camera = {"preset": "realistic"}
-        else:
-            camera = _json_arg(args.camera, "camera")
         track_episode(src, args.out, camera, tracker, args.video_seconds, args.max_frames)
         return 0
     if not 0.0 <= args.max_lost <= 1.0:

@@ -335,3 +335,24 @@ def test_an_absurd_simulated_time_is_refused_before_any_work(argv, words, tmp_pa
     err = capsys.readouterr().err
     assert all(w in err for w in words), err
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["train-dli", "--val-fraction", "0"], ("--val-fraction", "(0, 1)")),
+    (["report", "x.parquet", "--max-gap", "-1"], ("--max-gap", ">= 0")),
+    (["track", "v.avi", "--video-seconds", "-1"], ("--video-seconds", ">= 0")),
+])
+def test_a_flag_is_refused_by_its_parser_as_the_work_would_refuse_it(argv, words, tmp_path, capsys):
+    assert cli.main(argv + ["--out", str(tmp_path / ("o.safetensors" if argv[0] == "train-dli" else "o"))]) == 2
+    err = capsys.readouterr().err
+    assert all(w in err for w in words), err
+
+
+def test_track_names_a_bad_camera_or_tracker_setting_with_what_it_takes(tmp_path, capsys):
+    episode = tmp_path / "e.parquet"
+    episode.write_bytes(b"PAR1")  # read only after the settings are checked
+    for flag, value, takes in (("--camera", "realistc", "'ideal', 'realistic' or a JSON object"),
+                               ("--tracker", "{bad", "a JSON object of settings")):
+        rc = cli.main(["track", str(episode), flag, value, "--out", str(tmp_path / "t")])
+        err = capsys.readouterr().err
+        assert rc == 2 and f"{flag} {value!r}: takes {takes}" in err, err
