@@ -30,6 +30,25 @@ from typing import Any, Callable, Mapping
 _BOUND = "bound"
 
 
+def read_toml(path) -> dict[str, Any]:
+    """The TOML document in file ``path``; a file that is missing, a folder, not UTF-8 text or not TOML is refused
+    (ValueError; FileNotFoundError when missing) naming the file."""
+    from pathlib import Path
+
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: a folder, where a TOML file was expected")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        return tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a text (UTF-8) TOML file: byte {exc.start} is "
+                         f"{exc.object[exc.start:exc.start + 1]!r}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+
+
 class TableError(ValueError, TypeError):
     """A key is unknown or its value not admissible; ``key`` names it (and ``table`` its table where the
     error says), ``message`` says why. A ValueError, and a TypeError as well (a wrong type is one of its cases).

@@ -175,11 +175,10 @@ def start_values(path: Path, test_groups: list[list[str]]):
     experiments, so held-out scores stay held out); the fit on all experiments from the file's
     ``[fish]`` table. Fields the earlier fit did not fit keep the values of that table.
     """
-    import tomllib
-
     from lurebot_sim.fish.params import BurstCoastParams
+    from lurebot_sim.tables import read_toml
 
-    doc = tomllib.loads(path.read_text())
+    doc = read_toml(path)
     fish = BurstCoastParams.from_toml(path)
     out = {"all": fish}
     earlier = {tuple(f["test"]): f for f in doc.get("cross_validation", {}).get("fold", [])}

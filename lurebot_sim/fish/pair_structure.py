@@ -134,13 +134,15 @@ def configure(ap) -> None:
 
 
 def run(args) -> int:
-    import tomllib
     from pathlib import Path
 
     from lurebot_sim.fish import targets as cal
     from lurebot_sim.fish.params import BurstCoastParams
 
-    doc = tomllib.loads(Path(args.calibration).read_text())
+    from lurebot_sim.tables import read_toml
+
+    with cliflags.naming("--calibration"):
+        doc = read_toml(args.calibration)
     folds = doc.get("cross_validation", {}).get("fold", [])
     if not 0 <= args.fold < len(folds):
         raise ValueError(f"--fold {args.fold}: {args.calibration} has {len(folds)} fold(s)")

@@ -295,14 +295,12 @@ class BurstCoastParams(Table):
         value (the model that file was fitted with: e.g. no U-turns), not the default preset's.
         Other files are overrides of the default preset, as in an experiment's ``[fish]`` table.
         """
-        import tomllib
         from pathlib import Path
 
+        from lurebot_sim.tables import read_toml
+
         path = Path(path)
-        try:
-            doc = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML ({exc})") from None
+        doc = read_toml(path)
         if "fish" not in doc or not isinstance(doc["fish"], dict):
             raise ValueError(f"{path}: no [fish] table")
         table = doc["fish"]

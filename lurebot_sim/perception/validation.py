@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import time
-import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
@@ -344,8 +343,9 @@ def run_validation(path_or_dict, out, quick: bool = False) -> int:
     if isinstance(path_or_dict, dict):
         raw = path_or_dict
     else:
-        with open(path_or_dict, "rb") as f:
-            raw = tomllib.load(f)
+        from lurebot_sim.tables import read_toml
+
+        raw = read_toml(path_or_dict)
     try:
         cfg, video, deg = read_validation(raw)
     except TableError as exc:

@@ -26,7 +26,6 @@ import copy
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Iterable
@@ -38,7 +37,7 @@ from lurebot_sim.controllers.tracking import TrackerConfig, controller_of
 from lurebot_sim.fish import BurstCoastParams
 from lurebot_sim.physics.link import LinkConfig
 from lurebot_sim.runner.conditions import CONDITIONS
-from lurebot_sim.tables import Table, TableError, bounds, check_keys, parse_setting, problem, suggest, value
+from lurebot_sim.tables import Table, TableError, bounds, check_keys, parse_setting, problem, read_toml, suggest, value
 
 KINDS = ("episodes", "sweep", "gap", "tracking_validation")
 SWEEP_METHODS = ("grid", "random", "optuna", "nsga2")
@@ -408,12 +407,9 @@ def load_experiment(path: str | Path) -> Experiment:
     if not path.is_file():
         raise ConfigError(f"{path}: no such experiment file")
     try:
-        with open(path, "rb") as f:
-            raw = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not a text (UTF-8) TOML file: byte {exc.start} is {exc.object[exc.start:exc.start + 1]!r}") from None
+        raw = read_toml(path)
+    except ValueError as exc:  # not text, not TOML: named as a file
+        raise ConfigError(str(exc)) from None
     return validate(raw, source=str(path), default_name=path.stem)
 
 

@@ -310,3 +310,24 @@ def test_shipped_tracking_validation_files_validate():
     for path in sorted(EXPERIMENTS.glob("tracking_validation*.toml")):
         exp = load_experiment(path)
         assert exp.kind == "tracking_validation" and exp.name == path.stem
+
+
+def test_a_toml_file_is_read_or_refused_naming_it(tmp_path):
+    import pytest
+
+    from lurebot_sim.tables import read_toml
+
+    good = tmp_path / "good.toml"
+    good.write_text('[fish]\npreset = "calovi2018"\n')
+    assert read_toml(good) == {"fish": {"preset": "calovi2018"}}
+    cases = {"half.toml": b'[fish]\npreset = "calo', "bin.toml": b"[fish]\n\xf0\x9f\x00"}
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+    with pytest.raises(ValueError, match=r"half\.toml: not valid TOML"):
+        read_toml(tmp_path / "half.toml")
+    with pytest.raises(ValueError, match=r"bin\.toml: not a text \(UTF-8\) TOML file: byte 7"):
+        read_toml(tmp_path / "bin.toml")
+    with pytest.raises(ValueError, match="a folder, where a TOML file was expected"):
+        read_toml(tmp_path)
+    with pytest.raises(FileNotFoundError, match=r"nope\.toml: no such file"):
+        read_toml(tmp_path / "nope.toml")
