@@ -213,7 +213,12 @@ class Calibration:
 
     @classmethod
     def load(cls, path) -> "Calibration":
-        doc = json.loads(Path(path).read_text())
+        try:
+            doc = json.loads(Path(path).read_bytes().decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path}: not a calibration file of format {FORMAT!r} (not JSON text: {exc})") from None
+        if not isinstance(doc, dict):
+            raise ValueError(f"{path}: not a calibration file of format {FORMAT!r} (a JSON {type(doc).__name__})")
         if doc.get("format") != FORMAT:
             raise ValueError(f"{path}: not a calibration file of format {FORMAT!r} (format={doc.get('format')!r})")
         bottom = BottomCalibration.from_dict(doc["bottom"]) if doc.get("bottom") else None

@@ -421,9 +421,14 @@ def run(args: argparse.Namespace) -> int:
     for t in args.tracked:
         name, _, size = t.partition(":")
         n, _, secs = size.partition(":")
-        if name not in names or not n or not secs:
-            raise ValueError(f"--tracked is NAME:EPISODES:SECONDS with NAME one of {names}; got {t!r}")
-        tracked[name] = (int(n), float(secs))
+        try:
+            size = (int(n), float(secs))
+        except ValueError:
+            size = None
+        if name not in names or size is None or size[0] < 1 or not (math.isfinite(size[1]) and size[1] > 0):
+            raise ValueError(f"--tracked is NAME:EPISODES:SECONDS with NAME one of {names}, EPISODES >= 1 and "
+                             f"SECONDS > 0; got {t!r}")
+        tracked[name] = size
     compare_designs(designs, args.out, episodes=args.episodes, duration=args.duration, seed=args.seed,
                     tracked=tracked, n_boot=args.n_boot, workers=args.workers, fresh=args.fresh,
                     settings=cliflags.settings(args.settings), progress=cliflags.progress(args))

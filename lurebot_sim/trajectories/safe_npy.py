@@ -65,12 +65,14 @@ def load_npy(path) -> object:
             version = np.lib.format.read_magic(f)
         except ValueError as exc:
             raise ValueError(f"{path}: not a .npy file ({exc})") from exc
-        if version == (1, 0):
-            shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
-        elif version in ((2, 0), (3, 0)):
-            shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
-        else:
+        if version not in ((1, 0), (2, 0), (3, 0)):
             raise ValueError(f"{path}: unsupported .npy format version {version}")
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+            np.lib.format.read_array_header_2_0
+        try:
+            shape, fortran, dtype = read_header(f)
+        except (ValueError, EOFError) as exc:
+            raise DamagedFileError(f"{path}: truncated or damaged .npy file: its header cannot be read ({exc})") from None
         if not dtype.hasobject:
             f.seek(0)
             try:

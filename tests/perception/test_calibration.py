@@ -71,6 +71,10 @@ def test_not_a_calibration_file_is_refused(tmp_path):
     p.write_text('{"format": "something else"}')
     with pytest.raises(ValueError, match="format"):
         Calibration.load(p)
+    for text in ("", "[1, 2]", "\udcf0 not json"):
+        p.write_bytes(text.encode("utf-8", "surrogateescape"))
+        with pytest.raises(ValueError, match=r"x\.json: not a calibration file"):
+            Calibration.load(p)
 
 
 def test_distortion_is_recovered_well_enough_to_undistort(model):

@@ -138,3 +138,13 @@ def test_a_binary_file_given_as_an_experiment_is_named(tmp_path, capsys):
     assert cli.main(["run", str(bad), "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
     assert str(bad) in err and "not a text (UTF-8) TOML file" in err, err
+
+
+def test_compare_controllers_names_a_bad_tracked_size(tmp_path, capsys):
+    from lurebot_sim import cli
+
+    for bad in ("a:x:1", "a:0:10", "a:2:-1", "b:2:10", "a:2"):
+        assert cli.main(["compare-controllers", "a=experiments/dli_bp.toml", "--tracked", bad,
+                         "--out", str(tmp_path / "c")]) == 2
+        err = capsys.readouterr().err
+        assert f"got {bad!r}" in err and "EPISODES >= 1" in err, err

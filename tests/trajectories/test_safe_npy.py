@@ -72,3 +72,19 @@ def test_no_unrestricted_unpickling_of_user_data_in_the_package():
             if re.search(r"np\.load\(.*allow_pickle\s*=\s*True", line) or re.search(r"\bpickle\.loads?\(", line):
                 offenders.append(f"{p.relative_to(root.parent)}: {line.strip()}")
     assert offenders == []
+
+
+def test_a_npy_cut_inside_its_header_is_named_as_damaged(tmp_path):
+    import numpy as np
+    import pytest
+
+    from lurebot_sim.trajectories.safe_npy import load_npy
+    from lurebot_sim.trajectories.text_table import DamagedFileError
+
+    whole = tmp_path / "whole.npy"
+    np.save(whole, np.zeros((10, 2, 2)))
+    cut = tmp_path / "cut.npy"
+    cut.write_bytes(whole.read_bytes()[:100])  # the header is 128 bytes
+    with pytest.raises(DamagedFileError, match=r"cut\.npy: truncated or damaged \.npy file: its header"):
+        load_npy(cut)
+    assert load_npy(whole).shape == (10, 2, 2)
