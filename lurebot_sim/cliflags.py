@@ -313,8 +313,11 @@ def claim_out(args, out=None) -> Path | None:
         if rec and rec.get("verb") != spec.verb:
             raise OutputError(f"--out {p}: holds the results of `lurebot-sim {rec.get('verb')}`; give another --out")
         if _files(p) and not spec.resumable and rec.get("finished", True) and not args.fresh:
-            what = f"an earlier `lurebot-sim {spec.verb}` run" if rec else "files of no lurebot-sim run"
-            raise OutputError(f"--out {p}: holds {what}; --fresh replaces them, or give another --out")
+            if rec:
+                raise OutputError(f"--out {p}: holds an earlier `lurebot-sim {spec.verb}` run; --fresh replaces it, "
+                                  "or give another --out")
+            raise OutputError(f"--out {p}: holds files of no lurebot-sim run; --fresh writes beside them (they are "
+                              "left as they are), or give another --out")
     args.out, args._before = str(p), _files(p)
     return p
 

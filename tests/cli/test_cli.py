@@ -151,7 +151,8 @@ def test_out_is_checked_before_any_work(verb, tmp_path, capsys, monkeypatch):
         assert "--fresh" in err and "another --out" in err
         (tmp_path / "stray").mkdir()
         (tmp_path / "stray" / "notes.txt").write_text("mine")
-        assert "--fresh" in _refused(verb, tmp_path / "stray", capsys, monkeypatch)
+        err = _refused(verb, tmp_path / "stray", capsys, monkeypatch)
+        assert "--fresh writes beside them" in err and "left as they are" in err, err
 
 
 def test_a_finished_run_is_recorded_and_an_interrupted_one_can_start_again(tmp_path, capsys, monkeypatch):
