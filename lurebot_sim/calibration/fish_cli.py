@@ -38,7 +38,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-hours", type=cliflags.simulated("h"), default=cal.SIM_HOURS, help="hours of simulated pairs per trial")
     parser.add_argument("--eval-hours", type=cliflags.simulated("h"), default=4.0,
                         help="hours of simulated pairs (fresh seed) that score each fit on its held-out experiments")
-    parser.add_argument("--folds", type=int, default=None,
+    parser.add_argument("--folds", type=cliflags.at_least(2), default=None,
                         help="cross-validation folds over experiments (default: one per experiment, leave-one-out)")
     parser.add_argument("--no-cv", action="store_true", help="fit on all experiments only")
     cliflags.add_seed(parser, 0, "seeds the sampler and the simulations")
@@ -221,6 +221,8 @@ def run(args: argparse.Namespace) -> int:
     if args.step is not None and (args.sampler != "cmaes" or not 0.0 < args.step <= 1.0):
         raise ValueError(f"--step is CMA-ES's initial step, in (0, 1], with --sampler cmaes; got {args.step} with "
                          f"--sampler {args.sampler}")
+    if args.start and not Path(args.start).is_file():
+        raise FileNotFoundError(f"--start {args.start}: no such calibration file")
     work = Path(args.work) if args.work else out.with_suffix(".study")
     args._kept = work  # what an interrupted run keeps (cliflags.interrupted)
     if args.fresh and work.is_dir():

@@ -357,3 +357,12 @@ def test_track_names_a_bad_camera_or_tracker_setting_with_what_it_takes(tmp_path
         rc = cli.main(["track", str(episode), flag, value, "--out", str(tmp_path / "t")])
         err = capsys.readouterr().err
         assert rc == 2 and f"{flag} {value!r}: takes {takes}" in err, err
+
+
+def test_calibrate_fish_checks_start_and_folds_before_reading_the_data(tmp_path, capsys):
+    out = tmp_path / "c" / "f.toml"
+    assert cli.main(["calibrate-fish", "no_such_data", "--start", str(tmp_path / "nope.toml"), "--out", str(out)]) == 2
+    assert "--start" in capsys.readouterr().err
+    assert cli.main(["calibrate-fish", "no_such_data", "--folds", "1", "--out", str(out)]) == 2
+    assert "--folds" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
