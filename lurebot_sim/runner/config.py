@@ -364,7 +364,8 @@ class Experiment:
         return raw
 
     def with_overrides(self, overrides: dict[str, Any], kind: str | None = None) -> "Experiment":
-        """A validated copy with dotted overrides applied (``{"pid.kp_v": 1.2, "condition.episodes": 2}``).
+        """A validated copy with dotted overrides applied (``{"pid.kp_v": 1.2, "condition.episodes": 2}``; a table
+        within a table as ``{"gap.quick.episodes": 2}``).
 
         ``kind`` turns the copy into another kind of experiment (a sweep's base
         condition run as plain episodes); the copy is validated again, so an
@@ -372,8 +373,13 @@ class Experiment:
         """
         raw = self.file()
         for dotted, v in overrides.items():
-            table, _, key = dotted.partition(".")
-            raw.setdefault(table, {})[key] = v
+            *tables, key = dotted.split(".")  # a table within a table too: gap.quick.episodes
+            where = raw
+            for i, name in enumerate(tables):
+                where = where.setdefault(name, {})
+                if not isinstance(where, dict):
+                    raise ConfigError(f"{self.source}: {dotted}: {'.'.join(tables[:i + 1])} is a value, not a table")
+            where[key] = v
         if kind is not None and kind != self.kind:
             raw["experiment"]["kind"] = kind
             raw = {t: v for t, v in raw.items() if t in ALLOWED_TABLES.get(kind, raw)}

@@ -60,6 +60,13 @@ def run(args: argparse.Namespace) -> int:
         o.update({f"gap.{k}": sizes[k] for k in ("episodes", "duration", "tracked_episodes", "tracked_duration")})
     elif args.resolve_perception is not None:
         raise ConfigError("--resolve-perception needs --resolve")
+    if args.quick:  # under --quick the [gap.quick] sizes are in force: a size set in [gap] would be ignored
+        for item in args.settings:
+            dotted = item.partition("=")[0].strip()
+            table, _, key = dotted.partition(".")
+            if table == "gap" and key in exp.gap_quick:
+                raise ConfigError(f"--set {item}: under --quick the [gap.quick] sizes are in force; set "
+                                  f"gap.quick.{key} instead")
     exp = with_settings(exp, args, o)
 
     def work():

@@ -331,3 +331,19 @@ def test_a_toml_file_is_read_or_refused_naming_it(tmp_path):
         read_toml(tmp_path)
     with pytest.raises(FileNotFoundError, match=r"nope\.toml: no such file"):
         read_toml(tmp_path / "nope.toml")
+
+
+def test_an_override_reaches_a_table_within_a_table():
+    import pytest
+
+    from lurebot_sim.runner.config import ConfigError
+    from lurebot_sim.runner.gap import default_gap_experiment
+
+    exp = default_gap_experiment()
+    quick = exp.with_overrides({"gap.quick.episodes": 3, "gap.quick.duration": 5.0})
+    assert quick.gap_quick["episodes"] == 3 and quick.gap_quick["duration"] == 5.0
+    assert quick.gap.episodes == exp.gap.episodes  # the full sizes untouched
+    with pytest.raises(ConfigError, match=r"\[gap\.quick\] episodes: must be an integer >= 1"):
+        exp.with_overrides({"gap.quick.episodes": 0})
+    with pytest.raises(ConfigError, match=r"gap\.episodes\.x: gap\.episodes is a value, not a table"):
+        exp.with_overrides({"gap.episodes.x": 1})

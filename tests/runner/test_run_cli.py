@@ -148,3 +148,12 @@ def test_compare_controllers_names_a_bad_tracked_size(tmp_path, capsys):
                          "--out", str(tmp_path / "c")]) == 2
         err = capsys.readouterr().err
         assert f"got {bad!r}" in err and "EPISODES >= 1" in err, err
+
+
+def test_gap_quick_refuses_a_full_size_it_would_ignore(tmp_path, capsys):
+    from lurebot_sim import cli
+
+    assert cli.main(["gap", "--quick", "--set", "gap.episodes=3", "--out", str(tmp_path / "g")]) == 2
+    err = capsys.readouterr().err
+    assert "--set gap.episodes=3" in err and "set gap.quick.episodes instead" in err, err
+    assert not (tmp_path / "g").exists()
