@@ -60,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"{len(args.paths)} paths but {len(labels)} --label values; give one label per path")
     if len(set(labels)) != len(labels):
         raise ValueError(f"condition labels must be unique; got {labels}")
+    if args.reference is not None and args.reference not in labels:  # before any recording is read
+        raise ValueError(f"--reference {args.reference!r} is not a condition; conditions are {labels}")
     given = {k: v for k, v in (("fps", args.fps), ("scale", args.scale), ("dt", args.dt)) if v is not None}
     settings = {k: v for k, v in (("body_length", args.body_length), ("max_gap", args.max_gap),
                                   ("window", args.window)) if v is not None}

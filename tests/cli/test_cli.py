@@ -366,3 +366,18 @@ def test_calibrate_fish_checks_start_and_folds_before_reading_the_data(tmp_path,
     assert cli.main(["calibrate-fish", "no_such_data", "--folds", "1", "--out", str(out)]) == 2
     assert "--folds" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
+
+
+def test_report_refuses_an_unknown_reference_before_reading_any_recording(tmp_path, capsys, monkeypatch):
+    from lurebot_sim.trajectories import recordings
+
+    def not_read(*a, **k):
+        raise AssertionError("a recording was read before --reference was checked")
+
+    monkeypatch.setattr(recordings, "load_recordings", not_read)
+    files = [tmp_path / "a.parquet", tmp_path / "b.parquet"]
+    for f in files:
+        f.write_bytes(b"")  # never read
+    assert cli.main(["report", *map(str, files), "--reference", "zz", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "--reference 'zz' is not a condition" in err and "['a', 'b']" in err, err
