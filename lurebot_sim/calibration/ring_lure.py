@@ -471,15 +471,15 @@ def configure(parser) -> None:
 def run(args) -> int:
     """``calibrate-twin``: the 2019 ring rig's fit with ``--rig plos2019``, else the LureBot's
     (:func:`lurebot_sim.calibration.twin.run`)."""
+    from lurebot_sim import cliflags
     from lurebot_sim.calibration import twin
 
-    if getattr(args, "rig", "lurebot") != "plos2019":
-        return twin.run(args)
+    # what both rigs take, checked before either starts
     if args.write_preset is not None:
         twin.preset_path(args.write_preset)
-    from lurebot_sim import cliflags
-
     cliflags.check_simulated(f"--episodes {args.episodes} x --duration {args.duration:g}", args.episodes * args.duration)
+    if getattr(args, "rig", "lurebot") != "plos2019":
+        return twin.run(args)
     if args.target == ["paper"]:
         raise ValueError("--rig plos2019 needs --target the folder of the 2019 group trials (../shared/data/groups)")
     if set(args.fit_trials) & set(args.holdout_trials):

@@ -685,9 +685,8 @@ def preset_path(name: str) -> Path:
 
 
 def run(args) -> int:
-    if args.write_preset is not None:
-        preset_path(args.write_preset)
-    cliflags.check_simulated(f"--episodes {args.episodes} x --duration {args.duration:g}", args.episodes * args.duration)
+    """The LureBot rig's fit (``calibrate-twin`` without ``--rig plos2019``; the verb,
+    :func:`lurebot_sim.calibration.ring_lure.run`, has checked ``--write-preset`` and the episodes' size)."""
     cliflags.check_simulated(f"--sp-episodes {args.sp_episodes} x --sp-duration {args.sp_duration:g}",
                              args.sp_episodes * args.sp_duration)
     if args.holdout_seed is not None and args.holdout_seed < 0:
