@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--resolve-perception needs --resolve")
     if args.quick:  # under --quick the [gap.quick] sizes are in force: a size set in [gap] would be ignored
         for item in args.settings:
-            dotted = item.partition("=")[0].strip()
+            (dotted,) = cliflags.settings([item])  # parsed as with_settings parses it
             table, _, key = dotted.partition(".")
             if table == "gap" and key in exp.gap_quick:
                 raise ConfigError(f"--set {item}: under --quick the [gap.quick] sizes are in force; set "
