@@ -304,6 +304,34 @@ def split_floor(series: Sequence[dict], size: int | None = None) -> dict[str, fl
     return {k: float(np.mean(v)) for k, v in acc.items()}
 
 
+def position_line(position: dict) -> str:
+    """One line of :func:`split_position`'s result, as the fit and the scans print it."""
+    return ("real fit trials vs held-out trials: H " + " ".join(f"{k} {position['H'][k]:.3f}" for k in KEYS) +
+            f" (mean {position['mean']:.3f}: {position['rank']:.0%} of the {position['splits']} splits of these trials "
+            f"are no further apart)")
+
+
+def split_position(fit: Sequence[dict], hold: Sequence[dict]) -> dict[str, Any]:
+    """Real vs real for one split: the distance per observable between the ``fit`` and the ``hold`` trials
+    themselves (``H``, with their mean over the observables, ``mean``), and where that split lies among every split
+    of the same trials into two sets of those sizes: ``rank``, the share of them whose mean is at most this one's
+    (1.0: the most distant split), over ``splits`` splits. A model fitted on ``fit`` is scored on ``hold``; where
+    the two differ by more than trials usually do (a rank near 1), the held-out score is to be read beside ``H``:
+    the fit trials themselves are that far from the held-out ones."""
+    pooled, a = list(fit) + list(hold), len(fit)
+    if a < 1 or len(hold) < 1:
+        raise ValueError(f"a split needs trials on both sides; got {a} and {len(hold)}")
+    h = distances(fit, hold)
+    mine = float(np.mean([h[k] for k in KEYS]))
+    means = []
+    for idx in itertools.combinations(range(len(pooled)), a):
+        rest = [i for i in range(len(pooled)) if i not in idx]
+        d = distances([pooled[i] for i in idx], [pooled[i] for i in rest])
+        means.append(float(np.mean([d[k] for k in KEYS])))
+    means = np.array(means)
+    return {"H": h, "mean": mine, "rank": float(np.mean(means <= mine + 1e-12)), "splits": int(means.size)}
+
+
 # --------------------------------------------------------------------------- the real lure
 
 
@@ -570,12 +598,14 @@ def fit(args) -> int:
     real_hold = real_lure(root / FOLDERS["despotic"], hold_trials)
     real_all = real_fit + real_hold
     floor = split_floor(real_all, size=min(len(real_fit), len(real_hold)))
+    position = split_position(real_fit, real_hold)
     sigma = tracking_noise(root, fit_trials, real_fit) if args.tracking_noise is None else args.tracking_noise
     source = "the fit trials' lure" if args.tracking_noise is None else "--tracking-noise"
     print(f"noise of the twin's observation: {describe_noise(sigma)} ({source})", flush=True)
     print(f"real Despotic: fit trials {fit_trials}, held-out {hold_trials}; floor (real vs real, "
           f"{min(len(real_fit), len(real_hold))} vs as many trials): "
           + ", ".join(f"{k} {v:.3f}" for k, v in floor.items()), flush=True)
+    print(position_line(position), flush=True)
     us = unknowns()
     settings = {"rig": "plos2019", "target": str(root), "fit_trials": list(fit_trials), "episodes": args.episodes,
                 "duration": args.duration, "fit_seed": args.fit_seed, "fish": args.fish,
@@ -609,7 +639,8 @@ def fit(args) -> int:
     done = sorted(completed(study), key=lambda t: t.value)
     best = dict(done[0].params)
     before_vals = {u.name: study.trials[0].params[u.name] for u in us}
-    report: dict[str, Any] = {"settings": settings, "floor": floor, "trials": len(done), "best_values": best,
+    report: dict[str, Any] = {"settings": settings, "floor": floor, "split": position, "trials": len(done),
+                              "best_values": best,
                               "fit_score": done[0].user_attrs["score"], "real_fit": summary(real_fit),
                               "real_holdout": summary(real_hold), "identifiability": identifiability(study, args.top, us)}
     hold = {}
@@ -808,7 +839,8 @@ def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: floa
         return {"rows": rows, "best": best, "floor": floor, "sigma": sigma, "real_fit": lure_motion(real_fit)}
     twin = run_twin(lure_experiment(holdout_seed, best["lure"]), sigma)
     hold = {**score(twin, real_hold, floor), "motion": lure_motion(twin)}
-    print(f"held-out at {best['lure']}: {line(hold)}\n  floor " + " ".join(f"{k} {floor[k]:.3f}" for k in KEYS),
-          flush=True)
-    return {"rows": rows, "best": best, "holdout": hold, "floor": floor, "sigma": sigma,
+    position = split_position(real_fit, real_hold)
+    print(f"held-out at {best['lure']}: {line(hold)}\n  floor " + " ".join(f"{k} {floor[k]:.3f}" for k in KEYS) +
+          f"\n  {position_line(position)}", flush=True)
+    return {"rows": rows, "best": best, "holdout": hold, "floor": floor, "split": position, "sigma": sigma,
             "real_fit": lure_motion(real_fit), "real_holdout": lure_motion(real_hold)}

@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lurebot_sim.calibration.ring_lure import distances, lure_series, split_floor, summary, tracking_sigma
+from lurebot_sim.calibration.ring_lure import (distances, lure_series, split_floor, split_position, summary,
+                                               tracking_sigma)
 from lurebot_sim.walls import RING_2019
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "groups"
@@ -113,6 +114,35 @@ def test_distances_and_floor_of_identical_and_different_lures():
     assert d["omega"] == pytest.approx(1.0)  # opposite directions: disjoint supports
     with pytest.raises(ValueError, match="disjoint"):
         split_floor(same[:1])
+
+
+def test_a_split_between_two_kinds_of_trial_is_the_most_distant_and_an_even_one_is_not():
+    """Four trials at 0.31 rad/s and four at 0.41 (off every bin edge): split by speed, the two sides are as far apart
+    as any split of the eight can be (rank 1); split two of each kind against two of each, they are identical."""
+    slow = [lure_series(_circle(-0.31, r=0.245, phase=k), DT, RING_2019) for k in range(4)]
+    fast = [lure_series(_circle(-0.41, r=0.245, phase=k), DT, RING_2019) for k in range(4)]
+    by_kind = split_position(slow, fast)
+    assert by_kind["rank"] == 1.0 and by_kind["splits"] == 70
+    assert by_kind["H"]["omega"] == pytest.approx(1.0) and by_kind["mean"] == pytest.approx(
+        np.mean(list(distances(slow, fast).values())))
+    even = split_position(slow[:2] + fast[:2], slow[2:] + fast[2:])
+    # at most as far apart: the 36 of the 70 splits that put two of each kind on each side (C(4, 2)^2)
+    assert even["mean"] == pytest.approx(0.0, abs=1e-12) and even["rank"] == pytest.approx(36 / 70)
+    with pytest.raises(ValueError, match="both sides"):
+        split_position(slow, [])
+
+
+@pytest.mark.skipif(not (DATA / "Follower_model").is_dir(), reason="../shared/data/groups (the 2019 trials) is absent")
+def test_the_real_follower_trials_5_to_8_are_faster_than_trials_1_to_4():
+    """Real data: the Follower lure's top speed is 18.8-19.3 cm/s (p99) in trials 1-4 and 21.5-21.8 in trials 5-8, so
+    the held-out split of the fit is the most distant of all (docs/twin_calibration.md, "The held-out split")."""
+    from lurebot_sim.calibration.ring_lure import real_lure
+
+    fit, hold = real_lure(DATA / "Follower_model", (1, 2, 3, 4)), real_lure(DATA / "Follower_model", (5, 6, 7, 8))
+    top = [np.nanpercentile(s["V"], 99) for s in fit + hold]
+    assert max(top[:4]) < 0.195 < 0.21 < min(top[4:])
+    position = split_position(fit, hold)
+    assert position["rank"] == 1.0 and position["H"]["V"] > 0.15
 
 
 @pytest.mark.skipif(not (DATA / "Despotic_model").is_dir(), reason="../shared/data/groups (the 2019 trials) is absent")
