@@ -806,7 +806,8 @@ def scan_lure(root, candidates: Sequence[dict], *, episodes: int, duration: floa
     runs among ``fish`` virtual fish (default: none for the Despotic, which ignores them; 5 for the others, as
     in the trials). Each row holds the twin's :func:`lure_motion` beside its distances. ``holdout=False``: the fit
     trials' rows only (a stage of a scan). ``sigma``: the observation's noise, :func:`observed` (default: the
-    :class:`RecordedNoise` of the real Despotic lure in ``fit_trials``)."""
+    :class:`RecordedNoise` of the real Despotic lure in ``fit_trials``). With the held-out trials, ``split`` is
+    :func:`split_position` of the real fit and held-out trials, to read the held-out row beside."""
     if behaviour not in FOLDERS:
         raise ValueError(f"unknown behaviour {behaviour!r}; choose one of {tuple(FOLDERS)}")
     fish = (0 if behaviour == "despotic" else 5) if fish is None else int(fish)
