@@ -335,3 +335,27 @@ def test_a_bad_experiments_folder_is_named(tmp_path, monkeypatch):
         experiments_dir()
     monkeypatch.delenv("LUREBOT_SIM_EXPERIMENTS")
     assert experiments_dir() == EXPERIMENTS
+
+
+@pytest.mark.skipif(not (DATA / "Despotic_model").is_dir(), reason="../shared/data/groups (the 2019 trials) is absent")
+def test_the_rig_fit_runs_end_to_end_and_keeps_the_held_out_split(tmp_path, capsys):
+    """Real data: ``calibrate-twin --rig plos2019`` at its smallest (2 trials of 2 x 30 s) writes its report with the
+    Despotic's held-out scores before and after, both other behaviours under the fitted physics, and the held-out
+    split's own distance (the fit trials 1-4 against 5-8, the second most distant of the 35 splits); a rerun into
+    the same folder resumes its study."""
+    import json
+
+    from lurebot_sim import cli
+
+    argv = ["calibrate-twin", "--rig", "plos2019", "--target", str(DATA), "--trials", "2", "--startup", "1",
+            "--episodes", "2", "--duration", "30", "--out", str(tmp_path / "fit")]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "real fit trials vs held-out trials" in out and "97% of the 70 splits" in out
+    report = json.loads((tmp_path / "fit" / "calibration_plos2019.json").read_text())
+    assert report["split"]["rank"] == pytest.approx(68 / 70) and report["split"]["splits"] == 70
+    assert report["split"]["H"]["V"] > report["floor"]["V"]  # further apart than the mean split
+    assert set(report["holdout"]) == {"before", "after"} and report["trials"] == 2
+    assert set(report["other_behaviours"]) == {"follower", "feedback_initiative"}
+    assert cli.main(argv + ["--trials", "3"]) == 0
+    assert json.loads((tmp_path / "fit" / "calibration_plos2019.json").read_text())["trials"] == 3
