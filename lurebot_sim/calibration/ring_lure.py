@@ -538,18 +538,16 @@ def experiment(behaviour: str, *, episodes: int, duration: float, seed: int, fis
     """The shipped experiment file of ``behaviour`` (``experiments/plos2019_<behaviour>.toml``, or in ``folder``)
     at these sizes, the fitted physics ``values`` over its twin preset's (``preset``: another preset than the
     file's). Its ``[lure]`` settings, fish and PID are the file's: the one place each behaviour's settings live."""
-    import tomllib
-
     from lurebot_sim._paths import experiments_dir
     from lurebot_sim.runner.config import validate
+    from lurebot_sim.tables import read_toml
 
     if behaviour not in FOLDERS:
         raise ValueError(f"unknown behaviour {behaviour!r}; choose one of {tuple(FOLDERS)}")
     path = Path(folder if folder is not None else experiments_dir()) / f"plos2019_{behaviour}.toml"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: the shipped experiment file of the {behaviour} lure is missing")
-    with open(path, "rb") as f:
-        d = tomllib.load(f)
+    d = read_toml(path)
     kind = d.get("lure", {}).get("kind")
     if kind != behaviour:
         raise ValueError(f"{path}: [lure] kind = {kind!r}, not the file's behaviour {behaviour!r}")

@@ -16,7 +16,6 @@ and its own ``[physics]`` / ``[link]`` keys override the preset's. From Python:
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 PRESET_DIR = Path(__file__).with_name("presets")
@@ -47,14 +46,13 @@ def load_preset(name: str) -> dict:
     """The preset's tables ``physics``, ``link`` and ``provenance``, validated (:class:`PresetError` if not)."""
     from lurebot_sim.physics.link import LinkConfig
     from lurebot_sim.physics.scene import read_physics_table
-    from lurebot_sim.tables import TableError
+    from lurebot_sim.tables import TableError, read_toml
 
     path = preset_path(name)
     try:
-        with open(path, "rb") as f:
-            raw = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise PresetError(f"{path}: not valid TOML: {exc}") from None
+        raw = read_toml(path)
+    except ValueError as exc:  # not text, not TOML: named as a preset file
+        raise PresetError(str(exc)) from None
     unknown = sorted(set(raw) - {"physics", "link", "scene", "provenance"})
     if unknown:
         raise PresetError(f"{path}: unknown table(s) {unknown}; a preset holds [physics], [link], [scene], "

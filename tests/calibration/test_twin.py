@@ -187,3 +187,16 @@ def test_diagnose_applies_the_set_settings_to_every_row(tmp_path, monkeypatch):
     assert [kick for _, kick in seen].count(True) == 1            # the diagnostic's own setting still applies
     report = json.loads((tmp_path / "diagnostics_paper2024.json").read_text())
     assert report["_fixed"] == {"pid.kp_v": 0.5}
+
+
+def test_a_preset_file_that_is_not_toml_text_is_refused_naming_it(tmp_path):
+    """A twin preset given by path, and the 2019 rig's experiment file in a folder of the user's, are read by
+    ``tables.read_toml``: a file of other bytes is refused naming it (it was a bare UnicodeDecodeError)."""
+    from lurebot_sim.calibration.ring_lure import experiment
+
+    bad = tmp_path / "plos2019_follower.toml"
+    bad.write_bytes(b"[physics]\n\xff\xfe")
+    with pytest.raises(PresetError, match=r"plos2019_follower\.toml: not a text \(UTF-8\) TOML file: byte 10"):
+        load_preset(str(bad))
+    with pytest.raises(ValueError, match=r"plos2019_follower\.toml: not a text \(UTF-8\) TOML file"):
+        experiment("follower", episodes=2, duration=10.0, seed=1, fish=5, folder=tmp_path)
