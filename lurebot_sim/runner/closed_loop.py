@@ -609,11 +609,17 @@ def _check_xy(lure, robot, limit, t, active, pairs):
     return out
 
 
-def _note(path: Path, seconds: float) -> None:
+def note_files(path) -> tuple[Path, Path]:
+    """A progress note and the file it is written through (:func:`_note`): what a stopped run removes, since a worker
+    stopped mid-write leaves the second."""
     path = Path(path)
+    return path, path.with_name(path.name + ".tmp")
+
+
+def _note(path: Path, seconds: float) -> None:
+    path, tmp = note_files(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(f"{seconds:.1f}")
         tmp.replace(path)
     except OSError:  # progress is a courtesy; the episode must not fail for it

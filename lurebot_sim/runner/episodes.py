@@ -19,7 +19,7 @@ from typing import Any
 
 from lurebot_sim import cliflags
 from lurebot_sim.runner import budget
-from lurebot_sim.runner.closed_loop import Unstable
+from lurebot_sim.runner.closed_loop import Unstable, note_files
 from lurebot_sim.runner.conditions import CONDITIONS, Block
 from lurebot_sim.runner.config import Experiment
 from lurebot_sim.runner.executors import Executor, WorkerLost, make_executor, run_all, single_thread
@@ -247,11 +247,13 @@ def run_tasks(tasks: list[Task], execution, executor: Executor | None = None,
         bar.close()
         if own:
             executor.close()
-        # Whatever stopped the run, only whole episode files stay: partial ones and progress notes go.
+        # Whatever stopped the run, only whole episode files stay: partial ones and progress notes go (with the
+        # temporary file of a note a stopped worker was writing).
         for t in tasks:
             remove_partials(episode_path(Path(t.out_dir), t.condition, i) for i in t.indices)
             for i in t.indices:
-                progress_path(Path(t.out_dir), t.condition, i).unlink(missing_ok=True)
+                for f in note_files(progress_path(Path(t.out_dir), t.condition, i)):
+                    f.unlink(missing_ok=True)
         bar.clean()
     if lost:
         raise WorkerLost("; ".join(lost) + "; the other episodes are written, rerun the same command to retry these")

@@ -138,3 +138,29 @@ def test_the_runner_with_the_batch_backend_writes_the_same_episode_files(tmp_pat
         assert es["backend"] == "single" and eb["backend"] == "batch"
         assert cs == cb
         _same(s, b, f"episode file {i}")
+
+
+def test_a_stopped_run_leaves_no_progress_note_nor_the_note_a_stopped_worker_was_writing(tmp_path, monkeypatch):
+    """Whatever stops a run, its progress notes go, with the temporary file a worker stopped mid-write leaves
+    (``closed_loop.note_files``): a run interrupted while one episode's note is whole and another's half-written
+    keeps neither (it kept the second, and the Ctrl-C fault test saw it now and then)."""
+    import pytest
+
+    from lurebot_sim.runner import episodes
+    from lurebot_sim.runner.closed_loop import _note, note_files
+    from lurebot_sim.runner.config import validate
+    from lurebot_sim.runner.executors import SerialExecutor
+
+    exp = validate({"experiment": {"kind": "episodes", "name": "stop", "seed": 1},
+                    "condition": {"name": "fish_pairs", "episodes": 2, "duration": 1.0}})
+    tasks = [episodes.Task("fish_pairs", [0, 1], str(tmp_path), exp, 2.0)]
+
+    def stopped(executor, fn, args, **kw):
+        _note(episodes.progress_path(tmp_path, "fish_pairs", 0), 0.5)   # a whole note
+        note_files(episodes.progress_path(tmp_path, "fish_pairs", 1))[1].write_text("0.")  # one cut mid-write
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(episodes, "run_all", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        episodes.run_tasks(tasks, exp.execution, executor=SerialExecutor(), progress=False)
+    assert not (tmp_path / ".progress").exists(), sorted(p.name for p in (tmp_path / ".progress").iterdir())
