@@ -17,13 +17,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from lurebot_sim.fish import targets
 from lurebot_sim.fish.params import PRESET_FILES, BurstCoastParams
+from lurebot_sim.tables import read_toml
 
 GRID = (0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8)
 CHOICE_HOURS, CHOICE_SEED = 1.0, 11
@@ -40,10 +40,10 @@ def main(argv=None) -> int:
         print(f"error: --data {data}: no folder of group trials there", file=sys.stderr)
         return 2
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = read_toml(path)
         folds, fish = doc["cross_validation"]["fold"], doc["fish"]
         eval_hours, eval_seed = doc["calibration"]["eval_hours"], doc["calibration"]["eval_seed"]
-    except (OSError, tomllib.TOMLDecodeError, KeyError) as exc:
+    except (OSError, ValueError, KeyError) as exc:  # missing, not text, not TOML (read_toml), or not its tables
         print(f"error: {path}: not a cross-validated calibrate-fish output ({exc})", file=sys.stderr)
         return 2
     trials = {x.name: x for x in targets.load_experiments([data])}

@@ -319,11 +319,11 @@ class BurstCoastParams(Table):
 
 @functools.lru_cache(maxsize=None)
 def _preset_document(name: str) -> dict[str, Any]:
-    import tomllib
     from pathlib import Path
 
-    path = Path(__file__).with_name("presets") / PRESET_FILES[name]
-    return tomllib.loads(path.read_text())
+    from lurebot_sim.tables import read_toml
+
+    return read_toml(Path(__file__).with_name("presets") / PRESET_FILES[name])
 
 
 def preset_values(name: str) -> dict[str, Any]:

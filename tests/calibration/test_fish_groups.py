@@ -66,3 +66,20 @@ def test_the_shipped_group_fish_is_nearer_the_real_groups_than_the_published_fis
         published = scored(BurstCoastParams.calovi2018(neighbour_selection=rule))
         assert shipped["mean"] < published["mean"] - 0.02, (rule, shipped["mean"], published["mean"])
         assert shipped["nnd"] < published["nnd"] and shipped["r_w"] < published["r_w"], (rule, shipped, published)
+
+
+def test_the_margin_script_refuses_a_preset_that_is_not_toml_text_naming_it(tmp_path, capsys):
+    """``experiments/group_fish_margin.py`` reads its preset with ``tables.read_toml``: a file of other bytes, or a
+    missing one, is refused with exit 2 naming it (other bytes were a bare UnicodeDecodeError)."""
+    import importlib.util
+
+    script = Path(__file__).resolve().parents[2] / "experiments" / "group_fish_margin.py"
+    spec = importlib.util.spec_from_file_location("group_fish_margin", script)
+    margin = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(margin)
+    bad = tmp_path / "preset.toml"
+    bad.write_bytes(b"[fish]\n\xff")
+    assert margin.main([str(bad), "--data", str(tmp_path)]) == 2
+    assert "preset.toml: not a text (UTF-8) TOML file: byte 7" in capsys.readouterr().err
+    assert margin.main([str(tmp_path / "none.toml"), "--data", str(tmp_path)]) == 2
+    assert "none.toml: no such file" in capsys.readouterr().err
